@@ -1,0 +1,12 @@
+"""PixMC on MuJoCo: batched pixel environments for motor control."""
+
+from __future__ import annotations
+
+from mvp.envs.render import configure_backend
+
+configure_backend()  # must precede the first `import mujoco`
+
+from mvp.envs.core import OBS_KEYS, PixMCEnv, make  # noqa: E402
+from mvp.envs.tasks import TASKS, UnknownTaskError, make_task  # noqa: E402
+
+__all__ = ["OBS_KEYS", "TASKS", "PixMCEnv", "UnknownTaskError", "make", "make_task"]

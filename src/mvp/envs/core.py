@@ -1,0 +1,343 @@
+"""The batched PixMC environment: one object steps N MuJoCo envs at once.
+
+    env = PixMCEnv("FrankaReach", num_envs=64, obs=("pixels", "proprio", "state"), image_size=64)
+    obs = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(actions)   # actions (N, A) in [-1, 1]
+
+Each env owns an `MjData`; all share one `MjModel`. A step writes the control of every env, then
+worker threads advance their slices of envs (MuJoCo releases the GIL), and the rewards, success and
+resets are computed for all envs at once with numpy. Envs whose episode ended reset inside the same
+step (Gymnasium's same-step autoreset); the observation that ended the episode is in
+`info["final_obs"]`, so that PPO can bootstrap on time-outs.
+
+Physics runs at 240 Hz with 4 substeps per 60 Hz action. A substep is `mj_step2` then `mj_step1`,
+so that after the last substep the positions, velocities and sensors all describe the new state.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+
+from mvp.envs.render import WorkerPool, make_renderer
+from mvp.envs.scene import SensorLayout, build_scene
+from mvp.envs.tasks import Readings, Task, make_task
+from mvp.envs.tasks.base import ACTION_PENALTY
+
+OBS_KEYS = ("pixels", "proprio", "state")
+POLICY_DT = 1.0 / 60.0
+ACTION_SCALE = 7.5
+"""With dt = 1/60, at most 0.125 rad per step for a joint with speed_scale 1."""
+RESET_NOISE = 0.125
+"""Joint reset noise: U(-RESET_NOISE, RESET_NOISE) added to the default pose."""
+OBS_CLIP = 5.0
+SUCCESS_STEPS = 10
+"""The task condition must hold this many consecutive steps; success then latches."""
+ARM_CONTACT_FORCE = 1.0
+"""Newtons of normal contact force on any arm link that end the episode."""
+
+
+class PixMCEnv:
+    """N envs of one PixMC task, stepped together; observations are torch tensors on `device`.
+
+    Args:
+        task: a registered task name (see `mvp tasks`) or a Task object.
+        num_envs: number of envs stepped together.
+        obs: observation keys to return, a subset of ("pixels", "proprio", "state"). Pixels are
+            rendered only when asked for.
+        image_size: side of the square wrist-camera image.
+        device: torch device of the returned tensors.
+        seed: seed of the reset randomisation (`reset(seed=...)` reseeds).
+        visual: "fast" (decimated meshes, no shadows) or "full" (original meshes, shadows).
+        num_workers: threads that step and render env slices; default: the usable cores.
+        arm_contact_force: arm-link contact force (N) that terminates an episode.
+    """
+
+    def __init__(
+        self,
+        task: str | Task,
+        num_envs: int = 16,
+        obs: Sequence[str] = ("proprio", "state"),
+        image_size: int = 224,
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+        visual: str = "fast",
+        num_workers: int | None = None,
+        arm_contact_force: float = ARM_CONTACT_FORCE,
+    ):
+        self.task = make_task(task) if isinstance(task, str) else task
+        unknown = [k for k in obs if k not in OBS_KEYS]
+        if unknown or not obs:
+            raise ValueError(f"unknown observation keys {unknown}; choose from {', '.join(OBS_KEYS)}")
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        if image_size < 8:
+            raise ValueError(f"image_size must be at least 8 pixels, got {image_size}")
+        self.obs_keys = tuple(k for k in OBS_KEYS if k in obs)
+        self.num_envs = num_envs
+        self.image_size = image_size
+        self.device = torch.device(device)
+        self.arm_contact_force = arm_contact_force
+        robot = self.robot = self.task.robot
+
+        spec = build_scene(robot, visual, table=self.task.table)
+        self.task.build(spec)
+        self.model = model = spec.compile()
+        self.substeps = round(POLICY_DT / model.opt.timestep)
+        self.layout = SensorLayout.from_model(model, robot)
+
+        jid = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.joints]
+        self._qpos_adr = model.jnt_qposadr[jid]
+        self._qvel_adr = model.jnt_dofadr[jid]
+        self.joint_lower, self.joint_upper = model.jnt_range[jid].T.copy()
+        self.default_q = np.clip(robot.default_q, self.joint_lower, self.joint_upper)
+        col = {j: k for k, j in enumerate(robot.joints)}
+        self._action_joint = np.array([col[a.joints[0]] for a in robot.actions])
+        # Coupled joints (the Franka fingers) share one reset noise sample with their action's first joint.
+        self._noise_source = np.arange(robot.dof)
+        for a in robot.actions:
+            for j in a.joints[1:]:
+                self._noise_source[col[j]] = col[a.joints[0]]
+        self._actuator_id = np.array(
+            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a.actuator) for a in robot.actions]
+        )
+        self.target_lower = self.joint_lower[self._action_joint]
+        self.target_upper = self.joint_upper[self._action_joint]
+        self._target_step = np.array([a.speed_scale for a in robot.actions]) * POLICY_DT * ACTION_SCALE
+        self._ctrl_scale = np.array([a.ctrl_scale for a in robot.actions])
+
+        self.datas = [mujoco.MjData(model) for _ in range(num_envs)]
+        self.task.bind(model, num_envs)
+        workers = num_workers or min(len(os.sched_getaffinity(0)), num_envs)
+        self._pool = WorkerPool(workers)
+        self._chunks = [c for c in np.array_split(np.arange(num_envs), workers) if len(c)]
+
+        self._sensors = np.zeros((num_envs, model.nsensordata))
+        self._ctrl = np.zeros((num_envs, model.nu))
+        self.targets = np.zeros((num_envs, robot.action_dim))
+        self.episode_step = np.zeros(num_envs, dtype=np.int64)
+        self.episode_return = np.zeros(num_envs)
+        self._success_count = np.zeros(num_envs, dtype=np.int64)
+        self.success = np.zeros(num_envs, dtype=bool)
+        if "pixels" in self.obs_keys:
+            self._pixels = np.zeros((num_envs, image_size, image_size, 3), dtype=np.uint8)
+        self._rng = np.random.default_rng(seed)
+        self._closed = False
+        self.readings = self._reset_envs(np.arange(num_envs))
+
+    # -- spaces --------------------------------------------------------------------------------
+    @property
+    def action_dim(self) -> int:
+        return self.robot.action_dim
+
+    @property
+    def proprio_dim(self) -> int:
+        return 2 * self.robot.dof
+
+    @property
+    def state_dim(self) -> int:
+        return self.proprio_dim + self.task.feature_dim
+
+    @property
+    def episode_length(self) -> int:
+        return self.task.episode_length
+
+    @property
+    def obs_shapes(self) -> dict[str, tuple[int, ...]]:
+        shapes = {"pixels": (3, self.image_size, self.image_size), "proprio": (self.proprio_dim,),
+                  "state": (self.state_dim,)}
+        return {k: shapes[k] for k in self.obs_keys}
+
+    # -- reset ---------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> dict[str, torch.Tensor]:
+        """Reset every env; a seed restarts the reset randomisation."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self.readings = self._reset_envs(np.arange(self.num_envs))
+        return self._observe(self.readings)
+
+    def _reset_envs(self, ids: np.ndarray) -> Readings:
+        m, n = self.model, len(ids)
+        noise = self._rng.uniform(-RESET_NOISE, RESET_NOISE, (n, self.robot.dof))[:, self._noise_source]
+        q = np.clip(self.default_q + noise, self.joint_lower, self.joint_upper)
+        for k, i in enumerate(ids):
+            d = self.datas[i]
+            mujoco.mj_resetData(m, d)
+            d.qpos[self._qpos_adr] = q[k]
+        self.targets[ids] = q[:, self._action_joint]
+        self.task.reset(ids, self._rng, self.datas)
+        self._write_ctrl(ids)
+        for i in ids:
+            d = self.datas[i]
+            d.ctrl[:] = self._ctrl[i]
+            mujoco.mj_forward(m, d)
+            self._sensors[i] = d.sensordata
+        self.episode_step[ids] = 0
+        self.episode_return[ids] = 0.0
+        self._success_count[ids] = 0
+        self.success[ids] = False
+        return self._read()
+
+    def _write_ctrl(self, ids: np.ndarray | slice) -> None:
+        self._ctrl[ids[:, None] if isinstance(ids, np.ndarray) else ids, self._actuator_id] = (
+            self.targets[ids] * self._ctrl_scale
+        )
+
+    # -- step ----------------------------------------------------------------------------------
+    def step(self, actions: torch.Tensor | np.ndarray) -> tuple[
+        dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]
+    ]:
+        """Advance every env by one 60 Hz step; see the module docstring for the contract."""
+        a = self._check_actions(actions)
+        self.targets = np.clip(self.targets + self._target_step * a, self.target_lower, self.target_upper)
+        self._write_ctrl(slice(None))
+        self._pool.run(self._physics, self._chunks)
+        r = self._read()
+
+        terms = self.task.reward_terms(r)
+        terms["action_penalty"] = -ACTION_PENALTY * np.sum(a * a, axis=-1)
+        reward = sum(terms.values())
+        cond = self.task.success(r)
+        self._success_count = np.where(cond, self._success_count + 1, 0)
+        self.success |= self._success_count >= SUCCESS_STEPS
+        self.episode_step += 1
+        self.episode_return += reward
+        arm_contact = (r.touch > self.arm_contact_force).any(axis=-1)
+        terminated = arm_contact | self.task.terminated(r)
+        truncated = (self.episode_step >= self.episode_length) & ~terminated
+        done = terminated | truncated
+
+        obs = self._observe(r)
+        info: dict[str, Any] = {
+            "success": self._tensor(self.success.astype(np.float32)),
+            "reward_terms": {k: self._tensor(v.astype(np.float32)) for k, v in terms.items()},
+            "arm_contact": self._tensor(arm_contact),
+            "episode_return": self._tensor(self.episode_return.astype(np.float32)),
+            "episode_length": self._tensor(self.episode_step.copy()),
+            "done": self._tensor(done),
+            "final_obs": obs,
+        }
+        ids = np.flatnonzero(done)
+        if len(ids):
+            self.readings = self._reset_envs(ids)
+            info["final_obs"] = obs
+            obs = self._observe(self.readings, final=obs, reset_ids=ids)
+        else:
+            self.readings = r
+        return (obs, self._tensor(reward.astype(np.float32)), self._tensor(terminated),
+                self._tensor(truncated), info)
+
+    def _check_actions(self, actions: torch.Tensor | np.ndarray) -> np.ndarray:
+        if self._closed:
+            raise RuntimeError("step() on a closed env")
+        if isinstance(actions, torch.Tensor):
+            actions = actions.detach().cpu().numpy()
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, self.action_dim):
+            raise ValueError(
+                f"actions must have shape (num_envs, action_dim) = {(self.num_envs, self.action_dim)}, "
+                f"got {a.shape}"
+            )
+        bad = ~np.isfinite(a).all(axis=-1)
+        if bad.any():
+            raise ValueError(
+                f"actions are NaN or infinite in envs {np.flatnonzero(bad).tolist()[:10]}; "
+                "nothing was stepped and the env state is unchanged"
+            )
+        return np.clip(a, -1.0, 1.0)
+
+    def _physics(self, _: dict, ids: np.ndarray) -> None:
+        m, n = self.model, self.substeps
+        for i in ids:
+            d = self.datas[i]
+            d.ctrl[:] = self._ctrl[i]
+            mujoco.mj_step2(m, d)
+            if n > 1:
+                mujoco.mj_step(m, d, n - 1)
+            mujoco.mj_step1(m, d)
+            self._sensors[i] = d.sensordata
+
+    # -- observations --------------------------------------------------------------------------
+    def _read(self) -> Readings:
+        s, lay = self._sensors, self.layout
+        points = {k: s[:, idx] for k, idx in lay.points.items()}
+        if "lf" in points and "rf" in points:
+            points["hand"] = 0.5 * (points["lf"] + points["rf"])
+        return Readings(q=s[:, lay.q], qd=s[:, lay.qd], points=points, touch=s[:, lay.touch],
+                        extra={k: s[:, idx] for k, idx in lay.extra.items()})
+
+    def proprio(self, r: Readings) -> np.ndarray:
+        """(N, 2 dof): joint positions scaled to [-1, 1] by their limits, then 0.1 * velocities."""
+        scaled = 2.0 * (r.q - self.joint_lower) / (self.joint_upper - self.joint_lower) - 1.0
+        return np.clip(np.concatenate([scaled, 0.1 * r.qd], axis=-1), -OBS_CLIP, OBS_CLIP)
+
+    def state(self, r: Readings) -> np.ndarray:
+        """(N, state_dim): proprio followed by the task's oracle features."""
+        return np.clip(np.concatenate([self.proprio(r), self.task.features(r)], axis=-1),
+                       -OBS_CLIP, OBS_CLIP)
+
+    def _observe(self, r: Readings, final: dict[str, torch.Tensor] | None = None,
+                 reset_ids: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+        obs = {}
+        if "proprio" in self.obs_keys:
+            obs["proprio"] = self._tensor(self.proprio(r).astype(np.float32))
+        if "state" in self.obs_keys:
+            obs["state"] = self._tensor(self.state(r).astype(np.float32))
+        if "pixels" in self.obs_keys:
+            if final is not None:
+                # `final` holds the pre-reset frames; copy them out before the buffer is redrawn.
+                final["pixels"] = final["pixels"].clone()
+                self._pool.run(self._render, [c for c in np.array_split(reset_ids, len(self._chunks)) if len(c)])
+            else:
+                self._pool.run(self._render, self._chunks)
+            obs["pixels"] = self._tensor(self._pixels).permute(0, 3, 1, 2).contiguous()
+        return obs
+
+    def _render(self, local: dict, ids: np.ndarray) -> None:
+        renderer = local.get("wrist")
+        if renderer is None:
+            renderer = local["wrist"] = make_renderer(self.model, self.image_size, self.image_size)
+        for i in ids:
+            renderer.update_scene(self.datas[i], camera="wrist")
+            renderer.render(out=self._pixels[i])
+
+    def _tensor(self, x: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(x)).to(self.device)
+
+    def render_camera(self, env_id: int = 0, camera: str = "third", size: tuple[int, int] = (480, 640)) -> np.ndarray:
+        """(H, W, 3) uint8 frame of one env from a named camera ("wrist" or "third")."""
+        key = ("camera", size)
+        renderer = self._main_renderers.get(key) if hasattr(self, "_main_renderers") else None
+        if renderer is None:
+            self._main_renderers = getattr(self, "_main_renderers", {})
+            renderer = self._main_renderers[key] = make_renderer(self.model, *size)
+        renderer.update_scene(self.datas[env_id], camera=camera)
+        return renderer.render()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._pool.close()
+        for r in getattr(self, "_main_renderers", {}).values():
+            r.close()
+
+    def __enter__(self) -> PixMCEnv:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        if not getattr(self, "_closed", True):
+            self.close()
+
+
+def make(task: str, num_envs: int = 16, **kwargs: Any) -> PixMCEnv:
+    """`PixMCEnv(task, num_envs, **kwargs)`."""
+    return PixMCEnv(task, num_envs, **kwargs)

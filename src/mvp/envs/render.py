@@ -1,0 +1,149 @@
+"""Headless rendering backends and the worker threads that step and render env slices in parallel.
+
+MuJoCo picks its OpenGL backend from `MUJOCO_GL` when it is first imported, so the choice is made
+here, before that import: EGL when Mesa's or NVIDIA's libEGL loads, else OSMesa. `import mvp.envs`
+sets `MUJOCO_GL` only when the user has not.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import queue
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+GL_PACKAGES = (
+    "Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri) or OSMesa "
+    "(apt-get install libosmesa6)"
+)
+
+
+class RenderBackendError(RuntimeError):
+    """No headless OpenGL backend could be loaded."""
+
+
+def _loads(*names: str) -> bool:
+    for name in names:
+        try:
+            ctypes.CDLL(name)
+            return True
+        except OSError:
+            continue
+    return False
+
+
+def select_backend() -> str | None:
+    """The headless backend to use: `MUJOCO_GL` if set, else egl, else osmesa, else None."""
+    chosen = os.environ.get("MUJOCO_GL")
+    if chosen:
+        return chosen.lower()
+    if _loads("libEGL.so.1", ctypes.util.find_library("EGL") or "libEGL.so"):
+        return "egl"
+    if _loads("libOSMesa.so.8", "libOSMesa.so.6", ctypes.util.find_library("OSMesa") or "libOSMesa.so"):
+        return "osmesa"
+    return None
+
+
+def configure_backend() -> str | None:
+    backend = select_backend()
+    if backend and "MUJOCO_GL" not in os.environ:
+        os.environ["MUJOCO_GL"] = backend
+        # Mesa's llvmpipe spreads one small frame over all cores, which loses to one thread per
+        # renderer with our own worker threads; a user setting wins.
+        os.environ.setdefault("LP_NUM_THREADS", "1")
+    return backend
+
+
+def make_renderer(model: Any, height: int, width: int) -> Any:
+    """A `mujoco.Renderer`, or a RenderBackendError that names the system packages to install."""
+    import mujoco
+
+    backend = os.environ.get("MUJOCO_GL")
+    if backend is None:
+        raise RenderBackendError(
+            f"no headless OpenGL backend found: install {GL_PACKAGES}, then set MUJOCO_GL=egl or "
+            "MUJOCO_GL=osmesa (before mujoco is imported)"
+        )
+    _bind_backend(backend)
+    try:
+        return mujoco.Renderer(model, height, width)
+    except Exception as err:  # the GL stack reports failures with assorted exception types
+        raise RenderBackendError(
+            f"could not create a {backend} OpenGL context ({type(err).__name__}: {err}). Install "
+            f"{GL_PACKAGES}, or choose the other backend with MUJOCO_GL=egl / MUJOCO_GL=osmesa."
+        ) from err
+
+
+def _bind_backend(backend: str) -> None:
+    # MuJoCo binds its GL context class when first imported; if that happened before MUJOCO_GL was
+    # set (mujoco imported before mvp), it bound GLFW, which needs a display. Rebind it here.
+    from mujoco.rendering.classic import gl_context
+
+    module = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa"}.get(backend)
+    current = getattr(gl_context, "GLContext", None)
+    if module and (current is None or not current.__module__.startswith(module)):
+        import importlib
+
+        gl_context.GLContext = importlib.import_module(module).GLContext
+
+
+class WorkerPool:
+    """K persistent threads; `run(fn, chunks)` calls `fn(worker, chunk)` with chunk k on worker k.
+
+    A fixed chunk-to-thread assignment gives every worker its own OpenGL contexts (they are bound to
+    the thread that made them). MuJoCo releases the GIL in mj_step and in rendering, so the threads
+    run in parallel.
+    """
+
+    def __init__(self, num_workers: int):
+        self.num_workers = num_workers
+        self.local: list[dict[str, Any]] = [{} for _ in range(num_workers)]
+        self._inbox: list[queue.Queue] = [queue.Queue() for _ in range(num_workers)]
+        self._done: queue.Queue = queue.Queue()
+        self._threads = [
+            threading.Thread(target=self._loop, args=(k,), daemon=True, name=f"mvp-worker-{k}")
+            for k in range(num_workers)
+        ]
+        for t in self._threads:
+            t.start()
+
+    def _loop(self, k: int) -> None:
+        while True:
+            job = self._inbox[k].get()
+            if job is None:
+                return
+            fn, chunk = job
+            try:
+                fn(self.local[k], chunk)
+                self._done.put(None)
+            except BaseException as err:  # re-raised in the caller's thread
+                self._done.put(err)
+
+    def run(self, fn: Callable[[dict[str, Any], Any], None], chunks: Sequence[Any]) -> None:
+        if len(chunks) > self.num_workers:
+            raise ValueError("more chunks than workers")
+        for k, chunk in enumerate(chunks):
+            self._inbox[k].put((fn, chunk))
+        errors = [self._done.get() for _ in chunks]
+        for err in errors:
+            if err is not None:
+                raise err
+
+    def close(self) -> None:
+        def release(local: dict[str, Any], _: Any) -> None:
+            for value in local.values():
+                if hasattr(value, "close"):
+                    value.close()
+            local.clear()
+
+        if not self._threads:
+            return
+        self.run(release, [None] * self.num_workers)
+        for q in self._inbox:
+            q.put(None)
+        for t in self._threads:
+            t.join()
+        self._threads = []

@@ -1,0 +1,81 @@
+"""The task interface: what a task adds to the scene, how it resets, its reward terms and success.
+
+A task is written once for both robots where it can be: the robot brings kinematics, names and
+finger points; the task brings objects, resets, reward terms and the success condition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mvp.envs.robots import Robot
+
+ACTION_PENALTY = 0.01
+"""Every reward includes `-ACTION_PENALTY * sum(a^2)` over the clipped actions."""
+
+
+def inverse_distance(d: np.ndarray, eps: float, d_min: float = 0.0) -> np.ndarray:
+    """`1 / (eps + max(d, d_min))`, the shape of every distance reward in PixMC."""
+    return 1.0 / (eps + np.maximum(d, d_min))
+
+
+@dataclass
+class Readings:
+    """One step's readings for all envs, parsed from the sensors."""
+
+    q: np.ndarray
+    """(N, dof) joint positions."""
+    qd: np.ndarray
+    """(N, dof) joint velocities."""
+    points: dict[str, np.ndarray]
+    """name -> (N, 3) world positions of the robot's points (Franka also `hand`, the lf/rf midpoint)."""
+    touch: np.ndarray
+    """(N, n_arm_bodies) normal contact force on each arm link."""
+    extra: dict[str, np.ndarray]
+    """task sensor name -> (N, dim)."""
+
+
+class Task:
+    """Base class of the PixMC tasks. Subclasses set the class attributes and override the hooks."""
+
+    name: str = ""
+    episode_length: int = 500
+    table: bool = True
+    feature_dim: int = 0
+    """Length of the oracle task features appended to proprio in `state`."""
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self.num_envs = 0
+
+    # -- scene ---------------------------------------------------------------------------------
+    def build(self, spec: mujoco.MjSpec) -> None:
+        """Add the task's bodies, markers and sensors to the scene spec."""
+
+    def bind(self, model: mujoco.MjModel, num_envs: int) -> None:
+        """Resolve ids in the compiled model and allocate per-env task state."""
+        self.num_envs = num_envs
+
+    # -- episode -------------------------------------------------------------------------------
+    def reset(self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]) -> None:
+        """Sample the task state of the envs `env_ids` and write it into their MjData."""
+
+    # -- per step ------------------------------------------------------------------------------
+    def features(self, r: Readings) -> np.ndarray:
+        """(N, feature_dim) oracle task features (world-frame positions)."""
+        raise NotImplementedError
+
+    def reward_terms(self, r: Readings) -> dict[str, np.ndarray]:
+        """Named, weighted reward terms (N,) each; the env adds the action penalty and sums them."""
+        raise NotImplementedError
+
+    def success(self, r: Readings) -> np.ndarray:
+        """(N,) bool: the task condition; success latches after it holds for 10 steps."""
+        raise NotImplementedError
+
+    def terminated(self, r: Readings) -> np.ndarray:
+        """(N,) bool: task-specific early ends (the env adds arm contact)."""
+        return np.zeros(self.num_envs, dtype=bool)
