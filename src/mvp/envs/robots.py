@@ -94,7 +94,16 @@ def _kuka_spec() -> mujoco.MjSpec:
     # The Allegro hand's own options; attach() does not carry options over.
     arm.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     arm.option.impratio = 10
+    # The hand's own file lays the palm sideways (quat 0 1 0 1) for its stand-alone scene; mounted on
+    # the flange, the fingers must point out along the flange axis, with the palm box (which spans
+    # z in [-0.095, 0] of the palm frame) resting on the flange.
+    palm = hand.body("palm")
+    # Turned half a turn about the flange axis so that at the default pose the back of the hand
+    # (palm +x, where the wrist camera sits) faces up.
+    palm.quat = [0.0, 0.0, 0.0, 1.0]
+    palm.pos = [0.0, 0.0, 0.095]
     arm.attach(hand, prefix="allegro/", site=arm.site("attachment_site"))
+    arm.add_exclude(bodyname1="link7", bodyname2="allegro/palm")
     return arm
 
 
@@ -135,9 +144,9 @@ KUKA = Robot(
     build_spec=_kuka_spec,
     base_body="base",
     joints=(*_KUKA_ARM, *_ALLEGRO),
-    # As for the Franka: the palm at (0.58, 0, 0.72) looking 40 degrees down toward -x; hand at 0
+    # As for the Franka: the index tip at (0.58, 0, 0.72) looking 40 degrees down toward -x; hand at 0
     # clamped to its limits.
-    default_q=(0.087, -0.361, 0.095, -2.062, 0.157, -1.039, -0.197) + (0.0,) * 16,
+    default_q=(0.057, -0.477, -0.158, -1.507, 0.022, 1.214, -0.117) + (0.0,) * 16,
     actions=(
         *(ActionDim(f"actuator{i}", (f"joint{i}",)) for i in range(1, 8)),
         *(ActionDim(f"allegro/{f}a{i}", (f"allegro/{f}j{i}",))

@@ -1,0 +1,108 @@
+"""`mvp bench env`: env-steps/s of the batched env, state-only and with pixels, next to the
+frames/s of a bare `mujoco.Renderer` loop on the same scene with the same worker threads."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from mvp.envs import TASKS, PixMCEnv
+
+
+@dataclass
+class EnvBenchConfig:
+    """Benchmark the batched PixMC env (random actions)."""
+
+    tasks: tuple[str, ...] = ("FrankaReach",)
+    """Tasks to measure (`all` for every registered task)."""
+    num_envs: tuple[int, ...] = (1, 16, 64, 256)
+    """Batch sizes."""
+    image_sizes: tuple[int, ...] = (64, 128, 224)
+    """Pixel sizes measured besides state-only."""
+    seconds: float = 3.0
+    """Approximate measuring time per configuration (after warm-up)."""
+    reference_envs: int = 64
+    """Batch size of the bare-renderer reference loop."""
+    workers: int = 0
+    """Worker threads (0: the usable cores)."""
+    out: str = "out/bench_env.json"
+    """Where the JSON results are written."""
+
+
+def _steps_per_second(env: PixMCEnv, seconds: float, rng: np.random.Generator) -> float:
+    actions = rng.uniform(-1, 1, (16, env.num_envs, env.action_dim))
+    for i in range(2):
+        env.step(actions[i])
+    steps, start = 0, time.perf_counter()
+    while steps < 3 or time.perf_counter() - start < seconds:
+        env.step(actions[steps % 16])
+        steps += 1
+    return steps * env.num_envs / (time.perf_counter() - start)
+
+
+def _reference_fps(env: PixMCEnv, seconds: float) -> float:
+    """Frames/s of `update_scene` + `render` alone, over the env's own MjData and worker threads."""
+    frames = np.zeros((env.num_envs, env.image_size, env.image_size, 3), np.uint8)
+
+    def loop(local: dict, ids: np.ndarray) -> None:
+        from mvp.envs.render import make_renderer
+
+        r = local.get("ref") or local.setdefault("ref", make_renderer(env.model, env.image_size, env.image_size))
+        for i in ids:
+            r.update_scene(env.datas[i], camera="wrist")
+            r.render(out=frames[i])
+
+    env._pool.run(loop, env._chunks)
+    rounds, start = 0, time.perf_counter()
+    while rounds < 3 or time.perf_counter() - start < seconds:
+        env._pool.run(loop, env._chunks)
+        rounds += 1
+    return rounds * env.num_envs / (time.perf_counter() - start)
+
+
+def run(cfg: EnvBenchConfig) -> dict:
+    tasks = list(TASKS) if cfg.tasks == ("all",) else list(cfg.tasks)
+    workers = cfg.workers or None
+    rng = np.random.default_rng(0)
+    rows = []
+    print(f"{'task':<14}{'envs':>6}{'obs':>12}{'env-steps/s':>14}{'ref frames/s':>14}{'env/ref':>9}")
+    for task in tasks:
+        refs = {}
+        for size in cfg.image_sizes:
+            with PixMCEnv(task, cfg.reference_envs, obs=("pixels",), image_size=size,
+                          num_workers=workers) as env:
+                refs[size] = _reference_fps(env, cfg.seconds)
+        for n in cfg.num_envs:
+            for size in (None, *cfg.image_sizes):
+                obs = ("state",) if size is None else ("pixels", "proprio")
+                with PixMCEnv(task, n, obs=obs, image_size=size or 64, num_workers=workers) as env:
+                    sps = _steps_per_second(env, cfg.seconds, rng)
+                ref = refs.get(size)
+                row = {"task": task, "num_envs": n, "obs": "state" if size is None else f"pixels{size}",
+                       "env_steps_per_s": round(sps, 1),
+                       "reference_frames_per_s": round(ref, 1) if ref else None,
+                       "ratio_to_reference": round(sps / ref, 3) if ref else None}
+                rows.append(row)
+                print(f"{task:<14}{n:>6}{row['obs']:>12}{sps:>14.0f}"
+                      f"{(f'{ref:.0f}' if ref else '-'):>14}{(f'{sps / ref:.2f}' if ref else '-'):>9}",
+                      flush=True)
+    result = {
+        "config": asdict(cfg),
+        "machine": {"cpus": len(os.sched_getaffinity(0)), "platform": platform.platform(),
+                    "processor": platform.processor(), "mujoco_gl": os.environ.get("MUJOCO_GL")},
+        "reference": f"bare mujoco.Renderer update_scene+render loop, {cfg.reference_envs} envs, same threads",
+        "rows": rows,
+    }
+    os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
+    with open(cfg.out, "w") as f:
+        json.dump(result, f, indent=2)
+    print(f"wrote {cfg.out}")
+    return result
+
+
+__all__ = ["EnvBenchConfig", "run"]

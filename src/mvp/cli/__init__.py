@@ -1,0 +1,51 @@
+"""The `mvp` command line: one subcommand per file, each a typed config and a main()."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import tyro
+
+
+def _commands() -> dict[str, Any]:
+    from mvp.cli import bench, render, tasks
+
+    return {
+        "tasks": (tasks.TasksConfig, tasks.main, "List the registered PixMC tasks."),
+        "render": (render.RenderConfig, render.main,
+                   "Write a PNG grid of wrist-camera frames and an MP4 of one episode."),
+        "bench": {
+            "env": (bench.EnvBenchConfig, bench.main_env, "Env-steps/s of the batched env."),
+        },
+    }
+
+
+def _usage(prog: str, table: dict[str, Any]) -> str:
+    lines = [f"usage: {prog} COMMAND [--help]", "", "commands:"]
+    for name, entry in table.items():
+        doc = entry[2] if isinstance(entry, tuple) else "subcommands: " + ", ".join(entry)
+        lines.append(f"  {name:<10} {doc}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = list(sys.argv[1:] if argv is None else argv)
+    table: dict[str, Any] = _commands()
+    prog = "mvp"
+    while isinstance(table, dict):
+        if not args or args[0] in ("-h", "--help"):
+            print(_usage(prog, table))
+            raise SystemExit(0 if args else 2)
+        name = args.pop(0)
+        if name not in table:
+            print(f"{prog}: unknown command '{name}'; choose one of: {', '.join(table)}", file=sys.stderr)
+            raise SystemExit(2)
+        prog, table = f"{prog} {name}", table[name]
+    config_cls, fn, doc = table
+    run: Callable[[Any], Any] = fn
+    run(tyro.cli(config_cls, args=args, prog=prog, description=doc))
+
+
+__all__ = ["main"]
