@@ -1,6 +1,6 @@
 """Env throughput benchmark; the same as `mvp bench env` (arguments are the same too).
 
-    python benchmarks/bench_env.py --tasks all --out docs/bench_env.json
+python benchmarks/bench_env.py --tasks all --out docs/bench_env.json
 """
 
 from __future__ import annotations

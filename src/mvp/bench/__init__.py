@@ -1,1 +1,1 @@
-"""Throughput benchmarks behind `mvp bench ...` (figures are printed and written, never asserted)."""
+"""Benchmarks behind `mvp bench ...`: figures are printed and written, never asserted."""

@@ -52,7 +52,9 @@ def _reference_fps(env: PixMCEnv, seconds: float) -> float:
     def loop(local: dict, ids: np.ndarray) -> None:
         from mvp.envs.render import make_renderer
 
-        r = local.get("ref") or local.setdefault("ref", make_renderer(env.model, env.image_size, env.image_size))
+        r = local.get("ref") or local.setdefault(
+            "ref", make_renderer(env.model, env.image_size, env.image_size)
+        )
         for i in ids:
             r.update_scene(env.datas[i], camera="wrist")
             r.render(out=frames[i])
@@ -70,12 +72,15 @@ def run(cfg: EnvBenchConfig) -> dict:
     workers = cfg.workers or None
     rng = np.random.default_rng(0)
     rows = []
-    print(f"{'task':<14}{'envs':>6}{'obs':>12}{'env-steps/s':>14}{'ref frames/s':>14}{'env/ref':>9}")
+    print(
+        f"{'task':<14}{'envs':>6}{'obs':>12}{'env-steps/s':>14}{'ref frames/s':>14}{'env/ref':>9}"
+    )
     for task in tasks:
         refs = {}
         for size in cfg.image_sizes:
-            with PixMCEnv(task, cfg.reference_envs, obs=("pixels",), image_size=size,
-                          num_workers=workers) as env:
+            with PixMCEnv(
+                task, cfg.reference_envs, obs=("pixels",), image_size=size, num_workers=workers
+            ) as env:
                 refs[size] = _reference_fps(env, cfg.seconds)
         for n in cfg.num_envs:
             for size in (None, *cfg.image_sizes):
@@ -83,19 +88,31 @@ def run(cfg: EnvBenchConfig) -> dict:
                 with PixMCEnv(task, n, obs=obs, image_size=size or 64, num_workers=workers) as env:
                     sps = _steps_per_second(env, cfg.seconds, rng)
                 ref = refs.get(size)
-                row = {"task": task, "num_envs": n, "obs": "state" if size is None else f"pixels{size}",
-                       "env_steps_per_s": round(sps, 1),
-                       "reference_frames_per_s": round(ref, 1) if ref else None,
-                       "ratio_to_reference": round(sps / ref, 3) if ref else None}
+                row = {
+                    "task": task,
+                    "num_envs": n,
+                    "obs": "state" if size is None else f"pixels{size}",
+                    "env_steps_per_s": round(sps, 1),
+                    "reference_frames_per_s": round(ref, 1) if ref else None,
+                    "ratio_to_reference": round(sps / ref, 3) if ref else None,
+                }
                 rows.append(row)
-                print(f"{task:<14}{n:>6}{row['obs']:>12}{sps:>14.0f}"
-                      f"{(f'{ref:.0f}' if ref else '-'):>14}{(f'{sps / ref:.2f}' if ref else '-'):>9}",
-                      flush=True)
+                print(
+                    f"{task:<14}{n:>6}{row['obs']:>12}{sps:>14.0f}"
+                    f"{(f'{ref:.0f}' if ref else '-'):>14}"
+                    f"{(f'{sps / ref:.2f}' if ref else '-'):>9}",
+                    flush=True,
+                )
     result = {
         "config": asdict(cfg),
-        "machine": {"cpus": len(os.sched_getaffinity(0)), "platform": platform.platform(),
-                    "processor": platform.processor(), "mujoco_gl": os.environ.get("MUJOCO_GL")},
-        "reference": f"bare mujoco.Renderer update_scene+render loop, {cfg.reference_envs} envs, same threads",
+        "machine": {
+            "cpus": len(os.sched_getaffinity(0)),
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "mujoco_gl": os.environ.get("MUJOCO_GL"),
+        },
+        "reference": f"bare mujoco.Renderer update_scene+render loop over {cfg.reference_envs} "
+        "envs on the same worker threads",
         "rows": rows,
     }
     os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)

@@ -14,8 +14,11 @@ def _commands() -> dict[str, Any]:
 
     return {
         "tasks": (tasks.TasksConfig, tasks.main, "List the registered PixMC tasks."),
-        "render": (render.RenderConfig, render.main,
-                   "Write a PNG grid of wrist-camera frames and an MP4 of one episode."),
+        "render": (
+            render.RenderConfig,
+            render.main,
+            "Write a PNG grid of wrist-camera frames and an MP4 of one episode.",
+        ),
         "bench": {
             "env": (bench.EnvBenchConfig, bench.main_env, "Env-steps/s of the batched env."),
         },
@@ -40,7 +43,10 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise SystemExit(0 if args else 2)
         name = args.pop(0)
         if name not in table:
-            print(f"{prog}: unknown command '{name}'; choose one of: {', '.join(table)}", file=sys.stderr)
+            print(
+                f"{prog}: unknown command '{name}'; choose one of: {', '.join(table)}",
+                file=sys.stderr,
+            )
             raise SystemExit(2)
         prog, table = f"{prog} {name}", table[name]
     config_cls, fn, doc = table

@@ -38,8 +38,9 @@ def main(cfg: RenderConfig) -> None:
 
     os.makedirs(cfg.out, exist_ok=True)
     n = cfg.grid * cfg.grid
-    with PixMCEnv(cfg.task, n, obs=("pixels",), image_size=cfg.image_size, visual=cfg.visual,
-                  seed=cfg.seed) as env:
+    with PixMCEnv(
+        cfg.task, n, obs=("pixels",), image_size=cfg.image_size, visual=cfg.visual, seed=cfg.seed
+    ) as env:
         pixels = env.reset(seed=cfg.seed)["pixels"].permute(0, 2, 3, 1).numpy()
         s = cfg.image_size
         grid = pixels.reshape(cfg.grid, cfg.grid, s, s, 3).transpose(0, 2, 1, 3, 4)

@@ -68,7 +68,9 @@ def _decimate(vert: np.ndarray, face: np.ndarray, max_faces: int) -> tuple[np.nd
     if len(face) <= max_faces:
         return vert, face
     key = hashlib.sha256(
-        vert.astype(np.float32).tobytes() + face.astype(np.int32).tobytes() + str(max_faces).encode()
+        vert.astype(np.float32).tobytes()
+        + face.astype(np.int32).tobytes()
+        + str(max_faces).encode()
     ).hexdigest()[:24]
     path = cache_dir() / "meshes" / f"{key}.npz"
     if path.is_file():

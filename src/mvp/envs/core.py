@@ -73,7 +73,9 @@ class PixMCEnv:
         self.task = make_task(task) if isinstance(task, str) else task
         unknown = [k for k in obs if k not in OBS_KEYS]
         if unknown or not obs:
-            raise ValueError(f"unknown observation keys {unknown}; choose from {', '.join(OBS_KEYS)}")
+            raise ValueError(
+                f"unknown observation keys {unknown}; choose from {', '.join(OBS_KEYS)}"
+            )
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         if image_size < 8:
@@ -98,17 +100,22 @@ class PixMCEnv:
         self.default_q = np.clip(robot.default_q, self.joint_lower, self.joint_upper)
         col = {j: k for k, j in enumerate(robot.joints)}
         self._action_joint = np.array([col[a.joints[0]] for a in robot.actions])
-        # Coupled joints (the Franka fingers) share one reset noise sample with their action's first joint.
+        # Coupled joints (the Franka fingers) share the reset noise of their action's first joint.
         self._noise_source = np.arange(robot.dof)
         for a in robot.actions:
             for j in a.joints[1:]:
                 self._noise_source[col[j]] = col[a.joints[0]]
         self._actuator_id = np.array(
-            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a.actuator) for a in robot.actions]
+            [
+                mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a.actuator)
+                for a in robot.actions
+            ]
         )
         self.target_lower = self.joint_lower[self._action_joint]
         self.target_upper = self.joint_upper[self._action_joint]
-        self._target_step = np.array([a.speed_scale for a in robot.actions]) * POLICY_DT * ACTION_SCALE
+        self._target_step = (
+            np.array([a.speed_scale for a in robot.actions]) * POLICY_DT * ACTION_SCALE
+        )
         self._ctrl_scale = np.array([a.ctrl_scale for a in robot.actions])
 
         self.datas = [mujoco.MjData(model) for _ in range(num_envs)]
@@ -149,8 +156,11 @@ class PixMCEnv:
 
     @property
     def obs_shapes(self) -> dict[str, tuple[int, ...]]:
-        shapes = {"pixels": (3, self.image_size, self.image_size), "proprio": (self.proprio_dim,),
-                  "state": (self.state_dim,)}
+        shapes = {
+            "pixels": (3, self.image_size, self.image_size),
+            "proprio": (self.proprio_dim,),
+            "state": (self.state_dim,),
+        }
         return {k: shapes[k] for k in self.obs_keys}
 
     # -- reset ---------------------------------------------------------------------------------
@@ -163,7 +173,9 @@ class PixMCEnv:
 
     def _reset_envs(self, ids: np.ndarray) -> Readings:
         m, n = self.model, len(ids)
-        noise = self._rng.uniform(-RESET_NOISE, RESET_NOISE, (n, self.robot.dof))[:, self._noise_source]
+        noise = self._rng.uniform(-RESET_NOISE, RESET_NOISE, (n, self.robot.dof))[
+            :, self._noise_source
+        ]
         q = np.clip(self.default_q + noise, self.joint_lower, self.joint_upper)
         for k, i in enumerate(ids):
             d = self.datas[i]
@@ -189,12 +201,14 @@ class PixMCEnv:
         )
 
     # -- step ----------------------------------------------------------------------------------
-    def step(self, actions: torch.Tensor | np.ndarray) -> tuple[
-        dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]
-    ]:
+    def step(
+        self, actions: torch.Tensor | np.ndarray
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
         """Advance every env by one 60 Hz step; see the module docstring for the contract."""
         a = self._check_actions(actions)
-        self.targets = np.clip(self.targets + self._target_step * a, self.target_lower, self.target_upper)
+        self.targets = np.clip(
+            self.targets + self._target_step * a, self.target_lower, self.target_upper
+        )
         self._write_ctrl(slice(None))
         self._pool.run(self._physics, self._chunks)
         r = self._read()
@@ -229,8 +243,13 @@ class PixMCEnv:
             obs = self._observe(self.readings, final=obs, reset_ids=ids)
         else:
             self.readings = r
-        return (obs, self._tensor(reward.astype(np.float32)), self._tensor(terminated),
-                self._tensor(truncated), info)
+        return (
+            obs,
+            self._tensor(reward.astype(np.float32)),
+            self._tensor(terminated),
+            self._tensor(truncated),
+            info,
+        )
 
     def _check_actions(self, actions: torch.Tensor | np.ndarray) -> np.ndarray:
         if self._closed:
@@ -240,7 +259,8 @@ class PixMCEnv:
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, self.action_dim):
             raise ValueError(
-                f"actions must have shape (num_envs, action_dim) = {(self.num_envs, self.action_dim)}, "
+                "actions must have shape (num_envs, action_dim) = "
+                f"{(self.num_envs, self.action_dim)}, "
                 f"got {a.shape}"
             )
         bad = ~np.isfinite(a).all(axis=-1)
@@ -268,8 +288,13 @@ class PixMCEnv:
         points = {k: s[:, idx] for k, idx in lay.points.items()}
         if "lf" in points and "rf" in points:
             points["hand"] = 0.5 * (points["lf"] + points["rf"])
-        return Readings(q=s[:, lay.q], qd=s[:, lay.qd], points=points, touch=s[:, lay.touch],
-                        extra={k: s[:, idx] for k, idx in lay.extra.items()})
+        return Readings(
+            q=s[:, lay.q],
+            qd=s[:, lay.qd],
+            points=points,
+            touch=s[:, lay.touch],
+            extra={k: s[:, idx] for k, idx in lay.extra.items()},
+        )
 
     def proprio(self, r: Readings) -> np.ndarray:
         """(N, 2 dof): joint positions scaled to [-1, 1] by their limits, then 0.1 * velocities."""
@@ -278,11 +303,16 @@ class PixMCEnv:
 
     def state(self, r: Readings) -> np.ndarray:
         """(N, state_dim): proprio followed by the task's oracle features."""
-        return np.clip(np.concatenate([self.proprio(r), self.task.features(r)], axis=-1),
-                       -OBS_CLIP, OBS_CLIP)
+        return np.clip(
+            np.concatenate([self.proprio(r), self.task.features(r)], axis=-1), -OBS_CLIP, OBS_CLIP
+        )
 
-    def _observe(self, r: Readings, final: dict[str, torch.Tensor] | None = None,
-                 reset_ids: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+    def _observe(
+        self,
+        r: Readings,
+        final: dict[str, torch.Tensor] | None = None,
+        reset_ids: np.ndarray | None = None,
+    ) -> dict[str, torch.Tensor]:
         obs = {}
         if "proprio" in self.obs_keys:
             obs["proprio"] = self._tensor(self.proprio(r).astype(np.float32))
@@ -292,7 +322,10 @@ class PixMCEnv:
             if final is not None:
                 # `final` holds the pre-reset frames; copy them out before the buffer is redrawn.
                 final["pixels"] = final["pixels"].clone()
-                self._pool.run(self._render, [c for c in np.array_split(reset_ids, len(self._chunks)) if len(c)])
+                self._pool.run(
+                    self._render,
+                    [c for c in np.array_split(reset_ids, len(self._chunks)) if len(c)],
+                )
             else:
                 self._pool.run(self._render, self._chunks)
             obs["pixels"] = self._tensor(self._pixels).permute(0, 3, 1, 2).contiguous()
@@ -309,7 +342,9 @@ class PixMCEnv:
     def _tensor(self, x: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(np.ascontiguousarray(x)).to(self.device)
 
-    def render_camera(self, env_id: int = 0, camera: str = "third", size: tuple[int, int] = (480, 640)) -> np.ndarray:
+    def render_camera(
+        self, env_id: int = 0, camera: str = "third", size: tuple[int, int] = (480, 640)
+    ) -> np.ndarray:
         """(H, W, 3) uint8 frame of one env from a named camera ("wrist" or "third")."""
         key = ("camera", size)
         renderer = self._main_renderers.get(key) if hasattr(self, "_main_renderers") else None

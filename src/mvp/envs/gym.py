@@ -27,7 +27,9 @@ class PixMCVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
 
-    def __init__(self, task: str, num_envs: int = 16, render_mode: str | None = None, **kwargs: Any):
+    def __init__(
+        self, task: str, num_envs: int = 16, render_mode: str | None = None, **kwargs: Any
+    ):
         self.env = PixMCEnv(task, num_envs, **kwargs)
         self.num_envs = num_envs
         self.render_mode = render_mode
@@ -39,7 +41,9 @@ class PixMCVectorEnv(VectorEnv):
                 spaces[key] = gym.spaces.Box(-OBS_CLIP, OBS_CLIP, shape, dtype=np.float32)
         self.single_observation_space = gym.spaces.Dict(spaces)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.env.action_dim,), dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(
+            -1.0, 1.0, (self.env.action_dim,), dtype=np.float32
+        )
         self.action_space = batch_space(self.single_action_space, num_envs)
 
     @staticmethod
@@ -63,8 +67,13 @@ class PixMCVectorEnv(VectorEnv):
         if done.any():
             infos["final_obs"] = self._numpy(info["final_obs"])
             infos["_final_obs"] = done
-        return (self._numpy(obs), reward.cpu().numpy(), terminated.cpu().numpy(),
-                truncated.cpu().numpy(), infos)
+        return (
+            self._numpy(obs),
+            reward.cpu().numpy(),
+            terminated.cpu().numpy(),
+            truncated.cpu().numpy(),
+            infos,
+        )
 
     def render(self) -> np.ndarray | None:
         """The third-person view of env 0 (render_mode "rgb_array")."""

@@ -42,7 +42,9 @@ def select_backend() -> str | None:
         return chosen.lower()
     if _loads("libEGL.so.1", ctypes.util.find_library("EGL") or "libEGL.so"):
         return "egl"
-    if _loads("libOSMesa.so.8", "libOSMesa.so.6", ctypes.util.find_library("OSMesa") or "libOSMesa.so"):
+    if _loads(
+        "libOSMesa.so.8", "libOSMesa.so.6", ctypes.util.find_library("OSMesa") or "libOSMesa.so"
+    ):
         return "osmesa"
     return None
 

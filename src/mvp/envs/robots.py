@@ -40,7 +40,7 @@ class Point:
 
 @dataclass(frozen=True)
 class Camera:
-    """A camera fixed to a body; `xyaxes` are the image right and up directions in the body frame."""
+    """A camera fixed to a body; `xyaxes`: the image right and up directions in the body frame."""
 
     body: str
     pos: tuple[float, float, float]
@@ -94,9 +94,9 @@ def _kuka_spec() -> mujoco.MjSpec:
     # The Allegro hand's own options; attach() does not carry options over.
     arm.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     arm.option.impratio = 10
-    # The hand's own file lays the palm sideways (quat 0 1 0 1) for its stand-alone scene; mounted on
-    # the flange, the fingers must point out along the flange axis, with the palm box (which spans
-    # z in [-0.095, 0] of the palm frame) resting on the flange.
+    # The hand's own file lays the palm sideways (quat 0 1 0 1) for its stand-alone scene;
+    # mounted on the flange, the fingers must point out along the flange axis, with the palm box
+    # (it spans z in [-0.095, 0] of the palm frame) resting on the flange.
     palm = hand.body("palm")
     # Turned half a turn about the flange axis so that at the default pose the back of the hand
     # (palm +x, where the wrist camera sits) faces up.
@@ -128,8 +128,10 @@ FRANKA = Robot(
         ),
     ),
     # Grasp points at the centre of the Menagerie fingertip pads (finger frame).
-    points={"lf": Point("left_finger", (0.0, 0.0055, 0.0445)),
-            "rf": Point("right_finger", (0.0, 0.0055, 0.0445))},
+    points={
+        "lf": Point("left_finger", (0.0, 0.0055, 0.0445)),
+        "rf": Point("right_finger", (0.0, 0.0055, 0.0445)),
+    },
     reach_point="hand",
     # On the back of the hand, between the finger slides, looking out along the fingers.
     wrist_camera=Camera("hand", (0.055, 0.0, 0.03), (0.0, 1.0, 0.0, 0.966, 0.0, 0.259)),
@@ -144,13 +146,16 @@ KUKA = Robot(
     build_spec=_kuka_spec,
     base_body="base",
     joints=(*_KUKA_ARM, *_ALLEGRO),
-    # As for the Franka: the index tip at (0.58, 0, 0.72) looking 40 degrees down toward -x; hand at 0
-    # clamped to its limits.
+    # As for the Franka: the index tip at (0.58, 0, 0.72) looking 40 degrees down toward -x;
+    # hand joints at 0 clamped to their limits.
     default_q=(0.057, -0.477, -0.158, -1.507, 0.022, 1.214, -0.117) + (0.0,) * 16,
     actions=(
         *(ActionDim(f"actuator{i}", (f"joint{i}",)) for i in range(1, 8)),
-        *(ActionDim(f"allegro/{f}a{i}", (f"allegro/{f}j{i}",))
-          for f in ("ff", "mf", "rf", "th") for i in range(4)),
+        *(
+            ActionDim(f"allegro/{f}a{i}", (f"allegro/{f}j{i}",))
+            for f in ("ff", "mf", "rf", "th")
+            for i in range(4)
+        ),
     ),
     # Centres of the Menagerie fingertip capsules, and the middle of the palm box.
     points={

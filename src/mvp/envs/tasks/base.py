@@ -31,7 +31,7 @@ class Readings:
     qd: np.ndarray
     """(N, dof) joint velocities."""
     points: dict[str, np.ndarray]
-    """name -> (N, 3) world positions of the robot's points (Franka also `hand`, the lf/rf midpoint)."""
+    """name -> (N, 3) world positions of the robot's points (Franka also `hand`: lf/rf midpoint)."""
     touch: np.ndarray
     """(N, n_arm_bodies) normal contact force on each arm link."""
     extra: dict[str, np.ndarray]
@@ -60,7 +60,9 @@ class Task:
         self.num_envs = num_envs
 
     # -- episode -------------------------------------------------------------------------------
-    def reset(self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]) -> None:
+    def reset(
+        self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]
+    ) -> None:
         """Sample the task state of the envs `env_ids` and write it into their MjData."""
 
     # -- per step ------------------------------------------------------------------------------

@@ -33,7 +33,9 @@ class Reach(Task):
         self._mocap = model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "goal")]
         self.goal = np.zeros((num_envs, 3))
 
-    def reset(self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]) -> None:
+    def reset(
+        self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]
+    ) -> None:
         center = np.asarray(GOAL_CENTER[self.robot.name])
         self.goal[env_ids] = center + rng.uniform(-1, 1, (len(env_ids), 3)) * GOAL_RANGE
         for i in env_ids:
