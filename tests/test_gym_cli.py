@@ -1,0 +1,91 @@
+"""The Gymnasium adapter and the command line."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import mvp.envs  # noqa: F401  (registers mvp/<Task>-v0)
+from mvp.cli import main
+from mvp.envs import TASKS
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_make_vec_spaces_and_step(task: str) -> None:
+    envs = gym.make_vec(f"mvp/{task}-v0", num_envs=2, obs=("pixels", "proprio"), image_size=32)
+    try:
+        assert envs.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+        obs, _ = envs.reset(seed=0)
+        assert envs.observation_space.contains(obs)
+        assert obs["pixels"].shape == (2, 3, 32, 32) and obs["pixels"].dtype == np.uint8
+        envs.action_space.seed(0)
+        obs, reward, terminated, truncated, infos = envs.step(envs.action_space.sample())
+        assert envs.observation_space.contains(obs)
+        assert reward.shape == (2,) and np.isfinite(reward).all()
+        assert terminated.dtype == bool and truncated.dtype == bool
+        assert set(infos["reward_terms"]) >= {"action_penalty"}
+    finally:
+        envs.close()
+
+
+def test_gym_final_obs_on_truncation() -> None:
+    envs = gym.make_vec("mvp/FrankaReach-v0", num_envs=1, obs=("state",))
+    try:
+        envs.reset(seed=0)
+        zeros = np.zeros((1, envs.single_action_space.shape[0]), np.float32)
+        for _ in range(199):
+            _, _, terminated, truncated, infos = envs.step(zeros)
+            assert not truncated.any() and "final_obs" not in infos
+        obs, _, terminated, truncated, infos = envs.step(zeros)
+        assert truncated.all() and not terminated.any()
+        assert infos["_final_obs"].all()
+        assert not np.allclose(infos["final_obs"]["state"], obs["state"])
+    finally:
+        envs.close()
+
+
+def test_cli_tasks_lists_registry(capsys: pytest.CaptureFixture[str]) -> None:
+    main(["tasks"])
+    out = capsys.readouterr().out
+    for name in TASKS:
+        assert name in out
+
+
+def test_cli_unknown_command(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as err:
+        main(["nope"])
+    assert err.value.code == 2
+    assert "tasks" in capsys.readouterr().err
+
+
+def test_cli_render_writes_png_and_mp4(tmp_path) -> None:
+    import imageio.v3 as iio
+
+    main(
+        [
+            "render",
+            "--task",
+            "FrankaReach",
+            "--out",
+            str(tmp_path),
+            "--grid",
+            "2",
+            "--image-size",
+            "32",
+            "--video-size",
+            "64",
+            "--steps",
+            "5",
+        ]
+    )
+    grid = iio.imread(tmp_path / "wrist_grid.png")
+    assert grid.shape == (64, 64, 3)
+    assert grid.std() > 5  # a real image, not a blank frame
+    assert (tmp_path / "episode.mp4").stat().st_size > 1000
+
+
+def test_cli_render_unknown_task_lists_names() -> None:
+    with pytest.raises(KeyError, match="FrankaReach"):
+        main(["render", "--task", "FrankaRech", "--out", "unused"])
