@@ -1,10 +1,77 @@
-"""Offline test setup: robot models from the shared Menagerie copy when it exists."""
+"""Shared test setup: offline robot models, and env fixtures that always close what they open.
+
+An env that is never closed keeps its worker threads, so every env made here is closed at the end
+of its test (or of the session, for the shared ones); a session hook closes any env a failing test
+left behind.
+"""
 
 from __future__ import annotations
 
+import gc
 import os
 import pathlib
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
 
-_SHARED = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "menagerie"
-if _SHARED.is_dir():
-    os.environ.setdefault("MENAGERIE_ROOT", str(_SHARED))
+import pytest
+
+_MENAGERIE = pathlib.Path(__file__).resolve().parents[2] / "shared" / "menagerie"
+if _MENAGERIE.is_dir():
+    os.environ.setdefault("MENAGERIE_ROOT", str(_MENAGERIE))
+
+from mvp.envs import PixMCEnv  # noqa: E402  (after MENAGERIE_ROOT is set)
+
+MakeEnv = Callable[..., PixMCEnv]
+
+
+def _new_env(task: str, **kwargs: Any) -> PixMCEnv:
+    kwargs.setdefault("num_envs", 2)
+    kwargs.setdefault("obs", ("state",))
+    kwargs.setdefault("image_size", 32)
+    return PixMCEnv(task, **kwargs)
+
+
+@pytest.fixture
+def make_env() -> Iterator[MakeEnv]:
+    """`make_env(task, **kwargs)`: a new env (default: 2 envs, state obs), closed after the test."""
+    envs: list[PixMCEnv] = []
+
+    def make(task: str, **kwargs: Any) -> PixMCEnv:
+        env = _new_env(task, **kwargs)
+        envs.append(env)
+        return env
+
+    yield make
+    for env in envs:
+        env.close()
+
+
+@pytest.fixture(scope="session")
+def shared_env() -> Iterator[MakeEnv]:
+    """`shared_env(task, **kwargs)`: one env per configuration for the whole session.
+
+    Tests that use it must call `env.reset(seed=...)` first and must not change its settings.
+    """
+    envs: dict[tuple, PixMCEnv] = {}
+
+    def get(task: str, **kwargs: Any) -> PixMCEnv:
+        key = (task, tuple(sorted((k, repr(v)) for k, v in kwargs.items())))
+        if key not in envs:
+            envs[key] = _new_env(task, **kwargs)
+        return envs[key]
+
+    yield get
+    for env in envs.values():
+        env.close()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    # Envs kept alive by a failing test's traceback would otherwise block interpreter exit
+    # (see test_unclosed_env_does_not_block_exit).
+    core = sys.modules.get("mvp.envs.core")
+    if core is None:
+        return
+    for obj in gc.get_objects():
+        if issubclass(type(obj), core.PixMCEnv):  # type(), not isinstance: no __class__ lookups
+            obj.close()

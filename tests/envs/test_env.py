@@ -189,3 +189,18 @@ def test_bad_actions() -> None:
         assert torch.equal(oa["state"], ob["state"]) and torch.equal(ra, rb)
     with pytest.raises(ValueError, match="observation"):
         PixMCEnv(name, 1, obs=("depth",))
+
+
+def test_final_obs_keeps_pre_reset_pixels() -> None:
+    name = next(iter(TASKS))
+    with PixMCEnv(name, 2, obs=("pixels",), image_size=16, seed=0) as e:
+        zeros = np.zeros((2, e.action_dim))
+        for _ in range(e.episode_length - 1):
+            last, *_ = e.step(zeros)
+        obs, _, _, truncated, info = e.step(zeros)
+        assert truncated.all()
+        # The final frame is the continuation of the episode, not the freshly reset scene.
+        final = info["final_obs"]["pixels"].float()
+        assert (final - last["pixels"].float()).abs().mean() < (
+            obs["pixels"].float() - final
+        ).abs().mean()

@@ -96,6 +96,16 @@ def decimate_visual_meshes(spec: mujoco.MjSpec, face_fraction: float, min_faces:
     geoms is replaced; one shared with a collision geom keeps its original for physics.
     """
     model = spec.compile()
+    # Some models (the Allegro hand) take link masses from their visual meshes; freeze every body's
+    # inertia as compiled from the original meshes, so that decimation never changes the physics.
+    for body in spec.bodies[1:]:
+        b = model.body(body.name)
+        body.explicitinertial = True
+        body.mass = float(b.mass[0])
+        body.ipos = b.ipos.tolist()
+        body.iquat = b.iquat.tolist()
+        body.inertia = b.inertia.tolist()
+        body.fullinertia = [np.nan] * 6  # unset: the compiled diagonal + iquat replace it
     visual, collision = {}, set()
     for g in range(model.ngeom):
         if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH:

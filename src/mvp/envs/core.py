@@ -122,6 +122,7 @@ class PixMCEnv:
         self.task.bind(model, num_envs)
         workers = num_workers or min(len(os.sched_getaffinity(0)), num_envs)
         self._pool = WorkerPool(workers)
+        self._closed = False
         self._chunks = [c for c in np.array_split(np.arange(num_envs), workers) if len(c)]
 
         self._sensors = np.zeros((num_envs, model.nsensordata))
@@ -134,7 +135,10 @@ class PixMCEnv:
         if "pixels" in self.obs_keys:
             self._pixels = np.zeros((num_envs, image_size, image_size, 3), dtype=np.uint8)
         self._rng = np.random.default_rng(seed)
-        self._closed = False
+        # The first reset() after construction replays the construction-time reset, so that
+        # `PixMCEnv(seed=s).reset()` equals `env.reset(seed=s)`.
+        self._initial_seed: int | None = seed
+        self._main_renderers: dict[tuple[int, int], Any] = {}
         self.readings = self._reset_envs(np.arange(num_envs))
 
     # -- spaces --------------------------------------------------------------------------------
@@ -166,6 +170,8 @@ class PixMCEnv:
     # -- reset ---------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> dict[str, torch.Tensor]:
         """Reset every env; a seed restarts the reset randomisation."""
+        seed = self._initial_seed if seed is None else seed
+        self._initial_seed = None
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self.readings = self._reset_envs(np.arange(self.num_envs))
@@ -206,6 +212,7 @@ class PixMCEnv:
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
         """Advance every env by one 60 Hz step; see the module docstring for the contract."""
         a = self._check_actions(actions)
+        self._initial_seed = None
         self.targets = np.clip(
             self.targets + self._target_step * a, self.target_lower, self.target_upper
         )
@@ -240,7 +247,7 @@ class PixMCEnv:
         if len(ids):
             self.readings = self._reset_envs(ids)
             info["final_obs"] = obs
-            obs = self._observe(self.readings, final=obs, reset_ids=ids)
+            obs = self._observe(self.readings, reset_ids=ids)
         else:
             self.readings = r
         return (
@@ -307,21 +314,15 @@ class PixMCEnv:
             np.concatenate([self.proprio(r), self.task.features(r)], axis=-1), -OBS_CLIP, OBS_CLIP
         )
 
-    def _observe(
-        self,
-        r: Readings,
-        final: dict[str, torch.Tensor] | None = None,
-        reset_ids: np.ndarray | None = None,
-    ) -> dict[str, torch.Tensor]:
+    def _observe(self, r: Readings, reset_ids: np.ndarray | None = None) -> dict[str, torch.Tensor]:
         obs = {}
         if "proprio" in self.obs_keys:
             obs["proprio"] = self._tensor(self.proprio(r).astype(np.float32))
         if "state" in self.obs_keys:
             obs["state"] = self._tensor(self.state(r).astype(np.float32))
         if "pixels" in self.obs_keys:
-            if final is not None:
-                # `final` holds the pre-reset frames; copy them out before the buffer is redrawn.
-                final["pixels"] = final["pixels"].clone()
+            if reset_ids is not None:
+                # Only the reset envs changed; `final` holds its own copy of the previous frames.
                 self._pool.run(
                     self._render,
                     [c for c in np.array_split(reset_ids, len(self._chunks)) if len(c)],
@@ -346,20 +347,19 @@ class PixMCEnv:
         self, env_id: int = 0, camera: str = "third", size: tuple[int, int] = (480, 640)
     ) -> np.ndarray:
         """(H, W, 3) uint8 frame of one env from a named camera ("wrist" or "third")."""
-        key = ("camera", size)
-        renderer = self._main_renderers.get(key) if hasattr(self, "_main_renderers") else None
+        renderer = self._main_renderers.get(size)
         if renderer is None:
-            self._main_renderers = getattr(self, "_main_renderers", {})
-            renderer = self._main_renderers[key] = make_renderer(self.model, *size)
+            renderer = self._main_renderers[size] = make_renderer(self.model, *size)
         renderer.update_scene(self.datas[env_id], camera=camera)
         return renderer.render()
 
-    def close(self) -> None:
-        if self._closed:
+    def close(self, wait: bool = True) -> None:
+        """Stop the worker threads and release the renderers."""
+        if getattr(self, "_closed", True):
             return
         self._closed = True
-        self._pool.close()
-        for r in getattr(self, "_main_renderers", {}).values():
+        self._pool.close(wait)
+        for r in self._main_renderers.values():
             r.close()
 
     def __enter__(self) -> PixMCEnv:
@@ -369,8 +369,9 @@ class PixMCEnv:
         self.close()
 
     def __del__(self) -> None:
+        # Never join threads from a finaliser: at interpreter exit they can no longer run.
         if not getattr(self, "_closed", True):
-            self.close()
+            self.close(wait=False)
 
 
 def make(task: str, num_envs: int = 16, **kwargs: Any) -> PixMCEnv:

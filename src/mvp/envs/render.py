@@ -116,6 +116,11 @@ class WorkerPool:
         while True:
             job = self._inbox[k].get()
             if job is None:
+                # GL contexts must be released by the thread that made them.
+                for value in self.local[k].values():
+                    if hasattr(value, "close"):
+                        value.close()
+                self.local[k].clear()
                 return
             fn, chunk = job
             try:
@@ -134,18 +139,13 @@ class WorkerPool:
             if err is not None:
                 raise err
 
-    def close(self) -> None:
-        def release(local: dict[str, Any], _: Any) -> None:
-            for value in local.values():
-                if hasattr(value, "close"):
-                    value.close()
-            local.clear()
-
+    def close(self, wait: bool = True) -> None:
+        """Stop the workers; `wait=False` (from a finaliser) does not join them."""
         if not self._threads:
             return
-        self.run(release, [None] * self.num_workers)
         for q in self._inbox:
             q.put(None)
-        for t in self._threads:
-            t.join()
+        if wait:
+            for t in self._threads:
+                t.join()
         self._threads = []

@@ -37,9 +37,8 @@ class Reach(Task):
         self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]
     ) -> None:
         center = np.asarray(GOAL_CENTER[self.robot.name])
-        self.goal[env_ids] = center + rng.uniform(-1, 1, (len(env_ids), 3)) * GOAL_RANGE
-        for i in env_ids:
-            datas[i].mocap_pos[self._mocap] = self.goal[i]
+        goal = center + rng.uniform(-1, 1, (len(env_ids), 3)) * GOAL_RANGE
+        self.set_goal(env_ids, goal, datas)
 
     def set_goal(self, env_ids: np.ndarray, goal: np.ndarray, datas: list[mujoco.MjData]) -> None:
         """Place the goal of `env_ids` at `goal` (for constructed states and scripted tests)."""

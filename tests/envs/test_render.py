@@ -1,0 +1,83 @@
+"""Headless rendering: backend choice, the error that names the packages to install, the wrist
+camera behind the pixel observations, and the worker pool."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import mujoco
+import numpy as np
+import pytest
+
+from mvp.envs import TASKS
+from mvp.envs.render import (
+    RenderBackendError,
+    WorkerPool,
+    configure_backend,
+    make_renderer,
+    select_backend,
+)
+
+TINY = "<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>"
+
+
+def test_no_backend_names_the_packages(monkeypatch) -> None:
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    model = mujoco.MjModel.from_xml_string(TINY)
+    with pytest.raises(RenderBackendError) as err:
+        make_renderer(model, 32, 32)
+    message = str(err.value)
+    assert "libegl1" in message or "osmesa" in message
+    assert "MUJOCO_GL" in message
+
+
+def test_user_backend_choice_wins(monkeypatch) -> None:
+    monkeypatch.setenv("MUJOCO_GL", "OSMesa")
+    assert select_backend() == "osmesa"
+    assert configure_backend() == "osmesa"
+    assert os.environ["MUJOCO_GL"] == "OSMesa"  # left as the user wrote it
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_pixels_are_each_envs_wrist_camera(shared_env, task: str) -> None:
+    env = shared_env(task, num_envs=2, obs=("pixels", "proprio", "state"), image_size=32)
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    obs, *_ = env.step(rng.uniform(-1, 1, (2, env.action_dim)))
+    frames = [env.render_camera(i, "wrist", (32, 32)) for i in range(2)]
+    assert not np.array_equal(frames[0], frames[1])
+    for i, frame in enumerate(frames):
+        assert frame.shape == (32, 32, 3) and frame.dtype == np.uint8
+        np.testing.assert_array_equal(obs["pixels"][i].permute(1, 2, 0).numpy(), frame)
+    third = env.render_camera(0, "third", (48, 64))
+    assert third.shape == (48, 64, 3) and third.dtype == np.uint8 and third.std() > 1
+
+
+def test_worker_pool() -> None:
+    pool = WorkerPool(2)
+    try:
+        seen: dict[int, str] = {}
+
+        def record(local: dict, chunk: list[int]) -> None:
+            local["calls"] = local.get("calls", 0) + 1
+            for i in chunk:
+                seen[i] = threading.current_thread().name
+
+        pool.run(record, [[0, 1], [2]])
+        pool.run(record, [[3]])
+        assert seen[0] == seen[1] == seen[3] != seen[2]  # chunk k always runs on worker k
+        assert [local["calls"] for local in pool.local] == [2, 1]
+
+        def fail(local: dict, chunk: list[int]) -> None:
+            raise ZeroDivisionError(chunk)
+
+        with pytest.raises(ZeroDivisionError):
+            pool.run(fail, [[0], [1]])
+        pool.run(record, [[4], [5]])  # still usable after an error
+        assert 4 in seen and 5 in seen
+        with pytest.raises(ValueError, match="chunks"):
+            pool.run(record, [[0], [1], [2]])
+    finally:
+        pool.close()
+    pool.close()  # idempotent
