@@ -81,22 +81,8 @@ def test_collision_geometry_identical(robot_models) -> None:
         np.testing.assert_array_equal(fa, fb)
 
 
-def kuka_xfails(reason: str) -> list:
-    """The robots as `robot_models` params, the Kuka expected to fail for `reason`."""
-    mark = pytest.mark.xfail(reason=reason, strict=False)
-    return [pytest.param(r, marks=mark) if r == "kuka" else r for r in ROBOTS]
-
-
-@pytest.mark.parametrize(
-    "robot_models",
-    kuka_xfails(
-        "src bug: the Allegro hand takes its link masses from its visual meshes (density 800, "
-        "collision geoms mass 0), so decimating them changes the Kuka's masses and inertias "
-        "(palm 0.351 -> 0.181 kg): visual='fast' and 'full' simulate differently"
-    ),
-    indirect=True,
-)
 def test_inertia_identical(robot_models) -> None:
+    """The Allegro takes link masses from its visual meshes: decimation must not change them."""
     _, a, b = robot_models
     for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
         np.testing.assert_allclose(getattr(b, field), getattr(a, field), atol=1e-9, err_msg=field)
@@ -126,23 +112,6 @@ def test_visual_geoms_stay_in_place(robot_models) -> None:
     assert np.median(np.concatenate(pooled)) < 1e-3
 
 
-@pytest.mark.parametrize(
-    "robot_models",
-    kuka_xfails(
-        "MuJoCo puts a mesh geom's frame at the mesh's volume centroid, and the decimated Kuka "
-        "meshes lose volume unevenly: geom_xpos of iiwa link3 moves 4.9 cm although its surface "
-        "stays in place (test_visual_geoms_stay_in_place)"
-    ),
-    indirect=True,
-)
-def test_visual_geom_xpos_within_1cm(robot_models) -> None:
-    _, a, b = robot_models
-    da, db = forward(a), forward(b)
-    vis = np.flatnonzero(is_visual(a))
-    np.testing.assert_allclose(db.geom_xpos[vis], da.geom_xpos[vis], atol=1e-2, rtol=0)
-
-
-# -- decimation on a constructed spec -----------------------------------------------------------
 def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     t = (1 + 5**0.5) / 2
     vert = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t)]

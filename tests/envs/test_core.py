@@ -401,11 +401,6 @@ def test_context_manager_closes() -> None:
         env.step(np.zeros((1, env.action_dim)))
 
 
-@pytest.mark.xfail(
-    reason="src bug: an env that is never closed hangs interpreter exit (PixMCEnv.__del__ runs "
-    "WorkerPool.close() during finalisation, when the daemon worker threads can no longer run)",
-    strict=False,
-)
 def test_unclosed_env_does_not_block_exit() -> None:
     script = textwrap.dedent(
         f"""
