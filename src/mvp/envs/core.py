@@ -258,6 +258,50 @@ class PixMCEnv:
             info,
         )
 
+    # -- state (checkpoints) ---------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly from here: physics, targets, counters, RNG."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = np.zeros((self.num_envs, mujoco.mj_stateSize(self.model, spec)))
+        for i, d in enumerate(self.datas):
+            mujoco.mj_getState(self.model, d, physics[i], spec)
+        return {
+            "physics": physics,
+            "targets": self.targets.copy(),
+            "episode_step": self.episode_step.copy(),
+            "episode_return": self.episode_return.copy(),
+            "success_count": self._success_count.copy(),
+            "success": self.success.copy(),
+            "rng": self._rng.bit_generator.state,
+            "task": {k: getattr(self.task, k).copy() for k in self.task.state_arrays},
+        }
+
+    def set_state(self, state: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """Restore `get_state()` output (same task and num_envs); returns the observation."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = np.asarray(state["physics"])
+        if physics.shape != (self.num_envs, mujoco.mj_stateSize(self.model, spec)):
+            raise ValueError(
+                f"env state of shape {physics.shape} does not fit {self.num_envs} envs of "
+                f"{self.task.name}"
+            )
+        for i, d in enumerate(self.datas):
+            mujoco.mj_setState(self.model, d, physics[i], spec)
+            mujoco.mj_forward(self.model, d)
+            self._sensors[i] = d.sensordata
+        self.targets = np.array(state["targets"], dtype=np.float64)
+        self._write_ctrl(slice(None))
+        self.episode_step = np.array(state["episode_step"])
+        self.episode_return = np.array(state["episode_return"])
+        self._success_count = np.array(state["success_count"])
+        self.success = np.array(state["success"])
+        self._rng.bit_generator.state = state["rng"]
+        for k, v in state["task"].items():
+            getattr(self.task, k)[:] = v
+        self._initial_seed = None
+        self.readings = self._read()
+        return self._observe(self.readings)
+
     def _check_actions(self, actions: torch.Tensor | np.ndarray) -> np.ndarray:
         if self._closed:
             raise RuntimeError("step() on a closed env")

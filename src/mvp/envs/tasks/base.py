@@ -46,6 +46,8 @@ class Task:
     table: bool = True
     feature_dim: int = 0
     """Length of the oracle task features appended to proprio in `state`."""
+    state_arrays: tuple[str, ...] = ()
+    """Names of the per-env numpy arrays of task state (saved in env checkpoints)."""
 
     def __init__(self, robot: Robot):
         self.robot = robot

@@ -24,6 +24,7 @@ SUCCESS_DIST = 0.04
 class Reach(Task):
     episode_length = 200
     feature_dim = 9  # p, goal, goal - p
+    state_arrays = ("goal",)
 
     def build(self, spec: mujoco.MjSpec) -> None:
         add_marker(spec, "goal", GOAL_RADIUS, GOAL_RGBA)
