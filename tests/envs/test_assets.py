@@ -112,6 +112,21 @@ def test_visual_geoms_stay_in_place(robot_models) -> None:
     assert np.median(np.concatenate(pooled)) < 1e-3
 
 
+@pytest.mark.parametrize("task", list(TASKS))
+def test_physics_identical_across_visual_modes(make_env, task: str) -> None:
+    fast = make_env(task, num_envs=2, seed=0, visual="fast")
+    full = make_env(task, num_envs=2, seed=0, visual="full")
+    for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+        np.testing.assert_array_equal(getattr(fast.model, field), getattr(full.model, field))
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        actions = rng.uniform(-1, 1, (2, fast.action_dim))
+        out_fast, out_full = fast.step(actions), full.step(actions)
+        assert torch.equal(out_fast[0]["state"], out_full[0]["state"])
+        assert torch.equal(out_fast[1], out_full[1])
+
+
+# -- decimation on a constructed spec -----------------------------------------------------------
 def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     t = (1 + 5**0.5) / 2
     vert = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t)]

@@ -11,7 +11,10 @@ step (Gymnasium's same-step autoreset); the observation that ended the episode i
 `info["final_obs"]`, so that PPO can bootstrap on time-outs.
 
 Physics runs at 240 Hz with 4 substeps per 60 Hz action. A substep is `mj_step2` then `mj_step1`,
-so that after the last substep the positions, velocities and sensors all describe the new state.
+so that after the last substep the positions, velocities and their sensors describe the new state.
+Contact forces (the arm touch sensors) come from the constraint solve of the last substep, i.e.
+they lag the returned positions by one substep (1/240 s); a fresh solve would cost a quarter more
+physics time per step.
 """
 
 from __future__ import annotations
