@@ -10,7 +10,7 @@ import tyro
 
 
 def _commands() -> dict[str, Any]:
-    from mvp.cli import bench, render, tasks
+    from mvp.cli import bench, render, tasks, train
 
     return {
         "tasks": (tasks.TasksConfig, tasks.main, "List the registered PixMC tasks."),
@@ -19,6 +19,8 @@ def _commands() -> dict[str, Any]:
             render.main,
             "Write a PNG grid of wrist-camera frames and an MP4 of one episode.",
         ),
+        "train": (train.TrainConfig, train.main_train, "Train a PPO controller on a task."),
+        "eval": (train.EvalConfig, train.main_eval, "Evaluate a run's last checkpoint."),
         "bench": {
             "env": (bench.EnvBenchConfig, bench.main_env, "Env-steps/s of the batched env."),
         },

@@ -1,0 +1,49 @@
+"""`mvp train`: PPO on a PixMC task; `mvp eval`: evaluate a run's last checkpoint."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+
+from mvp.rl.checkpoint import CheckpointError
+from mvp.rl.ppo import NonFiniteLossError
+from mvp.rl.runner import TrainConfig, evaluate, train
+
+
+def main_train(cfg: TrainConfig) -> None:
+    try:
+        summary = train(cfg)
+    except (NonFiniteLossError, CheckpointError) as err:
+        print(f"mvp train: {err}", file=sys.stderr)
+        raise SystemExit(1) from err
+    print(json.dumps(summary, indent=2))
+
+
+@dataclass
+class EvalConfig:
+    """Evaluate a training run with deterministic (mean) actions."""
+
+    run: str
+    """Run folder (holds checkpoint.pt and config.json)."""
+    episodes: int = 200
+    """Finished episodes to average over."""
+    num_envs: int = 50
+    """Envs stepped together."""
+    seed: int = 12345
+    """Seed of the evaluation episodes (different from training by default)."""
+    video_episodes: int = 3
+    """Episodes of env 0 recorded into eval.mp4 (wrist and third-person views)."""
+
+
+def main_eval(cfg: EvalConfig) -> None:
+    try:
+        result = evaluate(cfg.run, cfg.episodes, cfg.num_envs, cfg.seed, cfg.video_episodes)
+    except CheckpointError as err:
+        print(f"mvp eval: {err}", file=sys.stderr)
+        raise SystemExit(1) from err
+    lo, hi = result["success_ci95"]
+    print(
+        f"{result['task']}: success {result['success_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}) over "
+        f"{result['episodes']} episodes, mean return {result['mean_return']:.2f}"
+    )

@@ -1,0 +1,50 @@
+"""Data-parallel training through torchrun: one code path for CPU (gloo) and GPUs (NCCL)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+
+
+@dataclass(frozen=True)
+class Dist:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed(device: str) -> Dist:
+    """Join the process group torchrun describes in RANK / WORLD_SIZE / LOCAL_RANK, if any."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1:
+        return Dist()
+    rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
+    backend = "nccl" if device.startswith("cuda") else "gloo"
+    if not dist.is_initialized():
+        dist.init_process_group(backend=backend)
+    if device.startswith("cuda"):
+        torch.cuda.set_device(local)
+    return Dist(rank, world, local)
+
+
+def broadcast_parameters(module: torch.nn.Module) -> None:
+    """Start every rank from rank 0's parameters."""
+    if dist.is_available() and dist.is_initialized():
+        for p in module.parameters():
+            dist.broadcast(p.data, src=0)
+
+
+def all_mean(value: float, device: torch.device) -> float:
+    """Mean of a scalar over ranks (for logging)."""
+    if not (dist.is_available() and dist.is_initialized()):
+        return value
+    t = torch.tensor([value], dtype=torch.float64, device=device)
+    dist.all_reduce(t)
+    return float(t.item()) / dist.get_world_size()

@@ -1,0 +1,164 @@
+"""The PPO update: clipped surrogate, value loss, minibatch epochs, cosine learning rate."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+
+from mvp.rl.networks import ActorCritic
+from mvp.rl.storage import RolloutStorage
+
+
+@dataclass
+class PPOConfig:
+    """PPO settings; the defaults are the paper's (PixMC spec, section 4)."""
+
+    num_steps: int = 32
+    """Env steps per iteration and env (the rollout length)."""
+    epochs: int = 10
+    """Passes over each rollout."""
+    num_minibatches: int = 4
+    """Minibatches per epoch (256 envs x 32 steps / 4 = 2048 samples each)."""
+    clip_coef: float = 0.1
+    """PPO ratio clip."""
+    gamma: float = 0.99
+    """Discount."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    entropy_coef: float = 0.0
+    """Entropy bonus weight."""
+    value_coef: float = 2.0
+    """Value-loss weight."""
+    clip_value_loss: bool = True
+    """Clip the value update around the rollout's values, as the original PixMC PPO did."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip."""
+    learning_rate: float = 1e-3
+    """Initial Adam learning rate (per-task presets override it)."""
+    cosine_lr: bool = True
+    """Cosine decay of the learning rate to 0 over the run, updated every epoch."""
+    init_std: float = 1.0
+    """Initial action standard deviation (state independent)."""
+    hidden: tuple[int, ...] = (256, 128, 64)
+    """Hidden sizes of the actor and of the critic MLP."""
+
+
+def cosine_lr(base_lr: float, epoch: int, total_epochs: int) -> float:
+    """Learning rate after `epoch` of `total_epochs`: base * (1 + cos(pi * epoch / total)) / 2."""
+    return base_lr * 0.5 * (1.0 + math.cos(math.pi * min(epoch, total_epochs) / total_epochs))
+
+
+def policy_loss(
+    log_probs: torch.Tensor, old_log_probs: torch.Tensor, advantages: torch.Tensor, clip_coef: float
+) -> torch.Tensor:
+    """Clipped surrogate: -mean(min(r A, clip(r, 1 - c, 1 + c) A)), r = exp(logp - logp_old)."""
+    ratio = torch.exp(log_probs - old_log_probs)
+    unclipped = ratio * advantages
+    clipped = torch.clamp(ratio, 1.0 - clip_coef, 1.0 + clip_coef) * advantages
+    return -torch.min(unclipped, clipped).mean()
+
+
+def value_loss(
+    values: torch.Tensor, old_values: torch.Tensor, returns: torch.Tensor, clip_coef: float | None
+) -> torch.Tensor:
+    """Mean squared error to the returns; with `clip_coef`, the larger of the plain and the
+    clipped-update errors (the value may move at most clip_coef from its rollout value)."""
+    loss = (values - returns).pow(2)
+    if clip_coef is not None:
+        clipped = old_values + torch.clamp(values - old_values, -clip_coef, clip_coef)
+        loss = torch.max(loss, (clipped - returns).pow(2))
+    return loss.mean()
+
+
+class NonFiniteLossError(RuntimeError):
+    """A PPO loss became NaN or infinite; training stops without writing a checkpoint."""
+
+
+class PPO:
+    """Runs the update epochs on a filled RolloutStorage."""
+
+    def __init__(self, model: ActorCritic, cfg: PPOConfig, total_iterations: int, seed: int = 0):
+        self.model = model
+        self.cfg = cfg
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+        self.total_epochs = max(1, total_iterations * cfg.epochs)
+        self.epoch = 0
+        self.generator = torch.Generator().manual_seed(seed)
+
+    @property
+    def learning_rate(self) -> float:
+        return self.optimizer.param_groups[0]["lr"]
+
+    def _set_lr(self) -> None:
+        lr = (
+            cosine_lr(self.cfg.learning_rate, self.epoch, self.total_epochs)
+            if self.cfg.cosine_lr
+            else self.cfg.learning_rate
+        )
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+
+    def _all_reduce_gradients(self) -> None:
+        # Every rank holds the same parameters; averaging the gradients keeps them identical.
+        if not (dist.is_available() and dist.is_initialized()) or dist.get_world_size() == 1:
+            return
+        grads = [p.grad for p in self.model.parameters() if p.grad is not None]
+        flat = torch.cat([g.reshape(-1) for g in grads])
+        dist.all_reduce(flat)
+        flat /= dist.get_world_size()
+        offset = 0
+        for g in grads:
+            g.copy_(flat[offset : offset + g.numel()].view_as(g))
+            offset += g.numel()
+
+    def update(self, storage: RolloutStorage) -> dict[str, float]:
+        cfg = self.cfg
+        sums = {
+            "policy_loss": 0.0,
+            "value_loss": 0.0,
+            "entropy": 0.0,
+            "approx_kl": 0.0,
+            "clip_fraction": 0.0,
+        }
+        count = 0
+        for _ in range(cfg.epochs):
+            self._set_lr()
+            for batch in storage.minibatches(cfg.num_minibatches, self.generator):
+                adv = batch["advantages"]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                log_probs, entropy, values = self.model.evaluate(batch["obs"], batch["actions"])
+                pl = policy_loss(log_probs, batch["log_probs"], adv, cfg.clip_coef)
+                vl = value_loss(
+                    values,
+                    batch["values"],
+                    batch["returns"],
+                    cfg.clip_coef if cfg.clip_value_loss else None,
+                )
+                ent = entropy.mean()
+                loss = pl + cfg.value_coef * vl - cfg.entropy_coef * ent
+                if not torch.isfinite(loss):
+                    raise NonFiniteLossError(
+                        f"non-finite PPO loss (policy {pl.item()}, value {vl.item()}) at epoch "
+                        f"{self.epoch}; stopping. The last checkpoint is intact; lower the "
+                        "learning rate or check the rewards and observations for NaNs."
+                    )
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self._all_reduce_gradients()
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
+                self.optimizer.step()
+                with torch.no_grad():
+                    log_ratio = log_probs - batch["log_probs"]
+                    sums["approx_kl"] += ((log_ratio.exp() - 1) - log_ratio).mean().item()
+                    sums["clip_fraction"] += (
+                        ((log_ratio.exp() - 1).abs() > cfg.clip_coef).float().mean().item()
+                    )
+                sums["policy_loss"] += pl.item()
+                sums["value_loss"] += vl.item()
+                sums["entropy"] += ent.item()
+                count += 1
+            self.epoch += 1
+        return {k: v / count for k, v in sums.items()} | {"learning_rate": self.learning_rate}

@@ -1,0 +1,452 @@
+"""The PPO training loop: rollouts, updates, logging, checkpoints, resume; and evaluation."""
+
+from __future__ import annotations
+
+import collections
+import csv
+import dataclasses
+import json
+import math
+import os
+import random
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from mvp.envs import PixMCEnv
+from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, to_numpy
+from mvp.rl.distributed import Dist, all_mean, broadcast_parameters, init_distributed
+from mvp.rl.gae import compute_gae
+from mvp.rl.networks import ActorCritic, StateInput
+from mvp.rl.ppo import PPO, NonFiniteLossError, PPOConfig
+from mvp.rl.presets import preset_iterations, preset_learning_rate
+from mvp.rl.storage import RolloutStorage
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class TrainConfig:
+    """Train a PPO controller on a PixMC task."""
+
+    task: str = "FrankaReach"
+    """Registered task name (see `mvp tasks`)."""
+    obs: Literal["state", "pixels"] = "state"
+    """Observation: oracle `state`, or `pixels` through a frozen encoder."""
+    num_envs: int = 256
+    """Envs per process (rank)."""
+    iterations: int = 0
+    """PPO iterations; 0 takes the task preset (Reach 500, Cabinet 1000, Pick/Move 2000)."""
+    learning_rate: float = 0.0
+    """Initial learning rate; 0 takes the task preset."""
+    seed: int = 0
+    """Seed of the networks, the PPO minibatches and (plus the rank) the envs."""
+    device: str = "cpu"
+    """Torch device of the networks (`cuda` uses the rank's local GPU)."""
+    run_dir: str = ""
+    """Run folder; default runs/<task>-<obs>-s<seed>-<time>."""
+    resume: str = ""
+    """A run folder to continue from its last checkpoint (its config is reused)."""
+    checkpoint_every: int = 25
+    """Iterations between checkpoints (one is always written at the end)."""
+    tensorboard: bool = True
+    """Also log to TensorBoard (run_dir/tb)."""
+    progress: bool = True
+    """Show a progress bar with ETA."""
+    image_size: int = 64
+    """Wrist-camera image side for `--obs pixels`."""
+    visual: str = "fast"
+    """Visual mode of the env (`fast` or `full`)."""
+    success_window: int = 0
+    """Success rate = mean over this many most recent finished episodes (0: num_envs)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    @property
+    def total_iterations(self) -> int:
+        return self.iterations or preset_iterations(self.task)
+
+    @property
+    def lr(self) -> float:
+        return self.learning_rate or preset_learning_rate(self.task)
+
+
+def _config_from_dict(d: dict[str, Any]) -> TrainConfig:
+    d = dict(d)
+    ppo = dict(d.pop("ppo", {}))
+    if "hidden" in ppo:
+        ppo["hidden"] = tuple(ppo["hidden"])
+    return TrainConfig(**d, ppo=PPOConfig(**ppo))
+
+
+def build_model(cfg: TrainConfig, env: PixMCEnv) -> ActorCritic:
+    if cfg.obs != "state":
+        raise NotImplementedError("--obs pixels needs a frozen encoder; only `state` is available")
+    return ActorCritic(StateInput(env.state_dim), env.action_dim, cfg.ppo.hidden, cfg.ppo.init_std)
+
+
+class Logger:
+    """metrics.jsonl and metrics.csv in the run folder, and TensorBoard when available."""
+
+    def __init__(self, run_dir: str, tensorboard: bool):
+        self.jsonl = open(os.path.join(run_dir, "metrics.jsonl"), "a")  # noqa: SIM115  (closed in close())
+        self.csv_path = os.path.join(run_dir, "metrics.csv")
+        self.csv_fields: list[str] | None = None
+        self.tb = None
+        if tensorboard:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+
+                self.tb = SummaryWriter(os.path.join(run_dir, "tb"))
+            except ImportError:
+                self.tb = None
+
+    def log(self, row: dict[str, float]) -> None:
+        self.jsonl.write(json.dumps(row) + "\n")
+        self.jsonl.flush()
+        new = not os.path.exists(self.csv_path) or os.path.getsize(self.csv_path) == 0
+        if self.csv_fields is None:
+            self.csv_fields = list(row)
+        with open(self.csv_path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.csv_fields, extrasaction="ignore")
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        if self.tb is not None:
+            for k, v in row.items():
+                if k != "iteration":
+                    self.tb.add_scalar(k, v, int(row["env_steps"]))
+
+    def close(self) -> None:
+        self.jsonl.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+class Runner:
+    """One rank of PPO training; rank 0 writes logs and checkpoints."""
+
+    def __init__(self, cfg: TrainConfig):
+        checkpoint = None
+        if cfg.resume:
+            checkpoint = load_checkpoint(os.path.join(cfg.resume, CHECKPOINT))
+            resumed = _config_from_dict(checkpoint["config"])
+            cfg = dataclasses.replace(
+                resumed, resume=cfg.resume, run_dir=cfg.resume, progress=cfg.progress
+            )
+        self.dist: Dist = init_distributed(cfg.device)
+        device = cfg.device
+        if device.startswith("cuda") and self.dist.world_size > 1:
+            device = f"cuda:{self.dist.local_rank}"
+        self.device = torch.device(device)
+        cfg.ppo = dataclasses.replace(cfg.ppo, learning_rate=cfg.lr)
+        if not cfg.run_dir:
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            cfg.run_dir = os.path.join("runs", f"{cfg.task}-{cfg.obs}-s{cfg.seed}-{stamp}")
+        self.cfg = cfg
+
+        random.seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)  # identical initial networks on every rank
+        obs_keys = ("state",) if cfg.obs == "state" else ("pixels", "proprio")
+        self.env = PixMCEnv(
+            cfg.task,
+            cfg.num_envs,
+            obs=obs_keys,
+            image_size=cfg.image_size,
+            device=self.device,
+            seed=cfg.seed + 10007 * self.dist.rank,
+            visual=cfg.visual,
+        )
+        self.model = build_model(cfg, self.env).to(self.device)
+        broadcast_parameters(self.model)
+        self.ppo = PPO(self.model, cfg.ppo, cfg.total_iterations, seed=cfg.seed + self.dist.rank)
+        shapes = {k: self.env.obs_shapes[k] for k in self.model.obs_keys}
+        self.storage = RolloutStorage(
+            cfg.ppo.num_steps, cfg.num_envs, shapes, self.env.action_dim, self.device
+        )
+        window = cfg.success_window or cfg.num_envs
+        self.episodes: dict[str, collections.deque] = {
+            k: collections.deque(maxlen=window) for k in ("success", "return", "length")
+        }
+        self.iteration = 0
+        self.env_steps = 0
+        self.obs = self.env.reset(seed=cfg.seed + 10007 * self.dist.rank)
+        if checkpoint is not None:
+            self._restore(checkpoint)
+        if self.dist.is_main:
+            os.makedirs(cfg.run_dir, exist_ok=True)
+            with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
+                json.dump(dataclasses.asdict(cfg), f, indent=2)
+
+    # -- checkpoints ---------------------------------------------------------------------------
+    def _payload(self) -> dict[str, Any]:
+        return {
+            "task": self.cfg.task,
+            "obs": self.cfg.obs,
+            "config": dataclasses.asdict(self.cfg),
+            "model": self.model.state_dict(),
+            "optimizer": self.ppo.optimizer.state_dict(),
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "ppo_epoch": self.ppo.epoch,
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "ppo": self.ppo.generator.get_state(),
+                "numpy": np.random.get_state()[1],
+                "python": list(random.getstate()[1]),
+            },
+            "env": self.env.get_state(),
+            "episodes": {k: list(v) for k, v in self.episodes.items()},
+        }
+
+    def save(self) -> None:
+        if self.dist.is_main:
+            save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload())
+
+    def _restore(self, ckpt: dict[str, Any]) -> None:
+        if ckpt["task"] != self.cfg.task or ckpt["obs"] != self.cfg.obs:
+            raise CheckpointError(
+                f"checkpoint is for {ckpt['task']} ({ckpt['obs']}), "
+                f"not {self.cfg.task} ({self.cfg.obs})"
+            )
+        try:
+            self.model.load_state_dict(ckpt["model"])
+        except RuntimeError as err:
+            raise CheckpointError(f"checkpoint does not fit this model: {err}") from err
+        self.ppo.optimizer.load_state_dict(ckpt["optimizer"])
+        self.iteration, self.env_steps, self.ppo.epoch = (
+            ckpt["iteration"],
+            ckpt["env_steps"],
+            ckpt["ppo_epoch"],
+        )
+        torch.set_rng_state(ckpt["rng"]["torch"])
+        self.ppo.generator.set_state(ckpt["rng"]["ppo"])
+        np.random.set_state(("MT19937", ckpt["rng"]["numpy"].numpy(), 624, 0, 0.0))
+        random.setstate((3, tuple(ckpt["rng"]["python"]), None))
+        for k, v in ckpt["episodes"].items():
+            self.episodes[k].extend(v)
+        if self.dist.world_size == 1:
+            self.obs = self.env.set_state(to_numpy(ckpt["env"]))
+
+    # -- training ------------------------------------------------------------------------------
+    @torch.no_grad()
+    def rollout(self) -> dict[str, float]:
+        storage, env, model = self.storage, self.env, self.model
+        storage.step = 0
+        terms_sum: dict[str, float] = collections.defaultdict(float)
+        start = time.perf_counter()
+        for _ in range(storage.num_steps):
+            obs = {k: self.obs[k].float() for k in model.obs_keys}
+            actions, log_probs, values = model.act(obs)
+            if not torch.isfinite(actions).all():
+                raise NonFiniteLossError(
+                    "the policy produced non-finite actions (its parameters hold NaN or inf); "
+                    "stopping. The last checkpoint is intact; lower the learning rate."
+                )
+            next_obs, reward, terminated, truncated, info = env.step(actions)
+            if not torch.isfinite(reward).all():
+                raise NonFiniteLossError("the env returned a non-finite reward; stopping")
+            final_values = torch.zeros_like(values)
+            if truncated.any():
+                final = {k: info["final_obs"][k][truncated].float() for k in model.obs_keys}
+                final_values[truncated] = model.value(final)
+            storage.add(
+                obs, actions, log_probs, values, reward, terminated, truncated, final_values
+            )
+            for k, v in info["reward_terms"].items():
+                terms_sum[k] += float(v.mean())
+            done = info["done"]
+            if done.any():
+                self.episodes["success"].extend(info["success"][done].tolist())
+                self.episodes["return"].extend(info["episode_return"][done].tolist())
+                self.episodes["length"].extend(info["episode_length"][done].tolist())
+            self.obs = next_obs
+        rollout_time = time.perf_counter() - start
+        last_values = model.value({k: self.obs[k].float() for k in model.obs_keys})
+        storage.advantages, storage.returns = compute_gae(
+            storage.rewards,
+            storage.values,
+            storage.terminated,
+            storage.truncated,
+            storage.final_values,
+            last_values,
+            self.cfg.ppo.gamma,
+            self.cfg.ppo.gae_lambda,
+        )
+        stats = {f"reward/{k}": v / storage.num_steps for k, v in terms_sum.items()}
+        stats["rollout_time"] = rollout_time
+        return stats
+
+    def train_iteration(self) -> dict[str, float]:
+        start = time.perf_counter()
+        stats = self.rollout()
+        t_update = time.perf_counter()
+        losses = self.ppo.update(self.storage)
+        update_time = time.perf_counter() - t_update
+        self.iteration += 1
+        steps = self.storage.num_steps * self.cfg.num_envs * self.dist.world_size
+        self.env_steps += steps
+        elapsed = time.perf_counter() - start
+        ep = self.episodes
+        row = {
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "success_rate": all_mean(
+                float(np.mean(ep["success"])) if ep["success"] else 0.0, self.device
+            ),
+            "episode_return": float(np.mean(ep["return"])) if ep["return"] else 0.0,
+            "episode_length": float(np.mean(ep["length"])) if ep["length"] else 0.0,
+            **losses,
+            **stats,
+            "update_time": update_time,
+            "iteration_time": elapsed,
+            "env_steps_per_s": steps / elapsed,
+        }
+        return row
+
+    def train(self) -> dict[str, Any]:
+        cfg = self.cfg
+        logger = Logger(cfg.run_dir, cfg.tensorboard) if self.dist.is_main else None
+        bar = None
+        if cfg.progress and self.dist.is_main:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=cfg.total_iterations,
+                initial=self.iteration,
+                unit="it",
+                desc=f"{cfg.task} ({cfg.obs})",
+            )
+        start = time.perf_counter()
+        row: dict[str, float] = {}
+        try:
+            while self.iteration < cfg.total_iterations:
+                row = self.train_iteration()
+                if logger:
+                    logger.log(row)
+                if bar:
+                    bar.update(1)
+                    bar.set_postfix(
+                        success=f"{row['success_rate']:.2f}", ret=f"{row['episode_return']:.1f}"
+                    )
+                if (
+                    self.iteration % cfg.checkpoint_every == 0
+                    or self.iteration == cfg.total_iterations
+                ):
+                    self.save()
+        finally:
+            if bar:
+                bar.close()
+            if logger:
+                logger.close()
+        summary = {
+            "task": cfg.task,
+            "obs": cfg.obs,
+            "iterations": self.iteration,
+            "env_steps": self.env_steps,
+            "final_success_rate": row.get("success_rate"),
+            "final_episode_return": row.get("episode_return"),
+            "wall_clock_s": time.perf_counter() - start,
+            "world_size": self.dist.world_size,
+        }
+        if self.dist.is_main:
+            with open(os.path.join(cfg.run_dir, "summary.json"), "w") as f:
+                json.dump(summary, f, indent=2)
+        return summary
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def train(cfg: TrainConfig) -> dict[str, Any]:
+    runner = Runner(cfg)
+    try:
+        return runner.train()
+    finally:
+        runner.close()
+
+
+# -- evaluation ----------------------------------------------------------------------------------
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@torch.no_grad()
+def evaluate(
+    run_dir: str,
+    episodes: int = 200,
+    num_envs: int = 50,
+    seed: int = 12345,
+    video_episodes: int = 3,
+    video_size: int = 256,
+) -> dict[str, Any]:
+    """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4."""
+    ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT))
+    cfg = _config_from_dict(ckpt["config"])
+    obs_keys = ("state",) if cfg.obs == "state" else ("pixels", "proprio")
+    env = PixMCEnv(
+        cfg.task, num_envs, obs=obs_keys, image_size=cfg.image_size, seed=seed, visual=cfg.visual
+    )
+    try:
+        model = build_model(cfg, env)
+        try:
+            model.load_state_dict(ckpt["model"])
+        except RuntimeError as err:
+            raise CheckpointError(f"checkpoint does not fit the {cfg.task} model: {err}") from err
+        model.eval()
+        obs = env.reset(seed=seed)
+        successes: list[float] = []
+        returns: list[float] = []
+        frames: list[np.ndarray] = []
+        video_done = 0
+        while len(successes) < episodes:
+            if video_done < video_episodes:
+                third_w = (video_size * 4 // 3) // 16 * 16
+                frames.append(
+                    np.concatenate(
+                        [
+                            env.render_camera(0, "wrist", (video_size, video_size)),
+                            env.render_camera(0, "third", (video_size, third_w)),
+                        ],
+                        1,
+                    )
+                )
+            actions, _, _ = model.act(
+                {k: obs[k].float() for k in model.obs_keys}, deterministic=True
+            )
+            obs, _, _, _, info = env.step(actions)
+            done = info["done"]
+            if bool(done[0]):
+                video_done += 1
+            successes.extend(info["success"][done].tolist())
+            returns.extend(info["episode_return"][done].tolist())
+    finally:
+        env.close()
+    n, k = len(successes), int(sum(successes))
+    lo, hi = wilson_interval(k, n)
+    result = {
+        "task": cfg.task,
+        "episodes": n,
+        "success_rate": k / n,
+        "success_ci95": [lo, hi],
+        "mean_return": float(np.mean(returns)),
+        "iteration": ckpt["iteration"],
+        "env_steps": ckpt["env_steps"],
+    }
+    with open(os.path.join(run_dir, "eval.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    if frames:
+        import imageio.v3 as iio
+
+        iio.imwrite(os.path.join(run_dir, "eval.mp4"), np.stack(frames), fps=30, codec="libx264")
+    return result

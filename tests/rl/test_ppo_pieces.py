@@ -1,0 +1,104 @@
+"""GAE and the PPO loss pieces on tiny tensors, against hand-computed values."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from mvp.rl.gae import compute_gae
+from mvp.rl.networks import ActorCritic, StateInput, mlp
+from mvp.rl.ppo import cosine_lr, policy_loss, value_loss
+
+
+def test_gae_hand_computed() -> None:
+    # One env, 3 steps: step 0 normal, step 1 truncated (bootstrap from the final obs), step 2
+    # terminated (cut). gamma = 0.5, lambda = 0.5.
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [1.0], [2.0]])
+    terminated = torch.tensor([[False], [False], [True]])
+    truncated = torch.tensor([[False], [True], [False]])
+    final_values = torch.tensor([[0.0], [4.0], [0.0]])
+    last_values = torch.tensor([10.0])
+    adv, ret = compute_gae(
+        rewards, values, terminated, truncated, final_values, last_values, gamma=0.5, gae_lambda=0.5
+    )
+    d2 = 3.0 + 0.0 - 2.0  # terminated: no bootstrap
+    a2 = d2
+    d1 = 2.0 + 0.5 * 4.0 - 1.0  # truncated: bootstrap from V(final obs), not V(s_2)
+    a1 = d1  # done at step 1 cuts the recursion
+    d0 = 1.0 + 0.5 * 1.0 - 0.5
+    a0 = d0 + 0.25 * a1
+    torch.testing.assert_close(adv[:, 0], torch.tensor([a0, a1, a2]))
+    torch.testing.assert_close(ret, adv + values)
+
+
+def test_gae_bootstraps_last_value_when_not_done() -> None:
+    adv, _ = compute_gae(
+        torch.zeros(1, 2),
+        torch.zeros(1, 2),
+        torch.zeros(1, 2, dtype=torch.bool),
+        torch.zeros(1, 2, dtype=torch.bool),
+        torch.zeros(1, 2),
+        torch.tensor([1.0, 2.0]),
+        gamma=0.9,
+        gae_lambda=0.95,
+    )
+    torch.testing.assert_close(adv[0], torch.tensor([0.9, 1.8]))
+
+
+def test_policy_loss_clips_ratio() -> None:
+    old = torch.zeros(3)
+    new = torch.log(torch.tensor([1.5, 0.5, 1.05]))
+    adv = torch.tensor([1.0, -1.0, 2.0])
+    # ratios 1.5, 0.5, 1.05 with clip 0.1: min(r A, clip(r) A) = 1.1, -0.9... min(-0.5, -0.9) = -0.9
+    expected = -torch.tensor([1.1, -0.9, 2.1]).mean()
+    torch.testing.assert_close(policy_loss(new, old, adv, 0.1), expected)
+
+
+def test_value_loss_plain_and_clipped() -> None:
+    values, old, returns = torch.tensor([2.0]), torch.tensor([1.0]), torch.tensor([3.0])
+    torch.testing.assert_close(value_loss(values, old, returns, None), torch.tensor(1.0))
+    # clipped value 1.1 -> error 1.9^2 = 3.61 > 1.0: the larger one is taken
+    torch.testing.assert_close(value_loss(values, old, returns, 0.1), torch.tensor(1.9**2))
+
+
+def test_cosine_schedule() -> None:
+    assert cosine_lr(1e-3, 0, 10) == pytest.approx(1e-3)
+    assert cosine_lr(1e-3, 5, 10) == pytest.approx(5e-4)
+    assert cosine_lr(1e-3, 10, 10) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_actor_critic_init() -> None:
+    torch.manual_seed(0)
+    model = ActorCritic(StateInput(10), action_dim=4)
+    torch.testing.assert_close(model.log_std.exp(), torch.ones(4))
+    hidden = [m for m in model.actor if isinstance(m, torch.nn.Linear)]
+    assert [h.out_features for h in hidden] == [256, 128, 64, 4]
+    assert all(isinstance(m, torch.nn.SELU) for m in list(model.actor)[1:-1:2])
+    # orthogonal with gain 0.01 on the policy head: rows have norm 0.01
+    torch.testing.assert_close(
+        hidden[-1].weight.norm(dim=1), torch.full((4,), 0.01), rtol=1e-4, atol=1e-6
+    )
+    value_head = [m for m in model.critic if isinstance(m, torch.nn.Linear)][-1]
+    assert value_head.weight.norm().item() == pytest.approx(1.0, rel=1e-4)
+    first = hidden[0].weight  # (256, 10): orthonormal columns scaled by sqrt(2)
+    torch.testing.assert_close(first.T @ first, 2 * torch.eye(10), atol=1e-5, rtol=1e-5)
+    assert model.actor is not model.critic and set(map(id, model.actor.parameters())).isdisjoint(
+        map(id, model.critic.parameters())
+    )
+
+
+def test_evaluate_matches_act() -> None:
+    torch.manual_seed(0)
+    model = ActorCritic(StateInput(5), action_dim=3)
+    obs = {"state": torch.randn(7, 5)}
+    actions, log_probs, values = model.act(obs)
+    lp, ent, v = model.evaluate(obs, actions)
+    torch.testing.assert_close(lp, log_probs)
+    torch.testing.assert_close(v, values)
+    assert ent.shape == (7,) and math.isfinite(ent.sum().item())
+    mean, _, _ = model.act(obs, deterministic=True)
+    torch.testing.assert_close(mean, model.actor(obs["state"]))
+    assert mlp(3, (4,), 2, 1.0)[0].out_features == 4

@@ -1,0 +1,210 @@
+"""The training loop end to end on a small env: logs, checkpoints, resume, NaN, bad checkpoints."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import socket
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from mvp.cli import main
+from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from mvp.rl.ppo import NonFiniteLossError, PPOConfig
+from mvp.rl.runner import Runner, TrainConfig, evaluate, train, wilson_interval
+
+
+def small(run_dir: str, **kw) -> TrainConfig:
+    base = dict(
+        task="FrankaReach",
+        num_envs=8,
+        iterations=2,
+        run_dir=run_dir,
+        progress=False,
+        tensorboard=False,
+        ppo=PPOConfig(num_steps=16, epochs=2, num_minibatches=2),
+    )
+    return TrainConfig(**{**base, **kw})
+
+
+def test_two_iterations_write_logs_and_checkpoint(tmp_path) -> None:
+    summary = train(small(str(tmp_path), tensorboard=True))
+    assert summary["iterations"] == 2 and summary["env_steps"] == 2 * 16 * 8
+    rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1, 2]
+    for key in (
+        "success_rate",
+        "episode_return",
+        "policy_loss",
+        "value_loss",
+        "entropy",
+        "approx_kl",
+        "learning_rate",
+        "env_steps_per_s",
+        "update_time",
+        "reward/distance",
+        "reward/action_penalty",
+    ):
+        assert key in rows[0], key
+    assert rows[1]["learning_rate"] < rows[0]["learning_rate"]  # cosine decay
+    assert (tmp_path / "metrics.csv").read_text().startswith("iteration,env_steps")
+    assert list((tmp_path / "tb").iterdir())
+    config = json.loads(pathlib.Path(tmp_path / "config.json").read_text())
+    assert config["ppo"]["learning_rate"] == pytest.approx(1e-3)  # FrankaReach preset
+    ckpt = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert ckpt["iteration"] == 2 and ckpt["task"] == "FrankaReach"
+
+
+def test_resume_reproduces_uninterrupted_run(tmp_path) -> None:
+    full = small(str(tmp_path / "full"), iterations=4)
+    train(full)
+    part = small(str(tmp_path / "part"), iterations=4, checkpoint_every=2)
+    runner = Runner(part)
+    runner.train_iteration()
+    runner.train_iteration()
+    runner.save()
+    runner.close()  # "killed" after iteration 2
+    train(TrainConfig(resume=str(tmp_path / "part"), progress=False))
+    rows_full = [
+        json.loads(x) for x in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()
+    ]
+    rows_part = [
+        json.loads(x) for x in (tmp_path / "part" / "metrics.jsonl").read_text().splitlines()
+    ]
+    assert [r["iteration"] for r in rows_part] == [3, 4]
+    for a, b in zip(rows_full[2:], rows_part, strict=True):
+        for key in ("policy_loss", "value_loss", "entropy", "episode_return", "learning_rate"):
+            assert a[key] == b[key], key
+
+
+def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path, monkeypatch) -> None:
+    cfg = small(str(tmp_path), iterations=3, checkpoint_every=1)
+    runner = Runner(cfg)
+    runner.train_iteration()
+    runner.save()
+    before = (tmp_path / "checkpoint.pt").read_bytes()
+    with torch.no_grad():
+        runner.model.log_std.fill_(float("nan"))
+    with pytest.raises(NonFiniteLossError, match="non-finite"):
+        runner.train()
+    runner.close()
+    assert (tmp_path / "checkpoint.pt").read_bytes() == before
+
+
+def test_crash_mid_write_keeps_last_checkpoint(tmp_path, monkeypatch) -> None:
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, {"model": {}, "task": "FrankaReach", "iteration": 1})
+
+    def broken_save(obj, f, *a, **k):
+        f.write(b"partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(torch, "save", broken_save)
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint(path, {"model": {}, "task": "FrankaReach", "iteration": 2})
+    monkeypatch.undo()
+    assert load_checkpoint(path)["iteration"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]
+
+
+def test_bad_checkpoints(tmp_path) -> None:
+    (tmp_path / "corrupt").mkdir()
+    (tmp_path / "corrupt" / "checkpoint.pt").write_bytes(b"\x80garbage")
+    with pytest.raises(CheckpointError, match="not a readable"):
+        load_checkpoint(tmp_path / "corrupt" / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+    # A checkpoint of another task cannot be resumed into this one.
+    train(small(str(tmp_path / "kuka"), task="KukaReach", iterations=1))
+    ckpt = load_checkpoint(tmp_path / "kuka" / "checkpoint.pt")
+    ckpt["config"]["task"] = "FrankaReach"
+    save_checkpoint(tmp_path / "kuka" / "checkpoint.pt", ckpt)
+    with pytest.raises(CheckpointError, match="KukaReach"):
+        Runner(TrainConfig(resume=str(tmp_path / "kuka"), progress=False))
+
+
+def test_unknown_task(tmp_path) -> None:
+    with pytest.raises(KeyError, match="FrankaReach"):
+        train(small(str(tmp_path), task="FrankaReech"))
+
+
+def test_eval_writes_result_and_video(tmp_path) -> None:
+    train(small(str(tmp_path), iterations=1))
+    result = evaluate(str(tmp_path), episodes=4, num_envs=4, video_episodes=1, video_size=64)
+    assert result["episodes"] >= 4 and 0.0 <= result["success_rate"] <= 1.0
+    lo, hi = result["success_ci95"]
+    assert lo <= result["success_rate"] <= hi
+    assert (tmp_path / "eval.mp4").stat().st_size > 0
+    assert json.loads(pathlib.Path(tmp_path / "eval.json").read_text())["task"] == "FrankaReach"
+
+
+def test_wilson_interval() -> None:
+    lo, hi = wilson_interval(50, 100)
+    assert lo == pytest.approx(0.404, abs=1e-3) and hi == pytest.approx(0.596, abs=1e-3)
+    assert wilson_interval(0, 200)[0] == 0.0
+
+
+def test_cli_train_and_eval(tmp_path, capsys) -> None:
+    run = str(tmp_path / "run")
+    main(
+        [
+            "train",
+            "--task",
+            "FrankaReach",
+            "--num-envs",
+            "4",
+            "--iterations",
+            "1",
+            "--run-dir",
+            run,
+            "--no-progress",
+            "--no-tensorboard",
+            "--ppo.num-steps",
+            "8",
+            "--ppo.epochs",
+            "1",
+        ]
+    )
+    assert (
+        json.loads(pathlib.Path(os.path.join(run, "summary.json")).read_text())["iterations"] == 1
+    )
+    main(["eval", "--run", run, "--episodes", "2", "--num-envs", "2", "--video-episodes", "0"])
+    assert "success" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["eval", "--run", str(tmp_path / "nothing")])
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_two_processes_keep_identical_parameters(tmp_path) -> None:
+    worker = os.path.join(os.path.dirname(__file__), "ddp_worker.py")
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node=2",
+        f"--master_port={_free_port()}",
+        worker,
+        str(tmp_path),
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    p0 = torch.load(tmp_path / "params_0.pt", weights_only=True)
+    p1 = torch.load(tmp_path / "params_1.pt", weights_only=True)
+    assert p0.keys() == p1.keys()
+    for k in p0:
+        torch.testing.assert_close(p0[k], p1[k], rtol=0, atol=0)
+    first = torch.load(tmp_path / "initial_0.pt", weights_only=True)
+    assert any(not torch.equal(first[k], p0[k]) for k in p0)  # the updates did change them
+    logs = json.loads(pathlib.Path(tmp_path / "ranks.json").read_text())
+    assert logs["world_size"] == 2
+    assert not os.path.exists(tmp_path / "run" / "rank1")  # only rank 0 writes
