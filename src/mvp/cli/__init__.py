@@ -23,6 +23,11 @@ def _commands() -> dict[str, Any]:
         "eval": (train.EvalConfig, train.main_eval, "Evaluate a run's last checkpoint."),
         "bench": {
             "env": (bench.EnvBenchConfig, bench.main_env, "Env-steps/s of the batched env."),
+            "train": (
+                bench.TrainBenchConfig,
+                bench.main_train,
+                "Env-steps/s of PPO training next to the env alone.",
+            ),
         },
     }
 

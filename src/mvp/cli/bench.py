@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 from mvp.bench.env import EnvBenchConfig, run
+from mvp.bench.train import TrainBenchConfig
+from mvp.bench.train import run as run_train
 
 
 def main_env(cfg: EnvBenchConfig) -> None:
     run(cfg)
 
 
-__all__ = ["EnvBenchConfig", "main_env"]
+def main_train(cfg: TrainBenchConfig) -> None:
+    run_train(cfg)
+
+
+__all__ = ["EnvBenchConfig", "TrainBenchConfig", "main_env", "main_train"]
