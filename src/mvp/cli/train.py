@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from dataclasses import dataclass
 
@@ -17,7 +18,8 @@ def main_train(cfg: TrainConfig) -> None:
     except (NonFiniteLossError, CheckpointError) as err:
         print(f"mvp train: {err}", file=sys.stderr)
         raise SystemExit(1) from err
-    print(json.dumps(summary, indent=2))
+    if os.environ.get("RANK", "0") == "0":
+        print(json.dumps(summary, indent=2))
 
 
 @dataclass
