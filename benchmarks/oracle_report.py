@@ -1,0 +1,57 @@
+"""Success curves and the results table of oracle-state runs, for docs/results.md.
+
+    python benchmarks/oracle_report.py RUNS_DIR docs/figures
+
+Reads every RUNS_DIR/<Task>-state-s<seed>/ (metrics.jsonl, summary.json, eval.json) and prints a
+markdown table; writes docs/figures/oracle_<Task>.png.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import sys
+
+from mvp.rl.plots import plot_success, read_metrics
+
+
+def _json(path: str) -> dict:
+    with open(path) as f:
+        return json.load(f)
+
+
+def main(runs_dir: str, fig_dir: str) -> None:
+    print(
+        "| task | iterations | env steps | train success (last window) | eval success (95 % CI) "
+        "| wall-clock | command |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for run in sorted(glob.glob(os.path.join(runs_dir, "*-state-s*"))):
+        name = os.path.basename(run)
+        task = name.split("-")[0]
+        rows = read_metrics(run)
+        if not rows:
+            continue
+        plot_success(
+            [(name, run)], os.path.join(fig_dir, f"oracle_{task}.png"), title=f"{task} (state)"
+        )
+        summary_path = os.path.join(run, "summary.json")
+        eval_path = os.path.join(run, "eval.json")
+        wall = sum(r["iteration_time"] for r in rows)
+        ev = "–"
+        if os.path.exists(eval_path):
+            e = _json(eval_path)
+            lo, hi = e["success_ci95"]
+            ev = f"{e['success_rate']:.3f} ({lo:.2f}–{hi:.2f}, n={e['episodes']})"
+        done = "" if os.path.exists(summary_path) else " (running)"
+        cfg = _json(os.path.join(run, "config.json"))
+        cmd = f"`mvp train --task {task} --obs state --seed {cfg['seed']}`"
+        print(
+            f"| {task} | {rows[-1]['iteration']}{done} | {rows[-1]['env_steps']:,} | "
+            f"{rows[-1]['success_rate']:.3f} | {ev} | {wall / 60:.1f} min | {cmd} |"
+        )
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2])
