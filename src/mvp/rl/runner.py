@@ -60,6 +60,13 @@ class TrainConfig:
     """Wrist-camera image side for `--obs pixels`."""
     visual: str = "fast"
     """Visual mode of the env (`fast` or `full`)."""
+    encoder: str = ""
+    """Frozen encoder for `--obs pixels`: a registered name (`mvp encoders list`) or a checkpoint
+    file (MVP .pth, MoCo-v3, our MAE .safetensors)."""
+    encoder_path: str = ""
+    """Local weights file of a registered encoder name (else $MVP_WEIGHTS_DIR, else the hub)."""
+    encoder_dtype: str = "auto"
+    """Frozen-encoder precision: `auto` (bf16 where the hardware has it), `fp32` or `bf16`."""
     success_window: int = 0
     """Success rate = mean over this many most recent finished episodes (0: num_envs)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -81,10 +88,45 @@ def _config_from_dict(d: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**d, ppo=PPOConfig(**ppo))
 
 
-def build_model(cfg: TrainConfig, env: PixMCEnv) -> ActorCritic:
-    if cfg.obs != "state":
-        raise NotImplementedError("--obs pixels needs a frozen encoder; only `state` is available")
-    return ActorCritic(StateInput(env.state_dim), env.action_dim, cfg.ppo.hidden, cfg.ppo.init_std)
+def build_model(
+    cfg: TrainConfig, env: PixMCEnv, device: torch.device | str = "cpu"
+) -> tuple[ActorCritic, torch.nn.Module | None]:
+    """The actor-critic for `cfg.obs`, and the frozen encoder for pixels (None for state).
+
+    With pixels the frozen encoder is not part of the model: it runs once per env step and the
+    rollout stores its features (spec section 4); the model starts at the trainable LayerNorm.
+    """
+    hidden, std = cfg.ppo.hidden, cfg.ppo.init_std
+    if cfg.obs == "state":
+        return ActorCritic(StateInput(env.state_dim), env.action_dim, hidden, std).to(device), None
+    if not cfg.encoder:
+        raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
+    from mvp.encoders import PixelInput, load_encoder
+
+    encoder = load_encoder(
+        cfg.encoder,
+        image_size=cfg.image_size,
+        path=cfg.encoder_path or None,
+        dtype=cfg.encoder_dtype,
+        device=device,
+        seed=cfg.seed,
+    )
+    pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
+    return ActorCritic(pixel_input, env.action_dim, hidden, std).to(device), encoder
+
+
+def obs_keys(cfg: TrainConfig) -> tuple[str, ...]:
+    """What the env must return for `cfg.obs`."""
+    return ("state",) if cfg.obs == "state" else ("pixels", "proprio")
+
+
+def model_obs(
+    obs: dict[str, torch.Tensor], encoder: torch.nn.Module | None
+) -> dict[str, torch.Tensor]:
+    """The env's observation as the model's input: frozen features replace the pixels."""
+    if encoder is None:
+        return {"state": obs["state"].float()}
+    return {"features": encoder(obs["pixels"]), "proprio": obs["proprio"].float()}
 
 
 class Logger:
@@ -150,20 +192,20 @@ class Runner:
         random.seed(cfg.seed)
         np.random.seed(cfg.seed)
         torch.manual_seed(cfg.seed)  # identical initial networks on every rank
-        obs_keys = ("state",) if cfg.obs == "state" else ("pixels", "proprio")
         self.env = PixMCEnv(
             cfg.task,
             cfg.num_envs,
-            obs=obs_keys,
+            obs=obs_keys(cfg),
             image_size=cfg.image_size,
             device=self.device,
             seed=cfg.seed + 10007 * self.dist.rank,
             visual=cfg.visual,
         )
-        self.model = build_model(cfg, self.env).to(self.device)
+        self.model, self.encoder = build_model(cfg, self.env, self.device)
         broadcast_parameters(self.model)
         self.ppo = PPO(self.model, cfg.ppo, cfg.total_iterations, seed=cfg.seed + self.dist.rank)
-        shapes = {k: self.env.obs_shapes[k] for k in self.model.obs_keys}
+        self.obs = self.env.reset(seed=cfg.seed + 10007 * self.dist.rank)
+        shapes = {k: tuple(v.shape[1:]) for k, v in self._model_obs(self.obs).items()}
         self.storage = RolloutStorage(
             cfg.ppo.num_steps, cfg.num_envs, shapes, self.env.action_dim, self.device
         )
@@ -173,13 +215,15 @@ class Runner:
         }
         self.iteration = 0
         self.env_steps = 0
-        self.obs = self.env.reset(seed=cfg.seed + 10007 * self.dist.rank)
         if checkpoint is not None:
             self._restore(checkpoint)
         if self.dist.is_main:
             os.makedirs(cfg.run_dir, exist_ok=True)
             with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
                 json.dump(dataclasses.asdict(cfg), f, indent=2)
+
+    def _model_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return model_obs(obs, self.encoder)
 
     # -- checkpoints ---------------------------------------------------------------------------
     def _payload(self) -> dict[str, Any]:
@@ -239,7 +283,7 @@ class Runner:
         terms_sum: dict[str, float] = collections.defaultdict(float)
         start = time.perf_counter()
         for _ in range(storage.num_steps):
-            obs = {k: self.obs[k].float() for k in model.obs_keys}
+            obs = self._model_obs(self.obs)
             actions, log_probs, values = model.act(obs)
             if not torch.isfinite(actions).all():
                 raise NonFiniteLossError(
@@ -251,8 +295,8 @@ class Runner:
                 raise NonFiniteLossError("the env returned a non-finite reward; stopping")
             final_values = torch.zeros_like(values)
             if truncated.any():
-                final = {k: info["final_obs"][k][truncated].float() for k in model.obs_keys}
-                final_values[truncated] = model.value(final)
+                final = {k: v[truncated] for k, v in info["final_obs"].items()}
+                final_values[truncated] = model.value(self._model_obs(final))
             storage.add(
                 obs, actions, log_probs, values, reward, terminated, truncated, final_values
             )
@@ -265,7 +309,7 @@ class Runner:
                 self.episodes["length"].extend(info["episode_length"][done].tolist())
             self.obs = next_obs
         rollout_time = time.perf_counter() - start
-        last_values = model.value({k: self.obs[k].float() for k in model.obs_keys})
+        last_values = model.value(self._model_obs(self.obs))
         storage.advantages, storage.returns = compute_gae(
             storage.rewards,
             storage.values,
@@ -393,12 +437,16 @@ def evaluate(
     """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4."""
     ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT))
     cfg = _config_from_dict(ckpt["config"])
-    obs_keys = ("state",) if cfg.obs == "state" else ("pixels", "proprio")
     env = PixMCEnv(
-        cfg.task, num_envs, obs=obs_keys, image_size=cfg.image_size, seed=seed, visual=cfg.visual
+        cfg.task,
+        num_envs,
+        obs=obs_keys(cfg),
+        image_size=cfg.image_size,
+        seed=seed,
+        visual=cfg.visual,
     )
     try:
-        model = build_model(cfg, env)
+        model, encoder = build_model(cfg, env)
         try:
             model.load_state_dict(ckpt["model"])
         except RuntimeError as err:
@@ -421,9 +469,7 @@ def evaluate(
                         1,
                     )
                 )
-            actions, _, _ = model.act(
-                {k: obs[k].float() for k in model.obs_keys}, deterministic=True
-            )
+            actions, _, _ = model.act(model_obs(obs, encoder), deterministic=True)
             obs, _, _, _, info = env.step(actions)
             done = info["done"]
             if bool(done[0]):
