@@ -10,7 +10,7 @@ import tyro
 
 
 def _commands() -> dict[str, Any]:
-    from mvp.cli import bench, render, tasks, train
+    from mvp.cli import bench, encoders, render, tasks, train
 
     return {
         "tasks": (tasks.TasksConfig, tasks.main, "List the registered PixMC tasks."),
@@ -21,8 +21,10 @@ def _commands() -> dict[str, Any]:
         ),
         "train": (train.TrainConfig, train.main_train, "Train a PPO controller on a task."),
         "eval": (train.EvalConfig, train.main_eval, "Evaluate a run's last checkpoint."),
+        "encoders": encoders.COMMANDS,
         "bench": {
             "env": (bench.EnvBenchConfig, bench.main_env, "Env-steps/s of the batched env."),
+            "encoder": (bench.EncoderBenchConfig, bench.main_encoder, "Frozen-encoder images/s."),
             "train": (
                 bench.TrainBenchConfig,
                 bench.main_train,

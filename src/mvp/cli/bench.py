@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from mvp.bench.encoder import EncoderBenchConfig
+from mvp.bench.encoder import run as run_encoder
 from mvp.bench.env import EnvBenchConfig, run
 from mvp.bench.train import TrainBenchConfig
 from mvp.bench.train import run as run_train
@@ -11,8 +13,19 @@ def main_env(cfg: EnvBenchConfig) -> None:
     run(cfg)
 
 
+def main_encoder(cfg: EncoderBenchConfig) -> None:
+    run_encoder(cfg)
+
+
 def main_train(cfg: TrainBenchConfig) -> None:
     run_train(cfg)
 
 
-__all__ = ["EnvBenchConfig", "TrainBenchConfig", "main_env", "main_train"]
+__all__ = [
+    "EncoderBenchConfig",
+    "EnvBenchConfig",
+    "TrainBenchConfig",
+    "main_encoder",
+    "main_env",
+    "main_train",
+]

@@ -1,0 +1,168 @@
+"""The frozen encoder: uint8 images → the CLS token of the last ViT block, before the final norm.
+
+MVP (spec §4) feeds the policy the CLS token *before* the ViT's final LayerNorm and puts a
+trainable LayerNorm, initialised from that final norm, in front of the policy's first Linear. So
+the encoder keeps its final norm aside (`norm`, frozen) for the policy to copy
+(`trainable_norm()`), and runs the blocks only.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import os
+from collections.abc import Sequence
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from timm.models.vision_transformer import VisionTransformer
+from torch import nn
+
+from mvp.encoders.loading import LoadReport, load_vit
+
+DType = Literal["auto", "fp32", "bf16"]
+
+
+@functools.cache
+def _cpu_flags() -> frozenset[str]:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def bf16_native(device: torch.device) -> bool:
+    """Whether `device` computes bf16 matmuls natively (so bf16 autocast is a speed-up).
+
+    CPUs: oneDNN and AVX512-BF16 or AMX (without them bf16 is emulated, slower than fp32).
+    """
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        native = {"avx512_bf16", "amx_bf16"} & _cpu_flags()
+        return torch.backends.mkldnn.is_available() and bool(native)
+    return False
+
+
+class FrozenEncoder(nn.Module):
+    """A frozen ViT that turns uint8 images (N, 3, H, W) into features (N, D).
+
+    Images are resized to `image_size` if needed, scaled to [0, 1], normalised with the weights'
+    own mean/std, and run in chunks of `chunk_size` without gradients; with `dtype="auto"`, under
+    bf16 autocast where the hardware has native bf16. Features are float32.
+    """
+
+    def __init__(
+        self,
+        vit: VisionTransformer,
+        mean: Sequence[float],
+        std: Sequence[float],
+        chunk_size: int = 256,
+        dtype: DType = "auto",
+        name: str = "",
+        load_report: LoadReport | None = None,
+    ):
+        super().__init__()
+        if dtype not in ("auto", "fp32", "bf16"):
+            raise ValueError(f"dtype must be 'auto', 'fp32' or 'bf16', not {dtype!r}")
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be positive, got {chunk_size}")
+        self.name = name
+        self.chunk_size = chunk_size
+        self.dtype_mode = dtype
+        self.load_report = load_report
+        self.norm = vit.norm  # the final LayerNorm: frozen here, copied trainable by the policy
+        vit.norm = nn.Identity()  # so forward_features ends at the last block (spec §4)
+        self.vit = vit
+        self.register_buffer(
+            "mean", torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1), False
+        )
+        self.register_buffer("std", torch.tensor(std, dtype=torch.float32).view(1, 3, 1, 1), False)
+        self.requires_grad_(False)
+        self.eval()
+
+    @property
+    def out_dim(self) -> int:
+        return self.vit.embed_dim
+
+    @property
+    def image_size(self) -> int:
+        return self.vit.patch_embed.img_size[0]
+
+    @property
+    def device(self) -> torch.device:
+        return self.mean.device
+
+    @property
+    def uses_bf16(self) -> bool:
+        if self.dtype_mode == "auto":
+            return bf16_native(self.device)
+        return self.dtype_mode == "bf16"
+
+    def train(self, mode: bool = True) -> FrozenEncoder:
+        # Frozen means eval mode always: a parent's .train() must not switch on dropout etc.
+        return super().train(False)
+
+    def trainable_norm(self) -> nn.LayerNorm:
+        """A trainable copy of the ViT's final LayerNorm (for the policy's input layer)."""
+        return copy.deepcopy(self.norm).requires_grad_(True)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """uint8 (N, 3, H, W) → float32 (N, D)."""
+        if images.dtype != torch.uint8 or images.ndim != 4 or images.shape[1] != 3:
+            raise ValueError(
+                f"expected uint8 images (N, 3, H, W), got {images.dtype} {tuple(images.shape)}"
+            )
+        if images.shape[0] == 0:
+            return torch.zeros(0, self.out_dim, device=self.device)
+        # no_grad rather than inference_mode: features are stored and later fed to trainable
+        # layers, and inference-mode tensors cannot be saved for backward.
+        with torch.no_grad():
+            return torch.cat([self._features(c) for c in images.split(self.chunk_size)])
+
+    def _features(self, images: torch.Tensor) -> torch.Tensor:
+        x = images.to(self.device, non_blocking=True).float()  # (n, 3, H, W) in [0, 255]
+        size = self.image_size
+        if x.shape[-2:] != (size, size):
+            x = F.interpolate(x, (size, size), mode="bilinear", antialias=True, align_corners=False)
+        x = (x / 255.0 - self.mean) / self.std
+        with torch.autocast(self.device.type, torch.bfloat16, enabled=self.uses_bf16):
+            tokens = self.vit.forward_features(x)  # (n, prefix + L, D), before the final norm
+        return tokens[:, 0].float()  # (n, D): the CLS token
+
+
+def load_encoder(
+    name_or_path: str | os.PathLike,
+    image_size: int | None = None,
+    *,
+    path: str | os.PathLike | None = None,
+    num_heads: int | None = None,
+    seed: int = 0,
+    chunk_size: int = 256,
+    dtype: DType = "auto",
+    device: str | torch.device = "cpu",
+) -> FrozenEncoder:
+    """The frozen encoder of registered weights (`mvp encoders list`) or of a checkpoint file.
+
+    Args:
+        name_or_path: `arch.tag` (or timm's name of the same weights), or a checkpoint path.
+        image_size: encoder input side (default: the weights' own); position embeddings are
+            resampled, and images of another size are resized to it.
+        path: the local file of a registered name (else $MVP_WEIGHTS_DIR, else the hub).
+        num_heads: head count of a file loaded by path that does not state it.
+        seed: seed of `random` weights.
+        chunk_size: images per forward pass.
+        dtype: `auto` (bf16 autocast where native), `fp32` or `bf16`.
+        device: where the encoder runs.
+    """
+    vit, spec, report = load_vit(
+        name_or_path, image_size, path=path, num_heads=num_heads, seed=seed
+    )
+    return FrozenEncoder(
+        vit, spec.mean, spec.std, chunk_size, dtype, name=spec.name, load_report=report
+    ).to(device)

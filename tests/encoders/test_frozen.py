@@ -1,0 +1,95 @@
+"""The frozen encoder: preprocessing, chunking, precision, and that nothing in it trains."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from conftest import make_timm_vit, normalise, random_images, reference_features
+
+from mvp.encoders import FrozenEncoder, bf16_native
+
+MEAN, STD = (0.2, 0.4, 0.6), (0.1, 0.2, 0.3)
+
+
+@pytest.fixture
+def pair():
+    """(encoder, an identical timm ViT kept intact for reference)."""
+    return FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="fp32"), make_timm_vit()
+
+
+def test_uint8_input_is_scaled_and_normalised_with_the_weights_mean_std(pair):
+    encoder, vit = pair
+    images = random_images(4, 32)
+    with torch.no_grad():
+        expected = reference_features(vit, normalise(images, MEAN, STD))
+        imagenet = reference_features(vit, normalise(images, (0.485, 0.456, 0.406), (0.229,) * 3))
+    torch.testing.assert_close(encoder(images), expected, rtol=1e-5, atol=1e-5)
+    assert not torch.allclose(encoder(images), imagenet, atol=1e-3)
+
+
+def test_other_image_sizes_are_resized(pair):
+    encoder, vit = pair
+    images = random_images(3, 48)
+    resized = F.interpolate(
+        images.float(), (32, 32), mode="bilinear", antialias=True, align_corners=False
+    )
+    with torch.no_grad():
+        expected = reference_features(vit, normalise(resized, MEAN, STD))  # float input
+    torch.testing.assert_close(encoder(images), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_chunks_give_the_same_features_as_one_batch(pair):
+    encoder, _ = pair
+    images = random_images(7, 32)
+    whole = encoder(images)
+    encoder.chunk_size = 3  # 3 + 3 + 1
+    torch.testing.assert_close(encoder(images), whole, rtol=1e-5, atol=1e-5)
+    assert encoder(images[:0]).shape == (0, 32)
+
+
+def test_nothing_requires_grad_and_it_stays_in_eval_mode(pair):
+    encoder, _ = pair
+    assert not any(p.requires_grad for p in encoder.parameters())
+    encoder.train()
+    assert not encoder.training and not any(m.training for m in encoder.modules())
+    features = encoder(random_images(2, 32))
+    assert not features.requires_grad and features.dtype == torch.float32
+    # the stored features can feed trainable layers (no inference-mode tensors)
+    layer = torch.nn.Linear(32, 2)
+    layer(features).sum().backward()
+    assert layer.weight.grad is not None
+
+
+def test_final_norm_is_exposed_and_a_trainable_copy_is_separate(pair):
+    encoder, vit = pair
+    torch.testing.assert_close(encoder.norm.weight, vit.norm.weight)
+    norm = encoder.trainable_norm()
+    assert all(p.requires_grad for p in norm.parameters())
+    with torch.no_grad():
+        norm.weight.add_(1.0)
+    torch.testing.assert_close(encoder.norm.weight, vit.norm.weight)  # the encoder's is untouched
+    assert not encoder.norm.weight.requires_grad
+    assert encoder.out_dim == 32 and encoder.image_size == 32
+
+
+def test_bf16_autocast_is_close_to_fp32():
+    vit = make_timm_vit()
+    fp32 = FrozenEncoder(vit, MEAN, STD, dtype="fp32")
+    bf16 = FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="bf16")
+    images = random_images(4, 32)
+    a, b = fp32(images), bf16(images)
+    assert b.dtype == torch.float32 and bf16.uses_bf16 and not fp32.uses_bf16
+    assert (a - b).abs().max() < 0.05 * a.abs().max()
+    auto = FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="auto")
+    assert auto.uses_bf16 == bf16_native(torch.device("cpu"))
+
+
+def test_bad_input_and_options_are_refused(pair):
+    encoder, _ = pair
+    with pytest.raises(ValueError, match="expected uint8 images"):
+        encoder(torch.zeros(1, 3, 32, 32))
+    with pytest.raises(ValueError, match="expected uint8 images"):
+        encoder(torch.zeros(1, 32, 32, 3, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="dtype must be"):
+        FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="fp16")
