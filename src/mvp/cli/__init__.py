@@ -10,10 +10,15 @@ import tyro
 
 
 def _commands() -> dict[str, Any]:
-    from mvp.cli import bench, encoders, render, tasks, train
+    from mvp.cli import bench, encoders, render, solve, tasks, train
 
     return {
         "tasks": (tasks.TasksConfig, tasks.main, "List the registered PixMC tasks."),
+        "solve": (
+            solve.SolveConfig,
+            solve.main,
+            "Success rate of a task's scripted solver (privileged state, inverse kinematics).",
+        ),
         "render": (
             render.RenderConfig,
             render.main,

@@ -3,8 +3,8 @@ visual-only sphere (r = 0.04, on a mocap body) reset at (0.5, 0, 0.7) + U(-(0.1,
 (0.1, 0.2, 0.1)). Episode length 500 steps; the object options of Pick apply.
 
 og_d = ||goal - obj||; the goal bonus holds within 0.04 (Franka) / 0.06 (Kuka), success within
-0.04 (Franka) / 0.0675 (Kuka). Features: Pick's finger features, then the height still to go
-(goal_z - obj_z, as Pick's to_height but toward this goal), goal, goal - obj (Franka 21, Kuka 36).
+0.04 (Franka) / 0.0675 (Kuka). Features: Pick's finger features, then goal and goal - obj in
+place of Pick's height to go (Franka 21, Kuka 36, as in the spec's sizes).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ class Move(Pick):
 
     success_dist = SUCCESS_DIST
     goal_bonus_dist = GOAL_BONUS_DIST
-    goal_feature_dim = 7  # height to go, goal, goal - obj: Franka 21, Kuka 36
+    goal_feature_dim = 6  # goal, goal - obj (in place of Pick's height to go): Franka 21, Kuka 36
 
     def build(self, spec: mujoco.MjSpec) -> None:
         super().build(spec)
@@ -59,4 +59,4 @@ class Move(Pick):
 
     def to_goal_features(self, r: Readings) -> np.ndarray:
         obj = self.object_pos(r)
-        return np.concatenate([(self.goal - obj)[:, 2:], self.goal, self.goal - obj], axis=-1)
+        return np.concatenate([self.goal, self.goal - obj], axis=-1)

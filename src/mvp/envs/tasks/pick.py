@@ -274,7 +274,7 @@ def _lowest_point(model: mujoco.MjModel, body: int) -> float:
         rot = np.empty(9)
         mujoco.mju_quat2Mat(rot, model.geom_quat[g])
         rot, pos, size = rot.reshape(3, 3), model.geom_pos[g], model.geom_size[g]
-        kind = model.geom_type[g]
+        kind = mujoco.mjtGeom(int(model.geom_type[g]))
         if kind == mujoco.mjtGeom.mjGEOM_MESH:
             m = model.geom_dataid[g]
             adr, num = model.mesh_vertadr[m], model.mesh_vertnum[m]

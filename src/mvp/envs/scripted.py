@@ -1,0 +1,351 @@
+"""Scripted solvers: privileged-state controllers that solve the PixMC tasks through the policy's
+own action interface (delta joint-position targets, clipped to [-1, 1]).
+
+    env = PixMCEnv("FrankaPick", num_envs=8, obs=("state",))
+    solver = make_solver(env)
+    obs = env.reset(seed=0)
+    for _ in range(env.episode_length):
+        obs, reward, terminated, truncated, info = env.step(solver.act())
+
+They read the true state from `env.datas[i]` and steer one point of the hand (Franka: the
+midpoint of the finger grasp points; Kuka: the palm, or the index fingertip for Reach) with
+damped-least-squares differential inverse kinematics on the MuJoCo Jacobians (`mj_jac`),
+position and hand orientation together. Each task is a small phase machine per env (approach,
+descend, close, lift / pull, hold), restarted when the env's episode restarts. They exist to
+check that the tasks are solvable with the chosen physics (contacts, drawer, reach) and to give
+reference success rates (`mvp solve`); they are not part of the benchmark.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mvp.envs.core import POLICY_DT, PixMCEnv
+
+IK_DAMPING = 0.05
+"""Damping lambda of the least-squares solve: dq = J^T (J J^T + lambda^2 I)^-1 e."""
+ROT_WEIGHT = 0.3
+"""Metres of position error one radian of orientation error counts as."""
+FAST, SLOW = 0.008, 0.004
+PULL = 0.002
+"""Drawer pulling speed (m per step): the gripper holds the handle by friction only."""
+OFFSET_GAIN = 0.05
+MAX_JOINT_STEP = 0.02
+"""Largest planned joint step per policy step (rad): keeps the servos out of their force limits
+(the Menagerie Franka wrist servos saturate at 12 N m and then chatter)."""
+"""Largest Cartesian step per policy step (m): free motion / near the object."""
+
+# Hand orientations (columns: the hand frame axes in the world).
+_DOWN_Y = np.array([[-1.0, 0, 0], [0, 1, 0], [0, 0, -1]]).T  # approach -z, fingers open along y
+_FRONT_Z = np.array([[0, -1.0, 0], [0, 0, 1], [-1, 0, 0]]).T  # approach -x, fingers open along z
+
+
+def rotation_error(rot: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(3,) axis-angle-like error turning `rot` toward `target` (both 3 x 3, world frame)."""
+    return 0.5 * np.cross(rot.T, target.T).sum(axis=0)
+
+
+def dls(jac: np.ndarray, err: np.ndarray, damping: float = IK_DAMPING) -> np.ndarray:
+    """Damped least squares: the joint step that best moves the task error `err` to zero."""
+    jjt = jac @ jac.T
+    return jac.T @ np.linalg.solve(jjt + damping**2 * np.eye(len(jjt)), err)
+
+
+@dataclass
+class Command:
+    """What one env's hand should do this step."""
+
+    pos: np.ndarray
+    """(3,) target of the controlled point."""
+    rot: np.ndarray | None
+    """(3, 3) target orientation of the hand body, or None to leave it free."""
+    grip: np.ndarray
+    """Franka: (1,) gripper action (+1 open, -1 close); Kuka: (16,) hand joint targets."""
+    speed: float = FAST
+    rot_weight: float = ROT_WEIGHT
+    """Metres of position error one radian of orientation error counts as."""
+
+
+class Solver:
+    """Base of the scripted solvers: a phase per env, inverse kinematics for the arm."""
+
+    point = "hand"
+    """Robot point steered by the IK (Franka `hand`; Kuka `palm`; Reach: the reach point)."""
+    wrist_turn = 0.0
+    """Radians the last arm joint turns before the IK starts."""
+
+    def __init__(self, env: PixMCEnv):
+        self.env = env
+        m, robot = env.model, env.robot
+        self.kuka = robot.name == "kuka"
+        if self.kuka and self.point == "hand":
+            self.point = "palm"
+        sites = ["lf", "rf"] if self.point == "hand" else [self.point]
+        self.sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"point:{s}") for s in sites]
+        self.body = int(m.site_bodyid[self.sites[0]])
+        hand = "allegro/palm" if self.kuka else "hand"
+        self.hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, hand)
+        self.arm_dofs = env._qvel_adr[:7]
+        self.arm_qpos = env._qpos_adr[:7]
+        # Position servos: force = kp (target - q) - kv qd. Tracking q_des at velocity qd_des
+        # against the bias force (gravity, Coriolis) needs target = q_des + (bias + kv qd_des) / kp.
+        self.arm_kp = m.actuator_gainprm[env._actuator_id[:7], 0]
+        self.arm_kv = -m.actuator_biasprm[env._actuator_id[:7], 2]
+        self.phase = np.zeros(env.num_envs, dtype=np.int64)
+        self.phase_step = np.zeros(env.num_envs, dtype=np.int64)
+        self.offset = np.zeros((env.num_envs, 3))
+        self.q_des = np.zeros((env.num_envs, 7))
+        self.turn_goal = np.zeros(env.num_envs)
+        self.turning = np.zeros(env.num_envs, dtype=bool)
+        self.open_hand = PICK_GRASP[robot.name].open
+        """The arm configuration the IK plans on (the measured arm lags it)."""
+        self.memory: dict[str, np.ndarray] = {}
+        self._scratch = mujoco.MjData(m)
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
+
+    # -- per task ------------------------------------------------------------------------------
+    def command(self, i: int) -> Command:
+        """This step's command for env i; may advance `self.phase[i]`."""
+        raise NotImplementedError
+
+    # -- the loop ------------------------------------------------------------------------------
+    def act(self) -> np.ndarray:
+        """(N, A) actions in [-1, 1] for the env's current state."""
+        env = self.env
+        new = env.episode_step == 0
+        self.phase[new] = 0
+        self.phase_step[new] = 0
+        for i in np.flatnonzero(new):
+            self.q_des[i] = env.datas[i].qpos[self.arm_qpos]
+            self.offset[i] = 0.0
+            self.turn_goal[i] = np.clip(
+                self.q_des[i, 6] + self.wrist_turn, env.target_lower[6], env.target_upper[6]
+            )
+            self.turning[i] = self.wrist_turn != 0.0
+        actions = np.zeros((env.num_envs, env.action_dim))
+        for i in range(env.num_envs):
+            if self.turning[i]:
+                # Turn the wrist first, in joint space (the IK is poor at half turns).
+                qd_des = np.zeros(7)
+                qd_des[6] = np.clip(self.turn_goal[i] - self.q_des[i, 6], -0.05, 0.05)
+                self.q_des[i, 6] += qd_des[6]
+                actions[i] = self._servo_action(i, qd_des / POLICY_DT, self.open_hand)
+                q7 = env.datas[i].qpos[self.arm_qpos[6]]
+                self.turning[i] = abs(q7 - self.turn_goal[i]) > 0.05
+                continue
+            before = self.phase[i]
+            cmd = self.command(i)
+            self.phase_step[i] = 0 if self.phase[i] != before else self.phase_step[i] + 1
+            actions[i] = self._action(i, cmd)
+        return np.clip(actions, -1.0, 1.0)
+
+    def _action(self, i: int, cmd: Command) -> np.ndarray:
+        env, m, d, s = self.env, self.env.model, self.env.datas[i], self._scratch
+        # Differential IK at the planned configuration, so that the servo lag does not feed back.
+        s.qpos[:] = d.qpos
+        s.qpos[self.arm_qpos] = self.q_des[i]
+        mujoco.mj_kinematics(m, s)
+        mujoco.mj_comPos(m, s)
+        p = s.site_xpos[self.sites].mean(axis=0)
+        # Integral correction for what the servos leave (sag, contact forces), so that the
+        # measured point reaches the command to a fraction of a millimetre.
+        measured = env.readings.points[self.point][i]
+        self.offset[i] = np.clip(self.offset[i] + OFFSET_GAIN * (cmd.pos - measured), -0.01, 0.01)
+        err_p = cmd.pos + self.offset[i] - p
+        norm = np.linalg.norm(err_p)
+        if norm > cmd.speed:
+            err_p *= cmd.speed / norm
+        mujoco.mj_jac(m, s, self._jacp, self._jacr, p, self.body)
+        jac, err = self._jacp[:, self.arm_dofs], err_p
+        if cmd.rot is not None:
+            rot = s.xmat[self.hand].reshape(3, 3)
+            err_r = np.clip(rotation_error(rot, cmd.rot), -0.1, 0.1)
+            w = cmd.rot_weight
+            jac = np.vstack([jac, w * self._jacr[:, self.arm_dofs]])
+            err = np.concatenate([err_p, w * err_r])
+        lo, hi = env.target_lower[:7], env.target_upper[:7]
+        dq = dls(jac, err)
+        dq *= min(1.0, MAX_JOINT_STEP / np.abs(dq).max(initial=1e-12))
+        q_des = np.clip(self.q_des[i] + dq, lo, hi)
+        qd_des = (q_des - self.q_des[i]) / POLICY_DT
+        self.q_des[i] = q_des
+        return self._servo_action(i, qd_des, cmd.grip)
+
+    def _servo_action(self, i: int, qd_des: np.ndarray, grip: np.ndarray) -> np.ndarray:
+        """Actions that make the arm servos track `q_des` (at `qd_des`) and the hand `grip`."""
+        env, d = self.env, self.env.datas[i]
+        target = self.q_des[i] + (d.qfrc_bias[self.arm_dofs] + self.arm_kv * qd_des) / self.arm_kp
+        step = env._target_step
+        a = np.zeros(env.action_dim)
+        a[:7] = (target - env.targets[i, :7]) / step[:7]
+        if self.kuka:
+            a[7:] = (grip - env.targets[i, 7:]) / step[7:]
+        else:
+            a[7] = grip[0]
+        return a
+
+    def advance(self, i: int, done: bool, timeout: int) -> None:
+        """Go to the next phase when `done`, or after `timeout` steps in this one."""
+        if done or self.phase_step[i] >= timeout:
+            self.phase[i] += 1
+
+    def near(self, i: int, target: np.ndarray, tol: float) -> bool:
+        return bool(np.linalg.norm(target - self.env.readings.points[self.point][i]) < tol)
+
+
+OPEN = np.array([1.0])
+CLOSE = np.array([-1.0])
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """How one robot grasps: hand orientation, where its point goes, its open and closed hand."""
+
+    rot: np.ndarray
+    """(3, 3) hand orientation."""
+    offset: tuple[float, float, float]
+    """Controlled point relative to the object (or handle) when grasping, world frame."""
+    open: np.ndarray
+    closed: np.ndarray
+    close_steps: int
+    wrist_turn: float = 0.0
+    """Radians the last arm joint turns first (the Allegro palm faces up at the default pose)."""
+
+
+def _allegro(fingers: tuple[float, ...], thumb: tuple[float, ...]) -> np.ndarray:
+    """(16,) Allegro targets: the same (j0..j3) for index, middle, ring, then the thumb."""
+    return np.array([*fingers, *fingers, *fingers, *thumb])
+
+
+def _pitch(angle: float) -> np.ndarray:
+    """Rotation about the world y axis (a positive angle turns +z toward +x)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+# Kuka grasp from above: the Allegro flexes toward palm +x, so the palm faces down, fingers
+# pointing forward (-x) and KUKA_PITCH down. The object sits under the finger bases, 6.5 cm from
+# the palm frame along palm +x; the fingers wrap its far side, the thumb its near side.
+KUKA_PITCH = -0.6
+_KUKA_DOWN = _pitch(KUKA_PITCH) @ np.array([[0, 0, -1.0], [0, -1, 0], [-1, 0, 0]]).T
+PICK_GRASP = {
+    "franka": Grasp(_DOWN_Y, (0.0, 0.0, 0.0), OPEN, CLOSE, 12),
+    "kuka": Grasp(
+        _KUKA_DOWN,
+        tuple(_pitch(KUKA_PITCH) @ (0.0475, 0.0, 0.0743)),
+        _allegro((0.0, 0.0, 0.0, 0.0), (0.263, 0.0, 0.0, 0.0)),
+        _allegro((0.0, 0.8, 1.6, 1.3), (1.4, 1.0, 1.2, 1.0)),
+        30,
+        np.pi,
+    ),
+}
+
+
+class ReachSolver(Solver):
+    def __init__(self, env: PixMCEnv):
+        self.point = env.robot.reach_point
+        super().__init__(env)
+
+    def command(self, i: int) -> Command:
+        goal = self.env.task.goal[i]
+        return Command(goal, None, OPEN if not self.kuka else self.env.targets[i, 7:])
+
+
+class PickSolver(Solver):
+    """Approach above the object, descend, close, lift to the goal, hold."""
+
+    hover = 0.1
+
+    def __init__(self, env: PixMCEnv):
+        super().__init__(env)
+        self.grasp = PICK_GRASP[env.robot.name]
+        self.wrist_turn = self.grasp.wrist_turn
+        self.grasped = np.zeros((env.num_envs, 3))
+        self.hold = np.zeros((env.num_envs, 3))
+
+    def target(self, i: int, obj: np.ndarray) -> np.ndarray:
+        """Where the object should go (Pick: straight up to the goal height)."""
+        return np.array([self.grasped[i, 0], self.grasped[i, 1], 0.8])
+
+    def command(self, i: int) -> Command:
+        g = self.grasp
+        obj = self.env.task.object_pos(self.env.readings)[i]
+        p = self.env.readings.points[self.point][i]
+        at = obj + g.offset
+        phase = self.phase[i]
+        if phase == 0:  # above the object, hand open
+            goal = at + (0, 0, self.hover)
+            self.advance(i, self.near(i, goal, 0.01), 120)
+            return Command(goal, g.rot, g.open)
+        if phase == 1:  # down around it
+            self.advance(i, self.near(i, at, 0.004), 60)
+            return Command(at, g.rot, g.open, SLOW)
+        if phase == 2:  # close
+            self.grasped[i] = obj
+            self.hold[i] = at
+            self.advance(i, False, g.close_steps)
+            return Command(self.hold[i], g.rot, g.closed, SLOW)
+        if phase == 3:  # lift / carry: move the hand by the object's remaining error
+            target = self.target(i, obj)
+            self.hold[i] = p + target - obj
+            self.advance(i, bool(np.linalg.norm(target - obj) < 0.01), 250)
+        # Then hold still. The orientation is loosely held: the hand may tilt where the arm
+        # reaches no higher upright.
+        return Command(self.hold[i], g.rot, g.closed, SLOW, rot_weight=0.05)
+
+
+class MoveSolver(PickSolver):
+    def target(self, i: int, obj: np.ndarray) -> np.ndarray:
+        return self.env.task.goal[i]
+
+
+HOOK_DEPTH = 0.02
+"""How far past the handle centre the Franka finger pads go before closing: the handle then sits
+between the fingers' middles and the closed pads hook behind it."""
+
+
+class CabinetSolver(Solver):
+    """Approach the handle from the robot's side, fingers above and below it, close, pull."""
+
+    def command(self, i: int) -> Command:
+        h = self.env.task.handle(self.env.readings)[i]
+        front = _FRONT_Z
+        phase = self.phase[i]
+        if phase == 0:
+            goal = h + (0.1, 0, 0)
+            self.advance(i, self.near(i, goal, 0.01), 150)
+            return Command(goal, front, OPEN)
+        if phase == 1:
+            goal = h + (-HOOK_DEPTH, 0, 0)
+            self.advance(i, self.near(i, goal, 0.005), 60)
+            return Command(goal, front, OPEN, SLOW)
+        if phase == 2:
+            self.advance(i, False, 12)
+            return Command(h + (-HOOK_DEPTH, 0, 0), front, CLOSE, SLOW)
+        hold = self.memory.setdefault("hold", np.zeros((self.env.num_envs, 3)))
+        if phase == 3:  # pull until nearly fully open, then hold still
+            hold[i] = h + (0.1 - HOOK_DEPTH, 0, 0)
+            self.advance(i, bool(self.env.task.opening(self.env.readings)[i] >= 0.38), 300)
+            return Command(hold[i], front, CLOSE, PULL)
+        if self.phase_step[i] == 0:
+            hold[i] = self.env.readings.points[self.point][i]
+        return Command(hold[i], front, CLOSE, PULL)
+
+
+def make_solver(env: PixMCEnv) -> Solver:
+    """The scripted solver for the env's task."""
+    from mvp.envs.tasks.cabinet import Cabinet
+    from mvp.envs.tasks.move import Move
+    from mvp.envs.tasks.pick import Pick
+    from mvp.envs.tasks.reach import Reach
+
+    for kind, solver in ((Move, MoveSolver), (Pick, PickSolver), (Cabinet, CabinetSolver)):
+        if isinstance(env.task, kind):
+            return solver(env)
+    if isinstance(env.task, Reach):
+        return ReachSolver(env)
+    raise ValueError(f"no scripted solver for task {env.task.name!r}")

@@ -1,0 +1,50 @@
+"""The scripted solvers drive the policy's action interface and solve the tasks they cover: a check
+that the physics (contacts, grasp, reach) lets the tasks be solved, one seeded episode each."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mvp.cli.solve import SolveConfig
+from mvp.cli.solve import main as solve
+from mvp.envs import PixMCEnv
+from mvp.envs.scripted import dls, make_solver, rotation_error
+
+
+def test_dls_and_rotation_error() -> None:
+    jac = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    np.testing.assert_allclose(dls(jac, np.array([0.1, 0.2]), damping=1e-6), [0.1, 0.1, 0.0])
+    angle = 0.1
+    c, s = np.cos(angle), np.sin(angle)
+    rot_z = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    np.testing.assert_allclose(rotation_error(np.eye(3), rot_z), [0, 0, np.sin(angle)], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "task, steps",
+    [("FrankaReach", 120), ("KukaReach", 120), ("FrankaPick", 330), ("FrankaMove", 330)],
+)
+def test_scripted_solver_succeeds(task: str, steps: int) -> None:
+    with PixMCEnv(task, 1, obs=("state",), seed=1) as env:
+        solver = make_solver(env)
+        for _ in range(steps):
+            actions = solver.act()
+            assert actions.shape == (1, env.action_dim) and np.abs(actions).max() <= 1.0
+            _, _, terminated, _, info = env.step(actions)
+            assert not terminated.any()
+            if info["success"].item():
+                break
+        assert info["success"].item() == 1.0
+        if task.endswith("Pick"):
+            # Held, not thrown: the object is still up in the hand.
+            for _ in range(30):
+                env.step(solver.act())
+            assert env.task.object_pos(env.readings)[0, 2] > 0.7
+
+
+def test_cli_solve(capsys: pytest.CaptureFixture[str]) -> None:
+    result = solve(SolveConfig(task="FrankaReach", episodes=2, num_envs=2))
+    assert result["success_rate"] == 1.0 and result["episodes"] == 2
+    out = capsys.readouterr().out
+    assert "FrankaReach: success 1.000 over 2 episodes" in out
