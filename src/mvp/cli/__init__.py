@@ -10,7 +10,7 @@ import tyro
 
 
 def _commands() -> dict[str, Any]:
-    from mvp.cli import bench, encoders, render, solve, tasks, train
+    from mvp.cli import bench, data, encoders, pretrain, render, solve, tasks, train
 
     return {
         "tasks": (tasks.TasksConfig, tasks.main, "List the registered PixMC tasks."),
@@ -34,6 +34,27 @@ def _commands() -> dict[str, Any]:
                 bench.TrainBenchConfig,
                 bench.main_train,
                 "Env-steps/s of PPO training next to the env alone.",
+            ),
+            "pretrain": (
+                bench.PretrainBenchConfig,
+                bench.main_pretrain,
+                "MAE pre-training images/s per model size, fp32 and bf16.",
+            ),
+        },
+        "pretrain": {
+            "train": (pretrain.PretrainConfig, pretrain.main_train, "MAE pre-training of a ViT."),
+            "visualize": (
+                pretrain.VisualizeConfig,
+                pretrain.main_visualize,
+                "Figure of masked | reconstruction | original triplets.",
+            ),
+        },
+        "data": {
+            "frames": (data.FramesConfig, data.main_frames, "Sample video frames at a fixed fps."),
+            "synthetic": (
+                data.SyntheticConfig,
+                data.main_synthetic,
+                "Write a synthetic image set (PIL shapes) for a CPU quick start.",
             ),
         },
     }

@@ -1,0 +1,66 @@
+"""`mvp data frames`: video frames for pre-training; `mvp data synthetic`: a synthetic set."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from typing import Literal
+
+import tyro
+
+from mvp.pretrain.data import FRAME_RATES, make_synthetic_images, sample_frames
+
+
+@dataclass
+class FramesConfig:
+    """Write JPEG frames of every video under a folder at a fixed rate (MVP's HOI data)."""
+
+    video_dir: tyro.conf.Positional[str]
+    """Folder of videos (searched recursively: mp4, mkv, avi, webm, mov, m4v)."""
+    out: str
+    """Output folder: <out>/<video path without extension>/<frame>.jpg."""
+    fps: float = 0.0
+    """Frames per second to keep; 0 takes the preset's."""
+    preset: Literal["epic_kitchens", "something_something"] = "epic_kitchens"
+    """MVP's rates: Epic-Kitchens 1 fps, Something-Something 0.3 fps."""
+    max_side: int = 0
+    """Shrink frames so their longer side is at most this (0 keeps the size)."""
+    quality: int = 90
+    """JPEG quality."""
+
+    @property
+    def rate(self) -> float:
+        return self.fps or FRAME_RATES[self.preset]
+
+
+def main_frames(cfg: FramesConfig) -> None:
+    stats = sample_frames(cfg.video_dir, cfg.out, cfg.rate, cfg.max_side, cfg.quality)
+    for failure in stats.failures:
+        print(f"mvp data frames: skipped unreadable video {failure}", file=sys.stderr)
+    print(
+        f"{stats.videos} videos: {stats.sampled} sampled ({stats.frames} frames at {cfg.rate:g} "
+        f"fps), {stats.already_done} already done, {stats.failed} unreadable"
+    )
+    if stats.videos == 0:
+        print(f"mvp data frames: no videos under {cfg.video_dir}", file=sys.stderr)
+        raise SystemExit(1)
+
+
+@dataclass
+class SyntheticConfig:
+    """Write procedurally rendered images (PIL shapes and textures, not photographs) for a CPU
+    quick start of MAE pre-training."""
+
+    out: str = "data/synthetic"
+    """Output folder (gets a SYNTHETIC.txt saying what the images are)."""
+    count: int = 2000
+    """Number of images."""
+    size: int = 64
+    """Image side in pixels."""
+    seed: int = 0
+    """Seed of the generator."""
+
+
+def main_synthetic(cfg: SyntheticConfig) -> None:
+    paths = make_synthetic_images(cfg.out, cfg.count, cfg.size, cfg.seed)
+    print(f"wrote {len(paths)} synthetic {cfg.size}x{cfg.size} images to {cfg.out}")

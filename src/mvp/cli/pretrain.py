@@ -1,0 +1,66 @@
+"""`mvp pretrain train`: MAE pre-training; `mvp pretrain visualize`: a reconstruction figure."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass
+
+from mvp.pretrain.engine import NonFiniteLossError, PretrainConfig, pretrain
+from mvp.rl.checkpoint import CheckpointError
+
+
+def main_train(cfg: PretrainConfig) -> None:
+    try:
+        summary = pretrain(cfg)
+    except (NonFiniteLossError, CheckpointError, FileNotFoundError, ValueError) as err:
+        print(f"mvp pretrain train: {err}", file=sys.stderr)
+        raise SystemExit(1) from err
+    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one summary
+        print(json.dumps(summary, indent=2))
+
+
+@dataclass
+class VisualizeConfig:
+    """Write the MVP paper's Figure 3 for a run: masked | reconstruction | original triplets."""
+
+    run: str
+    """Pre-training run folder (holds checkpoint.pt)."""
+    images: str
+    """Images to reconstruct: a folder, a file list, tar shards or one image file."""
+    out: str = "mae_reconstructions.png"
+    """PNG to write."""
+    num_images: int = 8
+    """Images shown (the first ones of `images`)."""
+    columns: int = 2
+    """Triplets per row."""
+    seed: int = 0
+    """Seed of the random masks."""
+    mask_ratio: float = 0.0
+    """Fraction of patches removed; 0 takes the run's."""
+    paste_visible: bool = False
+    """Show the true visible patches in the reconstruction (the MAE paper shows the raw output)."""
+    device: str = "cpu"
+    """Torch device."""
+
+
+def main_visualize(cfg: VisualizeConfig) -> None:
+    from mvp.pretrain.visualize import reconstruction_figure
+
+    try:
+        out = reconstruction_figure(
+            cfg.run,
+            cfg.images,
+            cfg.out,
+            cfg.num_images,
+            cfg.columns,
+            cfg.seed,
+            cfg.mask_ratio,
+            cfg.paste_visible,
+            cfg.device,
+        )
+    except (CheckpointError, FileNotFoundError, ValueError) as err:
+        print(f"mvp pretrain visualize: {err}", file=sys.stderr)
+        raise SystemExit(1) from err
+    print(f"wrote {out}")
