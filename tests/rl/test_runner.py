@@ -208,3 +208,30 @@ def test_two_processes_keep_identical_parameters(tmp_path) -> None:
     logs = json.loads(pathlib.Path(tmp_path / "ranks.json").read_text())
     assert logs["world_size"] == 2
     assert not os.path.exists(tmp_path / "run" / "rank1")  # only rank 0 writes
+
+
+def test_two_iteration_pixel_run_with_frozen_encoder(tmp_path) -> None:
+    cfg = small(
+        str(tmp_path), obs="pixels", encoder="vit_tiny_patch16.random", image_size=32, num_envs=4
+    )
+    runner = Runner(cfg)
+    try:
+        frozen = [p.clone() for p in runner.encoder.parameters()]
+        assert set(runner.storage.obs) == {"features", "proprio"}  # features, not pixels
+        assert runner.storage.obs["features"].shape[-1] == runner.encoder.out_dim
+        runner.train_iteration()
+        runner.train_iteration()
+        assert all(
+            torch.equal(a, b) for a, b in zip(frozen, runner.encoder.parameters(), strict=True)
+        )
+        assert runner.model.input.norm.weight.requires_grad
+        runner.save()
+    finally:
+        runner.close()
+    result = evaluate(str(tmp_path), episodes=2, num_envs=2, video_episodes=0)
+    assert result["episodes"] >= 2
+
+
+def test_pixels_without_encoder_is_an_error(tmp_path) -> None:
+    with pytest.raises(ValueError, match="--encoder"):
+        Runner(small(str(tmp_path), obs="pixels"))
