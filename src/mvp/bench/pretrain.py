@@ -81,6 +81,15 @@ def measure(
     return steps * batch_size / (time.perf_counter() - start)
 
 
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            names = (line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+            return next(names)
+    except (OSError, StopIteration):
+        return platform.processor()
+
+
 def run(cfg: PretrainBenchConfig) -> dict:
     device = torch.device(cfg.device)
     rows = []
@@ -109,7 +118,7 @@ def run(cfg: PretrainBenchConfig) -> dict:
         "machine": {
             "cpus": len(os.sched_getaffinity(0)),
             "platform": platform.platform(),
-            "processor": platform.processor(),
+            "processor": _cpu_model(),
             "torch": torch.__version__,
             "torch_threads": torch.get_num_threads(),
             "cpu_bf16": cpu_has_bf16(),
