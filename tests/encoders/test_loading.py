@@ -11,6 +11,7 @@ import torch
 from conftest import TINY, make_timm_vit, normalise, random_images, reference_features
 from huggingface_hub.errors import LocalEntryNotFoundError
 
+from mvp.cli import main as cli_main
 from mvp.encoders import (
     WEIGHTS_DIR_ENV,
     EncoderWeightsError,
@@ -338,3 +339,14 @@ def test_path_objects_and_strings_agree(mvp_file):
     b, _, _ = load_vit(str(path), num_heads=HEADS)
     assert isinstance(path, pathlib.Path)
     torch.testing.assert_close(a.pos_embed, b.pos_embed)
+
+
+def test_convert_cli(mvp_file, capsys):
+    path, _ = mvp_file(extra={"whatever": Unpicklable()})
+    out = path.with_suffix(".safetensors")
+    with pytest.raises(SystemExit) as exit_info:
+        cli_main(["encoders", "convert", str(path), str(out), "--num-heads", "2"])
+    assert exit_info.value.code == 1 and "--trust" in capsys.readouterr().err
+    cli_main(["encoders", "convert", str(path), str(out), "--num-heads", "2", "--trust"])
+    assert "wrote" in capsys.readouterr().out
+    assert load_vit(out)[0].blocks[0].attn.num_heads == 2
