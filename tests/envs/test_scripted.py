@@ -48,3 +48,8 @@ def test_cli_solve(capsys: pytest.CaptureFixture[str]) -> None:
     assert result["success_rate"] == 1.0 and result["episodes"] == 2
     out = capsys.readouterr().out
     assert "FrankaReach: success 1.000 over 2 episodes" in out
+
+
+def test_no_solver_for_the_allegro_grasps() -> None:
+    with PixMCEnv("KukaPick", 1, obs=("state",)) as env, pytest.raises(NotImplementedError):
+        make_solver(env)

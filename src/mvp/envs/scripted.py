@@ -8,12 +8,14 @@ own action interface (delta joint-position targets, clipped to [-1, 1]).
         obs, reward, terminated, truncated, info = env.step(solver.act())
 
 They read the true state from `env.datas[i]` and steer one point of the hand (Franka: the
-midpoint of the finger grasp points; Kuka: the palm, or the index fingertip for Reach) with
+midpoint of the finger grasp points; Reach: the robot's reach point) with
 damped-least-squares differential inverse kinematics on the MuJoCo Jacobians (`mj_jac`),
 position and hand orientation together. Each task is a small phase machine per env (approach,
 descend, close, lift / pull, hold), restarted when the env's episode restarts. They exist to
 check that the tasks are solvable with the chosen physics (contacts, drawer, reach) and to give
-reference success rates (`mvp solve`); they are not part of the benchmark.
+reference success rates (`mvp solve`); they are not part of the benchmark. The Kuka grasping
+tasks have none yet: at the default pose the Allegro palm (the side its fingers flex toward)
+faces up, and a grasp from above needs joint 7 turned by half a turn, to its limit.
 """
 
 from __future__ import annotations
@@ -73,16 +75,12 @@ class Solver:
     """Base of the scripted solvers: a phase per env, inverse kinematics for the arm."""
 
     point = "hand"
-    """Robot point steered by the IK (Franka `hand`; Kuka `palm`; Reach: the reach point)."""
-    wrist_turn = 0.0
-    """Radians the last arm joint turns before the IK starts."""
+    """Robot point steered by the IK (the Franka `hand`; Reach: the robot's reach point)."""
 
     def __init__(self, env: PixMCEnv):
         self.env = env
         m, robot = env.model, env.robot
         self.kuka = robot.name == "kuka"
-        if self.kuka and self.point == "hand":
-            self.point = "palm"
         sites = ["lf", "rf"] if self.point == "hand" else [self.point]
         self.sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"point:{s}") for s in sites]
         self.body = int(m.site_bodyid[self.sites[0]])
@@ -98,11 +96,7 @@ class Solver:
         self.phase_step = np.zeros(env.num_envs, dtype=np.int64)
         self.offset = np.zeros((env.num_envs, 3))
         self.q_des = np.zeros((env.num_envs, 7))
-        self.turn_goal = np.zeros(env.num_envs)
-        self.turning = np.zeros(env.num_envs, dtype=bool)
-        self.open_hand = PICK_GRASP[robot.name].open
         """The arm configuration the IK plans on (the measured arm lags it)."""
-        self.memory: dict[str, np.ndarray] = {}
         self._scratch = mujoco.MjData(m)
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
@@ -122,21 +116,8 @@ class Solver:
         for i in np.flatnonzero(new):
             self.q_des[i] = env.datas[i].qpos[self.arm_qpos]
             self.offset[i] = 0.0
-            self.turn_goal[i] = np.clip(
-                self.q_des[i, 6] + self.wrist_turn, env.target_lower[6], env.target_upper[6]
-            )
-            self.turning[i] = self.wrist_turn != 0.0
         actions = np.zeros((env.num_envs, env.action_dim))
         for i in range(env.num_envs):
-            if self.turning[i]:
-                # Turn the wrist first, in joint space (the IK is poor at half turns).
-                qd_des = np.zeros(7)
-                qd_des[6] = np.clip(self.turn_goal[i] - self.q_des[i, 6], -0.05, 0.05)
-                self.q_des[i, 6] += qd_des[6]
-                actions[i] = self._servo_action(i, qd_des / POLICY_DT, self.open_hand)
-                q7 = env.datas[i].qpos[self.arm_qpos[6]]
-                self.turning[i] = abs(q7 - self.turn_goal[i]) > 0.05
-                continue
             before = self.phase[i]
             cmd = self.command(i)
             self.phase_step[i] = 0 if self.phase[i] != before else self.phase_step[i] + 1
@@ -199,50 +180,8 @@ class Solver:
 
 OPEN = np.array([1.0])
 CLOSE = np.array([-1.0])
-
-
-@dataclass(frozen=True)
-class Grasp:
-    """How one robot grasps: hand orientation, where its point goes, its open and closed hand."""
-
-    rot: np.ndarray
-    """(3, 3) hand orientation."""
-    offset: tuple[float, float, float]
-    """Controlled point relative to the object (or handle) when grasping, world frame."""
-    open: np.ndarray
-    closed: np.ndarray
-    close_steps: int
-    wrist_turn: float = 0.0
-    """Radians the last arm joint turns first (the Allegro palm faces up at the default pose)."""
-
-
-def _allegro(fingers: tuple[float, ...], thumb: tuple[float, ...]) -> np.ndarray:
-    """(16,) Allegro targets: the same (j0..j3) for index, middle, ring, then the thumb."""
-    return np.array([*fingers, *fingers, *fingers, *thumb])
-
-
-def _pitch(angle: float) -> np.ndarray:
-    """Rotation about the world y axis (a positive angle turns +z toward +x)."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-# Kuka grasp from above: the Allegro flexes toward palm +x, so the palm faces down, fingers
-# pointing forward (-x) and KUKA_PITCH down. The object sits under the finger bases, 6.5 cm from
-# the palm frame along palm +x; the fingers wrap its far side, the thumb its near side.
-KUKA_PITCH = -0.6
-_KUKA_DOWN = _pitch(KUKA_PITCH) @ np.array([[0, 0, -1.0], [0, -1, 0], [-1, 0, 0]]).T
-PICK_GRASP = {
-    "franka": Grasp(_DOWN_Y, (0.0, 0.0, 0.0), OPEN, CLOSE, 12),
-    "kuka": Grasp(
-        _KUKA_DOWN,
-        tuple(_pitch(KUKA_PITCH) @ (0.0475, 0.0, 0.0743)),
-        _allegro((0.0, 0.0, 0.0, 0.0), (0.263, 0.0, 0.0, 0.0)),
-        _allegro((0.0, 0.8, 1.6, 1.3), (1.4, 1.0, 1.2, 1.0)),
-        30,
-        np.pi,
-    ),
-}
+CLOSE_STEPS = 12
+"""Steps the Franka gripper gets to close (it needs 4 at full speed, then squeezes)."""
 
 
 class ReachSolver(Solver):
@@ -262,8 +201,6 @@ class PickSolver(Solver):
 
     def __init__(self, env: PixMCEnv):
         super().__init__(env)
-        self.grasp = PICK_GRASP[env.robot.name]
-        self.wrist_turn = self.grasp.wrist_turn
         self.grasped = np.zeros((env.num_envs, 3))
         self.hold = np.zeros((env.num_envs, 3))
 
@@ -272,30 +209,28 @@ class PickSolver(Solver):
         return np.array([self.grasped[i, 0], self.grasped[i, 1], 0.8])
 
     def command(self, i: int) -> Command:
-        g = self.grasp
         obj = self.env.task.object_pos(self.env.readings)[i]
         p = self.env.readings.points[self.point][i]
-        at = obj + g.offset
         phase = self.phase[i]
         if phase == 0:  # above the object, hand open
-            goal = at + (0, 0, self.hover)
+            goal = obj + (0, 0, self.hover)
             self.advance(i, self.near(i, goal, 0.01), 120)
-            return Command(goal, g.rot, g.open)
-        if phase == 1:  # down around it
-            self.advance(i, self.near(i, at, 0.004), 60)
-            return Command(at, g.rot, g.open, SLOW)
+            return Command(goal, _DOWN_Y, OPEN)
+        if phase == 1:  # down around it, the finger pads level with its centre
+            self.advance(i, self.near(i, obj, 0.004), 60)
+            return Command(obj, _DOWN_Y, OPEN, SLOW)
         if phase == 2:  # close
             self.grasped[i] = obj
-            self.hold[i] = at
-            self.advance(i, False, g.close_steps)
-            return Command(self.hold[i], g.rot, g.closed, SLOW)
+            self.hold[i] = obj
+            self.advance(i, False, CLOSE_STEPS)
+            return Command(self.hold[i], _DOWN_Y, CLOSE, SLOW)
         if phase == 3:  # lift / carry: move the hand by the object's remaining error
             target = self.target(i, obj)
             self.hold[i] = p + target - obj
             self.advance(i, bool(np.linalg.norm(target - obj) < 0.01), 250)
         # Then hold still. The orientation is loosely held: the hand may tilt where the arm
         # reaches no higher upright.
-        return Command(self.hold[i], g.rot, g.closed, SLOW, rot_weight=0.05)
+        return Command(self.hold[i], _DOWN_Y, CLOSE, SLOW, rot_weight=0.05)
 
 
 class MoveSolver(PickSolver):
@@ -311,6 +246,10 @@ between the fingers' middles and the closed pads hook behind it."""
 class CabinetSolver(Solver):
     """Approach the handle from the robot's side, fingers above and below it, close, pull."""
 
+    def __init__(self, env: PixMCEnv):
+        super().__init__(env)
+        self.hold = np.zeros((env.num_envs, 3))
+
     def command(self, i: int) -> Command:
         h = self.env.task.handle(self.env.readings)[i]
         front = _FRONT_Z
@@ -324,9 +263,9 @@ class CabinetSolver(Solver):
             self.advance(i, self.near(i, goal, 0.005), 60)
             return Command(goal, front, OPEN, SLOW)
         if phase == 2:
-            self.advance(i, False, 12)
+            self.advance(i, False, CLOSE_STEPS)
             return Command(h + (-HOOK_DEPTH, 0, 0), front, CLOSE, SLOW)
-        hold = self.memory.setdefault("hold", np.zeros((self.env.num_envs, 3)))
+        hold = self.hold
         if phase == 3:  # pull until nearly fully open, then hold still
             hold[i] = h + (0.1 - HOOK_DEPTH, 0, 0)
             self.advance(i, bool(self.env.task.opening(self.env.readings)[i] >= 0.38), 300)
@@ -337,15 +276,20 @@ class CabinetSolver(Solver):
 
 
 def make_solver(env: PixMCEnv) -> Solver:
-    """The scripted solver for the env's task."""
+    """The scripted solver for the env's task: Reach for both robots; Cabinet, Pick and Move for
+    the Franka (the Allegro grasps are not scripted)."""
     from mvp.envs.tasks.cabinet import Cabinet
     from mvp.envs.tasks.move import Move
     from mvp.envs.tasks.pick import Pick
     from mvp.envs.tasks.reach import Reach
 
-    for kind, solver in ((Move, MoveSolver), (Pick, PickSolver), (Cabinet, CabinetSolver)):
-        if isinstance(env.task, kind):
-            return solver(env)
     if isinstance(env.task, Reach):
         return ReachSolver(env)
-    raise ValueError(f"no scripted solver for task {env.task.name!r}")
+    if env.robot.name == "franka":
+        for kind, solver in ((Move, MoveSolver), (Pick, PickSolver), (Cabinet, CabinetSolver)):
+            if isinstance(env.task, kind):
+                return solver(env)
+    raise NotImplementedError(
+        f"no scripted solver for task {env.task.name!r}: scripted solvers exist for "
+        "FrankaReach, KukaReach, FrankaCabinet, FrankaPick and FrankaMove"
+    )

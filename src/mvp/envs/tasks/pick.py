@@ -22,10 +22,12 @@ Franka, as in the paper; 0.08 m for the Kuka, whose object is already 0.06 m).
 
 MuJoCo adaptation, contacts: the object has `condim 4` (sliding and torsional friction, so a
 two-finger grasp does not let it spin about the finger axis), friction (1.0, 0.01, 0.0001),
-`solref (0.01, 1)` and `solimp (0.95, 0.99, 0.001, 0.5, 2)` (stiffer than MuJoCo's default, so the
-fingers sink less into it and a squeeze does not pop it out); MuJoCo takes the larger friction
-of the two geoms of a contact. Measured with the scripted grasps of `mvp.envs.scripted`, these
-hold the object through a full-speed lift to 0.8 m (see docs/tasks.md).
+`solref (0.01, 1)` and `solimp (0.95, 0.99, 0.001, 0.5, 2)` (stiffer than MuJoCo's default, so
+the fingers sink less into it); MuJoCo takes the larger friction of the two geoms of a contact.
+The scene uses elliptic friction cones with impratio 10 (`use_grasp_friction`). Measured with
+the scripted Franka grasp (`mvp.envs.scripted`, 8 seeds): lifted at 0.24 m/s to 0.8 m and held
+300 steps, every box stayed in the hand (3-7 mm of slip); with condim 3 one of 8 fell, with
+pyramidal cones all 8 (docs/tasks.md).
 
 The object point of the reward and the features is the object's centre of mass.
 """
