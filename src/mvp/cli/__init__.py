@@ -10,9 +10,14 @@ import tyro
 
 
 def _commands() -> dict[str, Any]:
-    from mvp.cli import bench, data, encoders, pretrain, render, solve, tasks, train
+    from mvp.cli import bench, data, encoders, pretrain, quickstart, render, solve, tasks, train
 
     return {
+        "quickstart": (
+            quickstart.QuickstartConfig,
+            quickstart.main,
+            "The whole pipeline at CPU scale: MAE, frozen encoder, PPO from pixels, report.",
+        ),
         "tasks": (tasks.TasksConfig, tasks.main, "List the registered PixMC tasks."),
         "solve": (
             solve.SolveConfig,

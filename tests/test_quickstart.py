@@ -1,0 +1,37 @@
+"""The README's main command, at a tiny budget: every stage runs and the report is written."""
+
+from __future__ import annotations
+
+from mvp.cli import main
+
+
+def test_quickstart_tiny(tmp_path) -> None:
+    out = tmp_path / "qs"
+    main(
+        [
+            "quickstart",
+            "--out",
+            str(out),
+            "--images",
+            "64",
+            "--pretrain-steps",
+            "3",
+            "--num-envs",
+            "4",
+            "--iterations",
+            "1",
+            "--eval-episodes",
+            "4",
+        ]
+    )
+    report = (out / "report.md").read_text()
+    assert "success rate" in report and "synthetic" in report
+    for name in (
+        "success_curve.png",
+        "reconstructions.png",
+        "ppo/eval.mp4",
+        "ppo/eval.json",
+        "mae/encoder.safetensors",
+        "images/SYNTHETIC.txt",
+    ):
+        assert (out / name).stat().st_size > 0, name
