@@ -289,6 +289,7 @@ def test_arm_contact_threshold_is_a_force(make_env, task: str) -> None:
     assert peak > 1.0  # the arm did press on the table
 
 
+@pytest.mark.parametrize("task", ALL_TASKS)
 def test_same_seed_same_rollout(make_env, task: str) -> None:
     kwargs = {"num_envs": 2, "obs": OBS_KEYS, "image_size": 32}
     a, b = make_env(task, seed=7, **kwargs), make_env(task, seed=7, **kwargs)

@@ -2,80 +2,94 @@
 
 from __future__ import annotations
 
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import tyro
 
-
-def _commands() -> dict[str, Any]:
-    from mvp.cli import bench, data, encoders, pretrain, quickstart, render, solve, tasks, train
-
-    return {
-        "quickstart": (
-            quickstart.QuickstartConfig,
-            quickstart.main,
-            "The whole pipeline at CPU scale: MAE, frozen encoder, PPO from pixels, report.",
+# name -> (module, config class, main function, help), or a nested table. Modules are imported
+# only for the command that runs: `mvp tasks` must not pay for (or crash in) timm/torchvision.
+COMMANDS: dict[str, Any] = {
+    "quickstart": (
+        "quickstart",
+        "QuickstartConfig",
+        "main",
+        "The whole pipeline at CPU scale: MAE, frozen encoder, PPO from pixels, report.",
+    ),
+    "tasks": ("tasks", "TasksConfig", "main", "List the registered PixMC tasks."),
+    "solve": (
+        "solve",
+        "SolveConfig",
+        "main",
+        "Success rate of a task's scripted solver (privileged state, inverse kinematics).",
+    ),
+    "render": (
+        "render",
+        "RenderConfig",
+        "main",
+        "Write a PNG grid of wrist-camera frames and an MP4 of one episode.",
+    ),
+    "train": ("train", "TrainConfig", "main_train", "Train a PPO controller on a task."),
+    "eval": ("train", "EvalConfig", "main_eval", "Evaluate a run's last checkpoint."),
+    "encoders": {
+        "list": ("encoders", "ListConfig", "main_list", "List the registered encoder weights."),
+        "convert": (
+            "encoders",
+            "ConvertConfig",
+            "main_convert",
+            "Re-save a checkpoint's encoder as safetensors.",
         ),
-        "tasks": (tasks.TasksConfig, tasks.main, "List the registered PixMC tasks."),
-        "solve": (
-            solve.SolveConfig,
-            solve.main,
-            "Success rate of a task's scripted solver (privileged state, inverse kinematics).",
+    },
+    "bench": {
+        "env": ("bench", "EnvBenchConfig", "main_env", "Env-steps/s of the batched env."),
+        "encoder": ("bench", "EncoderBenchConfig", "main_encoder", "Frozen-encoder images/s."),
+        "train": (
+            "bench",
+            "TrainBenchConfig",
+            "main_train",
+            "Env-steps/s of PPO training next to the env alone.",
         ),
-        "render": (
-            render.RenderConfig,
-            render.main,
-            "Write a PNG grid of wrist-camera frames and an MP4 of one episode.",
+        "pretrain": (
+            "bench",
+            "PretrainBenchConfig",
+            "main_pretrain",
+            "MAE pre-training images/s per model size, fp32 and bf16.",
         ),
-        "train": (train.TrainConfig, train.main_train, "Train a PPO controller on a task."),
-        "eval": (train.EvalConfig, train.main_eval, "Evaluate a run's last checkpoint."),
-        "encoders": encoders.COMMANDS,
-        "bench": {
-            "env": (bench.EnvBenchConfig, bench.main_env, "Env-steps/s of the batched env."),
-            "encoder": (bench.EncoderBenchConfig, bench.main_encoder, "Frozen-encoder images/s."),
-            "train": (
-                bench.TrainBenchConfig,
-                bench.main_train,
-                "Env-steps/s of PPO training next to the env alone.",
-            ),
-            "pretrain": (
-                bench.PretrainBenchConfig,
-                bench.main_pretrain,
-                "MAE pre-training images/s per model size, fp32 and bf16.",
-            ),
-        },
-        "pretrain": {
-            "train": (pretrain.PretrainConfig, pretrain.main_train, "MAE pre-training of a ViT."),
-            "visualize": (
-                pretrain.VisualizeConfig,
-                pretrain.main_visualize,
-                "Figure of masked | reconstruction | original triplets.",
-            ),
-        },
-        "data": {
-            "frames": (data.FramesConfig, data.main_frames, "Sample video frames at a fixed fps."),
-            "synthetic": (
-                data.SyntheticConfig,
-                data.main_synthetic,
-                "Write a synthetic image set (PIL shapes) for a CPU quick start.",
-            ),
-        },
-    }
+    },
+    "pretrain": {
+        "train": ("pretrain", "PretrainConfig", "main_train", "MAE pre-training of a ViT."),
+        "visualize": (
+            "pretrain",
+            "VisualizeConfig",
+            "main_visualize",
+            "Figure of masked | reconstruction | original triplets.",
+        ),
+    },
+    "data": {
+        "frames": ("data", "FramesConfig", "main_frames", "Sample video frames at a fixed fps."),
+        "synthetic": (
+            "data",
+            "SyntheticConfig",
+            "main_synthetic",
+            "Write a synthetic image set (PIL shapes) for a CPU quick start.",
+        ),
+    },
+}
 
 
 def _usage(prog: str, table: dict[str, Any]) -> str:
     lines = [f"usage: {prog} COMMAND [--help]", "", "commands:"]
     for name, entry in table.items():
-        doc = entry[2] if isinstance(entry, tuple) else "subcommands: " + ", ".join(entry)
+        doc = entry[3] if isinstance(entry, tuple) else "subcommands: " + ", ".join(entry)
         lines.append(f"  {name:<10} {doc}")
     return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
-    table: dict[str, Any] = _commands()
+    table: Any = COMMANDS
     prog = "mvp"
     while isinstance(table, dict):
         if not args or args[0] in ("-h", "--help"):
@@ -89,9 +103,10 @@ def main(argv: Sequence[str] | None = None) -> None:
             )
             raise SystemExit(2)
         prog, table = f"{prog} {name}", table[name]
-    config_cls, fn, doc = table
-    run: Callable[[Any], Any] = fn
-    run(tyro.cli(config_cls, args=args, prog=prog, description=doc))
+    module_name, config_name, main_name, doc = table
+    module = importlib.import_module(f"mvp.cli.{module_name}")
+    run: Callable[[Any], Any] = getattr(module, main_name)
+    run(tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc))
 
 
 __all__ = ["main"]

@@ -73,9 +73,3 @@ def main_convert(cfg: ConvertConfig) -> None:
         print(f"mvp encoders convert: {err}", file=sys.stderr)
         raise SystemExit(1) from err
     print(f"{report.summary()}\nwrote {cfg.dst} as {spec.name} ({spec.architecture_text})")
-
-
-COMMANDS = {
-    "list": (ListConfig, main_list, "List the registered encoder weights."),
-    "convert": (ConvertConfig, main_convert, "Re-save a checkpoint's encoder as safetensors."),
-}

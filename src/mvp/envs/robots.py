@@ -98,9 +98,9 @@ def _kuka_spec() -> mujoco.MjSpec:
     # mounted on the flange, the fingers must point out along the flange axis, with the palm box
     # (it spans z in [-0.095, 0] of the palm frame) resting on the flange.
     palm = hand.body("palm")
-    # Turned half a turn about the flange axis so that at the default pose the back of the hand
-    # (palm +x, where the wrist camera sits) faces up.
-    palm.quat = [0.0, 0.0, 0.0, 1.0]
+    # The fingers flex toward palm +x (the palm side); at the default pose that side faces down,
+    # toward the table, and the wrist camera sits on the back of the hand (palm -x).
+    palm.quat = [1.0, 0.0, 0.0, 0.0]
     palm.pos = [0.0, 0.0, 0.095]
     arm.attach(hand, prefix="allegro/", site=arm.site("attachment_site"))
     arm.add_exclude(bodyname1="link7", bodyname2="allegro/palm")
@@ -166,8 +166,9 @@ KUKA = Robot(
         "palm": Point("allegro/palm", (-0.0093, 0.0, -0.0475)),
     },
     reach_point="index",
-    # On the back of the palm, looking out along the fingers.
-    wrist_camera=Camera("allegro/palm", (0.05, 0.0, -0.035), (0.0, 1.0, 0.0, 0.966, 0.0, 0.259)),
+    # On the back of the hand (palm -x), looking out along the fingers, tilted 15 degrees toward
+    # them; image up is away from the palm.
+    wrist_camera=Camera("allegro/palm", (-0.06, 0.0, 0.0), (0.0, -1.0, 0.0, -0.966, 0.0, 0.259)),
     arm_bodies=tuple(f"link{i}" for i in range(1, 8)),
     fingertips=("index", "middle", "ring", "thumb"),
 )

@@ -189,6 +189,11 @@ class Runner:
             cfg.run_dir = os.path.join("runs", f"{cfg.task}-{cfg.obs}-s{cfg.seed}-{stamp}")
         self.cfg = cfg
 
+        if cfg.obs == "pixels":
+            # Import timm (and through it triton) before the env starts its render threads: a
+            # first import of triton beside live EGL threads has crashed the process.
+            import mvp.encoders  # noqa: F401
+
         random.seed(cfg.seed)
         np.random.seed(cfg.seed)
         torch.manual_seed(cfg.seed)  # identical initial networks on every rank
