@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 
 import pytest
@@ -10,6 +11,7 @@ import safetensors.torch
 import torch
 from conftest import TINY, make_timm_vit, normalise, random_images, reference_features
 from huggingface_hub.errors import LocalEntryNotFoundError
+from safetensors import safe_open
 
 from mvp.cli import main as cli_main
 from mvp.encoders import (
@@ -172,6 +174,30 @@ def test_mae_encoder_export_of_mvp_pretrain_loads(tmp_path):
     encoder = load_encoder(tmp_path / "encoder.safetensors", dtype="fp32")
     assert encoder.vit.blocks[0].attn.num_heads == 4
     torch.testing.assert_close(encoder.vit.pos_embed, model.pos_embed)
+    # One format tag for both writers; files with the export's earlier tag still load.
+    with safe_open(tmp_path / "encoder.safetensors", framework="pt") as f:
+        meta, weights = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    assert json.loads(meta["format"]) == "mvp.vit_encoder.v1"
+    meta["format"] = json.dumps("mvp.mae_encoder.v1")
+    safetensors.torch.save_file(weights, tmp_path / "legacy.safetensors", meta)
+    legacy = load_encoder(tmp_path / "legacy.safetensors", dtype="fp32")
+    assert legacy.fingerprint() == encoder.fingerprint()
+    assert mae.read_encoder_metadata(tmp_path / "legacy.safetensors")["depth"] == 2
+
+
+def test_random_weights_keep_the_architecture_of_a_file(tmp_path):
+    path = tmp_path / "tiny.safetensors"
+    save_encoder_weights(path, make_timm_vit().state_dict(), _tiny_spec())
+    trained = load_encoder(path, dtype="fp32")
+    random_a = load_encoder(path, dtype="fp32", random_weights=True, seed=1)
+    random_b = load_encoder(path, dtype="fp32", random_weights=True, seed=1)
+    random_c = load_encoder(path, dtype="fp32", random_weights=True, seed=2)
+    assert random_a.load_report.format == "random"
+    assert random_a.vit.blocks[0].attn.num_heads == trained.vit.blocks[0].attn.num_heads
+    assert [p.shape for p in random_a.parameters()] == [p.shape for p in trained.parameters()]
+    # The fingerprint is the weights' identity: same seed same hash, else different.
+    assert random_a.fingerprint() == random_b.fingerprint()
+    assert len({trained.fingerprint(), random_a.fingerprint(), random_c.fingerprint()}) == 3
 
 
 @pytest.mark.parametrize(

@@ -91,7 +91,7 @@ def test_resume_reproduces_the_uninterrupted_run(images: pathlib.Path, tmp_path)
     full.train()
     part = Pretrainer(tiny_config(images, tmp_path / "part", steps=6))
     part.train(until_step=2)
-    assert load_checkpoint(tmp_path / "part" / "checkpoint.pt")["step"] == 2
+    assert load_checkpoint(tmp_path / "part" / "checkpoint.pt", "mae")["step"] == 2
     resumed = Pretrainer(PretrainConfig(resume=str(tmp_path / "part"), progress=False))
     assert resumed.step == 2 and resumed.cfg.steps == 6
     resumed.train()
@@ -137,7 +137,7 @@ def test_non_finite_loss_stops_and_keeps_the_checkpoint(images: pathlib.Path, tm
     with pytest.raises(NonFiniteLossError, match="last good checkpoint is intact: step 3"):
         trainer.train()
     assert hashlib.sha256(ckpt.read_bytes()).hexdigest() == digest
-    assert load_checkpoint(ckpt)["step"] == 3
+    assert load_checkpoint(ckpt, "mae")["step"] == 3
     assert torch.isfinite(load_file(run / "encoder.safetensors")["blocks.0.norm1.weight"]).all()
 
 

@@ -55,8 +55,8 @@ def test_two_iterations_write_logs_and_checkpoint(tmp_path) -> None:
     assert list((tmp_path / "tb").iterdir())
     config = json.loads(pathlib.Path(tmp_path / "config.json").read_text())
     assert config["ppo"]["learning_rate"] == pytest.approx(1e-3)  # FrankaReach preset
-    ckpt = load_checkpoint(tmp_path / "checkpoint.pt")
-    assert ckpt["iteration"] == 2 and ckpt["task"] == "FrankaReach"
+    ckpt = load_checkpoint(tmp_path / "checkpoint.pt", "ppo")
+    assert ckpt["iteration"] == 2 and ckpt["task"] == "FrankaReach" and ckpt["kind"] == "ppo"
 
 
 def test_resume_reproduces_uninterrupted_run(tmp_path) -> None:
@@ -97,7 +97,7 @@ def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path, monkeypatch) -> No
 
 def test_crash_mid_write_keeps_last_checkpoint(tmp_path, monkeypatch) -> None:
     path = tmp_path / "checkpoint.pt"
-    save_checkpoint(path, {"model": {}, "task": "FrankaReach", "iteration": 1})
+    save_checkpoint(path, {"model": {}, "task": "FrankaReach", "iteration": 1}, "ppo")
 
     def broken_save(obj, f, *a, **k):
         f.write(b"partial")
@@ -105,9 +105,9 @@ def test_crash_mid_write_keeps_last_checkpoint(tmp_path, monkeypatch) -> None:
 
     monkeypatch.setattr(torch, "save", broken_save)
     with pytest.raises(KeyboardInterrupt):
-        save_checkpoint(path, {"model": {}, "task": "FrankaReach", "iteration": 2})
+        save_checkpoint(path, {"model": {}, "task": "FrankaReach", "iteration": 2}, "ppo")
     monkeypatch.undo()
-    assert load_checkpoint(path)["iteration"] == 1
+    assert load_checkpoint(path, "ppo")["iteration"] == 1
     assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]
 
 
@@ -115,16 +115,37 @@ def test_bad_checkpoints(tmp_path) -> None:
     (tmp_path / "corrupt").mkdir()
     (tmp_path / "corrupt" / "checkpoint.pt").write_bytes(b"\x80garbage")
     with pytest.raises(CheckpointError, match="not a readable"):
-        load_checkpoint(tmp_path / "corrupt" / "checkpoint.pt")
+        load_checkpoint(tmp_path / "corrupt" / "checkpoint.pt", "ppo")
     with pytest.raises(CheckpointError, match="no checkpoint"):
-        load_checkpoint(tmp_path / "missing.pt")
+        load_checkpoint(tmp_path / "missing.pt", "ppo")
     # A checkpoint of another task cannot be resumed into this one.
     train(small(str(tmp_path / "kuka"), task="KukaReach", iterations=1))
-    ckpt = load_checkpoint(tmp_path / "kuka" / "checkpoint.pt")
+    ckpt = load_checkpoint(tmp_path / "kuka" / "checkpoint.pt", "ppo")
     ckpt["config"]["task"] = "FrankaReach"
-    save_checkpoint(tmp_path / "kuka" / "checkpoint.pt", ckpt)
+    save_checkpoint(tmp_path / "kuka" / "checkpoint.pt", ckpt, "ppo")
     with pytest.raises(CheckpointError, match="KukaReach"):
         Runner(TrainConfig(resume=str(tmp_path / "kuka"), progress=False))
+
+
+def test_checkpoint_kinds_are_checked(tmp_path) -> None:
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, {"model": {}, "step": 3}, "mae")
+    with pytest.raises(
+        CheckpointError, match=r"from MAE pre-training \(mvp pretrain\), not from a PPO"
+    ):
+        load_checkpoint(path, "ppo")
+    assert load_checkpoint(path, "mae")["step"] == 3
+    # Checkpoints written before kinds were recorded are told apart by their "task".
+    torch.save({"model": {}, "task": "mae_pretrain"}, path)
+    assert load_checkpoint(path, "mae")["task"] == "mae_pretrain"
+    torch.save({"model": {}, "task": "FrankaReach"}, path)
+    with pytest.raises(CheckpointError, match="from a PPO training run"):
+        load_checkpoint(path, "mae")
+    torch.save({"weights": 1}, path)
+    with pytest.raises(CheckpointError, match="not an mvp training checkpoint"):
+        load_checkpoint(path, "ppo")
+    with pytest.raises(ValueError, match="unknown checkpoint kind"):
+        save_checkpoint(path, {"model": {}}, "dqn")
 
 
 def test_unknown_task(tmp_path) -> None:
@@ -230,6 +251,69 @@ def test_two_iteration_pixel_run_with_frozen_encoder(tmp_path) -> None:
         runner.close()
     result = evaluate(str(tmp_path), episodes=2, num_envs=2, video_episodes=0)
     assert result["episodes"] >= 2
+
+
+def test_unfrozen_encoder_trains_end_to_end_and_reloads(tmp_path) -> None:
+    cfg = small(
+        str(tmp_path),
+        obs="pixels",
+        encoder="vit_tiny_patch16.random",
+        image_size=32,
+        num_envs=2,
+        unfreeze=True,
+        encoder_dtype="fp32",
+        ppo=PPOConfig(num_steps=4, epochs=1, num_minibatches=2),
+    )
+    runner = Runner(cfg)
+    try:
+        assert runner.storage.obs["pixels"].dtype == torch.uint8  # images, not features
+        before = [p.clone() for p in runner.encoder.vit.parameters()]
+        runner.train_iteration()
+        changed = [
+            not torch.equal(a, b)
+            for a, b in zip(before, runner.encoder.vit.parameters(), strict=True)
+        ]
+        assert any(changed)  # the ViT's weights took the PPO gradients
+        runner.save()
+        trained = runner.model.state_dict()
+    finally:
+        runner.close()
+    ckpt = load_checkpoint(tmp_path / "checkpoint.pt", "ppo")
+    assert ckpt["encoder"]["trained"]
+    assert torch.equal(
+        ckpt["model"]["input.encoder.vit.pos_embed"], trained["input.encoder.vit.pos_embed"]
+    )
+    assert evaluate(str(tmp_path), episodes=2, num_envs=2, video_episodes=0)["episodes"] >= 2
+    with pytest.raises(ValueError, match="--obs pixels"):
+        Runner(small(str(tmp_path / "state"), unfreeze=True))
+
+
+def test_a_changed_encoder_file_is_refused_at_eval_and_resume(tmp_path) -> None:
+    from mvp.encoders import WeightSpec, load_vit, save_encoder_weights
+
+    spec = WeightSpec("vit_tiny_patch16.mine", "file", {}, 32)
+    weights = tmp_path / "encoder.safetensors"
+    vit, _, _ = load_vit("vit_tiny_patch16.random", 32, seed=0)
+    save_encoder_weights(weights, vit.state_dict(), spec)
+    cfg = small(
+        str(tmp_path / "run"),
+        obs="pixels",
+        encoder=str(weights),
+        image_size=32,
+        num_envs=2,
+        iterations=1,
+        ppo=PPOConfig(num_steps=4, epochs=1, num_minibatches=1),
+    )
+    train(cfg)
+    saved = load_checkpoint(tmp_path / "run" / "checkpoint.pt", "ppo")["encoder"]
+    assert saved["source"] == str(weights) and len(saved["sha256"]) == 64
+    assert evaluate(str(tmp_path / "run"), episodes=1, num_envs=1, video_episodes=0)
+    other, _, _ = load_vit("vit_tiny_patch16.random", 32, seed=1)
+    save_encoder_weights(weights, other.state_dict(), spec)  # the file was overwritten
+    with pytest.raises(CheckpointError, match="other weights.*original file"):
+        evaluate(str(tmp_path / "run"), episodes=1, num_envs=1, video_episodes=0)
+    with pytest.raises(CheckpointError, match="other weights"):
+        Runner(TrainConfig(resume=str(tmp_path / "run"), progress=False))
 
 
 def test_pixels_without_encoder_is_an_error(tmp_path) -> None:

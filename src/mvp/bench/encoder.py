@@ -6,14 +6,13 @@ training throughput (see docs/benchmarks.md). Random weights: throughput does no
 
 from __future__ import annotations
 
-import json
-import os
-import platform
 import time
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Literal
 
 import torch
+
+from mvp.bench.common import machine, write_result
 
 if TYPE_CHECKING:
     from mvp.encoders import FrozenEncoder
@@ -100,22 +99,14 @@ def run(cfg: EncoderBenchConfig) -> dict:
     device = torch.device(cfg.device)
     result = {
         "config": asdict(cfg),
-        "machine": {
-            "cpus": len(os.sched_getaffinity(0)),
-            "torch_threads": torch.get_num_threads(),
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-            "device": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
-            "bf16_native": bf16_native(device),
-            "torch": torch.__version__,
-        },
+        "machine": machine(
+            cpu_capability=torch.backends.cpu.get_cpu_capability(),
+            device=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
+            bf16_native=bf16_native(device),
+        ),
         "rows": rows,
     }
-    os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
-    with open(cfg.out, "w") as f:
-        json.dump(result, f, indent=2)
-    print(f"wrote {cfg.out}")
+    write_result(result, cfg.out)
     return result
 
 

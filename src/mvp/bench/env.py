@@ -3,14 +3,13 @@ frames/s of a bare `mujoco.Renderer` loop on the same scene with the same worker
 
 from __future__ import annotations
 
-import json
 import os
-import platform
 import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from mvp.bench.common import machine, write_result
 from mvp.envs import TASKS, PixMCEnv
 
 
@@ -105,20 +104,12 @@ def run(cfg: EnvBenchConfig) -> dict:
                 )
     result = {
         "config": asdict(cfg),
-        "machine": {
-            "cpus": len(os.sched_getaffinity(0)),
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "mujoco_gl": os.environ.get("MUJOCO_GL"),
-        },
+        "machine": machine(mujoco_gl=os.environ.get("MUJOCO_GL")),
         "reference": f"bare mujoco.Renderer update_scene+render loop over {cfg.reference_envs} "
         "envs on the same worker threads",
         "rows": rows,
     }
-    os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
-    with open(cfg.out, "w") as f:
-        json.dump(result, f, indent=2)
-    print(f"wrote {cfg.out}")
+    write_result(result, cfg.out)
     return result
 
 

@@ -7,9 +7,6 @@ and augmentation run in DataLoader workers in training and are not included.
 
 from __future__ import annotations
 
-import json
-import os
-import platform
 import time
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass
@@ -17,6 +14,7 @@ from typing import Literal
 
 import torch
 
+from mvp.bench.common import machine, write_result
 from mvp.pretrain.engine import cpu_has_bf16, param_groups
 from mvp.pretrain.mae import MAE_PRESETS, build_mae
 
@@ -81,15 +79,6 @@ def measure(
     return steps * batch_size / (time.perf_counter() - start)
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            names = (line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-            return next(names)
-    except (OSError, StopIteration):
-        return platform.processor()
-
-
 def run(cfg: PretrainBenchConfig) -> dict:
     device = torch.device(cfg.device)
     rows = []
@@ -115,19 +104,11 @@ def run(cfg: PretrainBenchConfig) -> dict:
             )
     result = {
         "config": asdict(cfg),
-        "machine": {
-            "cpus": len(os.sched_getaffinity(0)),
-            "platform": platform.platform(),
-            "processor": _cpu_model(),
-            "torch": torch.__version__,
-            "torch_threads": torch.get_num_threads(),
-            "cpu_bf16": cpu_has_bf16(),
-            "cuda": torch.cuda.get_device_name() if device.type == "cuda" else None,
-        },
+        "machine": machine(
+            cpu_bf16=cpu_has_bf16(),
+            cuda=torch.cuda.get_device_name() if device.type == "cuda" else None,
+        ),
         "results": rows,
     }
-    os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
-    with open(cfg.out, "w") as f:
-        json.dump(result, f, indent=2)
-    print(f"wrote {cfg.out}")
+    write_result(result, cfg.out)
     return result

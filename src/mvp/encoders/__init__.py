@@ -19,7 +19,7 @@ from mvp.encoders.loading import (
     read_checkpoint,
     save_encoder_weights,
 )
-from mvp.encoders.pixel_input import PixelInput
+from mvp.encoders.pixel_input import EncoderPixelInput, PixelInput
 from mvp.encoders.vit import VIT_BUILDERS, build_vit, register_vit
 from mvp.encoders.weights import (
     WEIGHTS,
@@ -34,6 +34,7 @@ __all__ = [
     "WEIGHTS",
     "WEIGHTS_DIR_ENV",
     "Checkpoint",
+    "EncoderPixelInput",
     "EncoderWeightsError",
     "FrozenEncoder",
     "LoadReport",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import hashlib
 import os
 from collections.abc import Sequence
 from typing import Literal
@@ -84,7 +85,26 @@ class FrozenEncoder(nn.Module):
         )
         self.register_buffer("std", torch.tensor(std, dtype=torch.float32).view(1, 3, 1, 1), False)
         self.requires_grad_(False)
+        self.trainable = False
         self.eval()
+
+    def unfreeze(self) -> FrozenEncoder:
+        """Let gradients reach the ViT's blocks (end-to-end training, the paper's ablation).
+
+        Only the blocks: the final norm stays aside, as the policy trains its own copy.
+        """
+        self.vit.requires_grad_(True)
+        self.trainable = True
+        return self
+
+    def fingerprint(self) -> str:
+        """SHA-256 of the weights (names, shapes, dtypes and values): the encoder's identity."""
+        digest = hashlib.sha256()
+        for key, tensor in sorted(self.state_dict().items()):
+            t = tensor.detach().to("cpu").contiguous()
+            digest.update(f"{key}:{tuple(t.shape)}:{t.dtype};".encode())
+            digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        return digest.hexdigest()
 
     @property
     def out_dim(self) -> int:
@@ -121,8 +141,9 @@ class FrozenEncoder(nn.Module):
         if images.shape[0] == 0:
             return torch.zeros(0, self.out_dim, device=self.device)
         # no_grad rather than inference_mode: features are stored and later fed to trainable
-        # layers, and inference-mode tensors cannot be saved for backward.
-        with torch.no_grad():
+        # layers, and inference-mode tensors cannot be saved for backward. Unfrozen, gradients
+        # flow wherever the caller enables them (the PPO update; not the rollout).
+        with torch.set_grad_enabled(self.trainable and torch.is_grad_enabled()):
             return torch.cat([self._features(c) for c in images.split(self.chunk_size)])
 
     def _features(self, images: torch.Tensor) -> torch.Tensor:
@@ -143,6 +164,7 @@ def load_encoder(
     path: str | os.PathLike | None = None,
     num_heads: int | None = None,
     seed: int = 0,
+    random_weights: bool = False,
     chunk_size: int = 256,
     dtype: DType = "auto",
     device: str | torch.device = "cpu",
@@ -156,12 +178,18 @@ def load_encoder(
         path: the local file of a registered name (else $MVP_WEIGHTS_DIR, else the hub).
         num_heads: head count of a file loaded by path that does not state it.
         seed: seed of `random` weights.
+        random_weights: the architecture of `name_or_path` with random weights from `seed`.
         chunk_size: images per forward pass.
         dtype: `auto` (bf16 autocast where native), `fp32` or `bf16`.
         device: where the encoder runs.
     """
     vit, spec, report = load_vit(
-        name_or_path, image_size, path=path, num_heads=num_heads, seed=seed
+        name_or_path,
+        image_size,
+        path=path,
+        num_heads=num_heads,
+        seed=seed,
+        random_weights=random_weights,
     )
     return FrozenEncoder(
         vit, spec.mean, spec.std, chunk_size, dtype, name=spec.name, load_report=report

@@ -75,8 +75,11 @@ _MOCO_ENCODER = re.compile(r"^(module\.)?base_encoder\.")
 # Objects MAE's `save_model` stores beside the weights; safe to rebuild (plain attributes only).
 _SAFE_GLOBALS = [argparse.Namespace]
 _CHECKPOINT_SUFFIXES = (".pth", ".pt", ".tar", ".bin", ".ckpt", ".safetensors")
-# safetensors metadata formats that state the architecture: ours and mvp.pretrain's (same keys).
-METADATA_FORMATS = ("mvp.vit_encoder.v1", "mvp.mae_encoder.v1")
+# The safetensors metadata format that states the architecture, written by `mvp encoders convert`
+# and by `mvp pretrain`'s encoder export; "mvp.mae_encoder.v1" is the same keys under the name
+# earlier versions of the export used, still read.
+METADATA_FORMAT = "mvp.vit_encoder.v1"
+METADATA_FORMATS = (METADATA_FORMAT, "mvp.mae_encoder.v1")
 
 
 class EncoderWeightsError(RuntimeError):
@@ -297,7 +300,7 @@ def encode_metadata(spec: WeightSpec) -> dict[str, str]:
     m = meta_vit(spec.arch, img_size=spec.input_size, **spec.arch_kwargs)
     facts = arch_facts(m.state_dict())
     meta = {
-        "format": METADATA_FORMATS[0],
+        "format": METADATA_FORMAT,
         "arch": "vit",
         "name": spec.name,
         "img_size": spec.input_size,
@@ -521,13 +524,19 @@ def load_vit(
     path: str | os.PathLike | None = None,
     num_heads: int | None = None,
     seed: int = 0,
+    random_weights: bool = False,
 ) -> tuple[VisionTransformer, WeightSpec, LoadReport]:
     """A ViT with the named (or given) weights, at `image_size` (default: the weights' own).
 
     `path` points a registered name at its file; `num_heads` is the head count of a file loaded
     by path that does not state it (weights cannot tell); `seed` seeds random weights.
+    `random_weights` keeps the architecture (and mean/std) of the named weights or file but
+    initialises it at random from `seed` (timm's init): the paper's random-encoder ablation for
+    any encoder, e.g. our own MAE's small architecture.
     """
     spec, ckpt = resolve_weights(name_or_path, path, num_heads)
+    if random_weights:
+        ckpt = None
     if ckpt is None:
         # A private RNG stream: the same seed gives the same encoder, and global state is kept.
         with torch.random.fork_rng(devices=[]):

@@ -46,3 +46,24 @@ class PixelInput(nn.Module):
         features = self.feature_proj(self.norm(obs["features"]))  # (B, 128)
         proprio = self.proprio_proj(obs["proprio"])  # (B, 128)
         return torch.cat([features, proprio], dim=-1)  # (B, 256)
+
+
+class EncoderPixelInput(nn.Module):
+    """pixels (B, 3, H, W) uint8 → the encoder, trained end to end → PixelInput's layers.
+
+    The paper's `--unfreeze` ablation: the rollout stores images instead of features and every
+    PPO minibatch runs the ViT forward and backward, so the update costs 10 epochs of encoder
+    training per iteration and its activation memory grows with the minibatch.
+    """
+
+    keys = ("pixels", "proprio")
+
+    def __init__(self, encoder: FrozenEncoder, proprio_dim: int):
+        super().__init__()
+        self.encoder = encoder.unfreeze()
+        self.head = PixelInput.from_encoder(encoder, proprio_dim)
+        self.out_dim = self.head.out_dim
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        features = self.encoder(obs["pixels"])
+        return self.head({"features": features, "proprio": obs["proprio"]})

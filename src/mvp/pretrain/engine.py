@@ -33,7 +33,6 @@ from mvp.rl.distributed import Dist, init_distributed
 
 CHECKPOINT = "checkpoint.pt"
 ENCODER = "encoder.safetensors"
-TASK = "mae_pretrain"  # the checkpoint's "task": tells an MAE checkpoint from a PPO one
 
 
 @dataclass
@@ -167,11 +166,7 @@ class Pretrainer:
     def __init__(self, cfg: PretrainConfig):
         checkpoint = None
         if cfg.resume:
-            checkpoint = load_checkpoint(os.path.join(cfg.resume, CHECKPOINT))
-            if checkpoint["task"] != TASK:
-                raise CheckpointError(
-                    f"{cfg.resume} holds a '{checkpoint['task']}' checkpoint, not MAE pre-training"
-                )
+            checkpoint = load_checkpoint(os.path.join(cfg.resume, CHECKPOINT), "mae")
             cfg = dataclasses.replace(
                 config_from_dict(checkpoint["config"]),
                 resume=cfg.resume,
@@ -263,7 +258,6 @@ class Pretrainer:
     # -- checkpoints -------------------------------------------------------------------------------
     def _payload(self) -> dict[str, Any]:
         return {
-            "task": TASK,
             "config": dataclasses.asdict(self.cfg),
             "arch": dataclasses.asdict(self.model.arch),
             "model": self.model.state_dict(),
@@ -279,7 +273,7 @@ class Pretrainer:
     def save(self) -> None:
         """checkpoint.pt (everything to resume) and encoder.safetensors (the timm-style encoder)."""
         if self.dist.is_main:
-            save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload())
+            save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload(), "mae")
             save_encoder(
                 os.path.join(self.cfg.run_dir, ENCODER),
                 self.model,

@@ -333,7 +333,9 @@ def build_mae(
 
 
 # -- encoder export --------------------------------------------------------------------------------
-ENCODER_FORMAT = "mvp.mae_encoder.v1"
+# One format with `mvp encoders convert` (mvp.encoders.loading reads both).
+ENCODER_FORMAT = "mvp.vit_encoder.v1"
+LEGACY_FORMATS = ("mvp.mae_encoder.v1",)
 
 
 def encoder_metadata(
@@ -398,6 +400,6 @@ def read_encoder_metadata(path: str | os.PathLike) -> dict[str, Any]:
 
     with safe_open(os.fspath(path), framework="pt") as f:
         raw = f.metadata() or {}
-    if raw.get("format") != json.dumps(ENCODER_FORMAT):
+    if raw.get("format") not in [json.dumps(f) for f in (ENCODER_FORMAT, *LEGACY_FORMATS)]:
         raise ValueError(f"{path} is not an MAE encoder file written by mvp")
     return {k: json.loads(v) for k, v in raw.items()}

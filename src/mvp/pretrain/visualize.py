@@ -10,18 +10,14 @@ import torch
 from PIL import Image, ImageDraw, ImageFont
 
 from mvp.pretrain.data import ImageFiles, build_dataset, eval_transform
-from mvp.pretrain.engine import CHECKPOINT, TASK
+from mvp.pretrain.engine import CHECKPOINT
 from mvp.pretrain.mae import IMAGENET_MEAN, IMAGENET_STD, MAEArch, MaskedAutoencoderViT
-from mvp.rl.checkpoint import CheckpointError, load_checkpoint
+from mvp.rl.checkpoint import load_checkpoint
 
 
 def load_mae(run_dir: str, device: str = "cpu") -> MaskedAutoencoderViT:
     """The MAE of a pre-training run's last checkpoint, in eval mode."""
-    ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT))
-    if ckpt["task"] != TASK:
-        raise CheckpointError(
-            f"{run_dir} holds a '{ckpt['task']}' checkpoint, not MAE pre-training"
-        )
+    ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT), "mae")
     cfg = ckpt["config"]
     model = MaskedAutoencoderViT(
         **dataclasses.asdict(MAEArch(**ckpt["arch"])),

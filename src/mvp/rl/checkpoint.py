@@ -1,4 +1,8 @@
-"""Atomic, safely loaded training checkpoints."""
+"""Atomic, safely loaded training checkpoints.
+
+Each checkpoint says what kind it is (`ppo` for `mvp train`, `mae` for `mvp pretrain`), so a
+run folder of one kind handed to the other is refused with a message instead of a KeyError.
+"""
 
 from __future__ import annotations
 
@@ -37,8 +41,23 @@ def to_numpy(x: Any) -> Any:
     return x
 
 
-def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
+KINDS = {"ppo": "a PPO training run (mvp train)", "mae": "MAE pre-training (mvp pretrain)"}
+
+
+def _kind_of(payload: dict[str, Any]) -> str | None:
+    if "kind" in payload:
+        return payload["kind"]
+    # Checkpoints written before kinds were recorded: MAE runs had task "mae_pretrain".
+    if "task" in payload:
+        return "mae" if payload["task"] == "mae_pretrain" else "ppo"
+    return None
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any], kind: str) -> None:
     """Write to a temporary file in the same folder, then rename: the old file survives a crash."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown checkpoint kind {kind!r}; one of: {', '.join(KINDS)}")
+    payload = {**payload, "kind": kind}
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -54,7 +73,8 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
         raise
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+def load_checkpoint(path: str | os.PathLike, kind: str) -> dict[str, Any]:
+    """The checkpoint at `path`, loaded with weights_only; it must be of `kind` (see KINDS)."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
@@ -65,6 +85,9 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
             f"{path} is not a readable mvp checkpoint ({type(err).__name__}: {err}); it may be "
             "truncated or from another program"
         ) from err
-    if not isinstance(payload, dict) or "model" not in payload or "task" not in payload:
+    found = _kind_of(payload) if isinstance(payload, dict) and "model" in payload else None
+    if found not in KINDS:
         raise CheckpointError(f"{path} is a torch file but not an mvp training checkpoint")
+    if found != kind:
+        raise CheckpointError(f"{path} is from {KINDS[found]}, not from {KINDS[kind]}")
     return payload

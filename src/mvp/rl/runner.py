@@ -65,8 +65,16 @@ class TrainConfig:
     file (MVP .pth, MoCo-v3, our MAE .safetensors)."""
     encoder_path: str = ""
     """Local weights file of a registered encoder name (else $MVP_WEIGHTS_DIR, else the hub)."""
+    encoder_random: bool = False
+    """Keep --encoder's architecture but initialise it at random (seeded by --seed): the paper's
+    random-weights ablation, e.g. for our own MAE's architecture."""
     encoder_dtype: str = "auto"
     """Frozen-encoder precision: `auto` (bf16 where the hardware has it), `fp32` or `bf16`."""
+    unfreeze: bool = False
+    """Train the encoder end to end with the policy (the paper's ablation; pixels only). The
+    rollout then stores uint8 images (T x N x 3 x H x W bytes: 1.2 GB for 256 envs at 224 px)
+    instead of features, and each PPO minibatch runs the ViT forward and backward, keeping its
+    activations (docs/benchmarks.md has measured figures)."""
     success_window: int = 0
     """Success rate = mean over this many most recent finished episodes (0: num_envs)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -91,17 +99,21 @@ def _config_from_dict(d: dict[str, Any]) -> TrainConfig:
 def build_model(
     cfg: TrainConfig, env: PixMCEnv, device: torch.device | str = "cpu"
 ) -> tuple[ActorCritic, torch.nn.Module | None]:
-    """The actor-critic for `cfg.obs`, and the frozen encoder for pixels (None for state).
+    """The actor-critic for `cfg.obs`, and the encoder for pixels (None for state).
 
     With pixels the frozen encoder is not part of the model: it runs once per env step and the
     rollout stores its features (spec section 4); the model starts at the trainable LayerNorm.
+    With `unfreeze` the encoder is the model's first layer, trained with it, and the rollout
+    stores images.
     """
     hidden, std = cfg.ppo.hidden, cfg.ppo.init_std
     if cfg.obs == "state":
+        if cfg.unfreeze:
+            raise ValueError("--unfreeze trains the encoder: it needs --obs pixels")
         return ActorCritic(StateInput(env.state_dim), env.action_dim, hidden, std).to(device), None
     if not cfg.encoder:
         raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
-    from mvp.encoders import PixelInput, load_encoder
+    from mvp.encoders import EncoderPixelInput, PixelInput, load_encoder
 
     encoder = load_encoder(
         cfg.encoder,
@@ -110,8 +122,12 @@ def build_model(
         dtype=cfg.encoder_dtype,
         device=device,
         seed=cfg.seed,
+        random_weights=cfg.encoder_random,
     )
-    pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
+    if cfg.unfreeze:
+        pixel_input = EncoderPixelInput(encoder, env.proprio_dim)
+    else:
+        pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
     return ActorCritic(pixel_input, env.action_dim, hidden, std).to(device), encoder
 
 
@@ -120,12 +136,44 @@ def obs_keys(cfg: TrainConfig) -> tuple[str, ...]:
     return ("state",) if cfg.obs == "state" else ("pixels", "proprio")
 
 
+def encoder_identity(encoder: Any) -> dict[str, Any] | None:
+    """What a checkpoint records of its encoder: name, source, weights hash, trained or not."""
+    if encoder is None:
+        return None
+    report = encoder.load_report
+    return {
+        "name": encoder.name,
+        "source": report.source if report else "",
+        "sha256": encoder.fingerprint(),
+        "trained": encoder.trainable,
+    }
+
+
+def check_encoder(saved: dict[str, Any] | None, encoder: Any, cfg: TrainConfig) -> None:
+    """Refuse a frozen encoder whose weights differ from those the policy was trained on.
+
+    (A moved or rewritten weights file, a changed hub file or timm init would otherwise give
+    a policy features it has never seen.) Unfrozen encoders are restored from the checkpoint.
+    """
+    if saved is None or encoder is None or saved["trained"]:
+        return
+    now = encoder.fingerprint()
+    if now != saved["sha256"]:
+        raise CheckpointError(
+            f"--encoder {cfg.encoder!r} now loads other weights (sha256 {now[:12]}) than the "
+            f"policy was trained on ({saved['name']} from {saved['source']}, sha256 "
+            f"{saved['sha256'][:12]}); point --encoder / --encoder-path at the original file"
+        )
+
+
 def model_obs(
     obs: dict[str, torch.Tensor], encoder: torch.nn.Module | None
 ) -> dict[str, torch.Tensor]:
     """The env's observation as the model's input: frozen features replace the pixels."""
     if encoder is None:
         return {"state": obs["state"].float()}
+    if encoder.trainable:  # --unfreeze: the model runs the encoder itself
+        return {"pixels": obs["pixels"], "proprio": obs["proprio"].float()}
     return {"features": encoder(obs["pixels"]), "proprio": obs["proprio"].float()}
 
 
@@ -173,7 +221,7 @@ class Runner:
     def __init__(self, cfg: TrainConfig):
         checkpoint = None
         if cfg.resume:
-            checkpoint = load_checkpoint(os.path.join(cfg.resume, CHECKPOINT))
+            checkpoint = load_checkpoint(os.path.join(cfg.resume, CHECKPOINT), "ppo")
             resumed = _config_from_dict(checkpoint["config"])
             cfg = dataclasses.replace(
                 resumed, resume=cfg.resume, run_dir=cfg.resume, progress=cfg.progress
@@ -207,12 +255,18 @@ class Runner:
             visual=cfg.visual,
         )
         self.model, self.encoder = build_model(cfg, self.env, self.device)
+        self.encoder_identity = encoder_identity(self.encoder)
         broadcast_parameters(self.model)
         self.ppo = PPO(self.model, cfg.ppo, cfg.total_iterations, seed=cfg.seed + self.dist.rank)
         self.obs = self.env.reset(seed=cfg.seed + 10007 * self.dist.rank)
-        shapes = {k: tuple(v.shape[1:]) for k, v in self._model_obs(self.obs).items()}
+        example = self._model_obs(self.obs)
         self.storage = RolloutStorage(
-            cfg.ppo.num_steps, cfg.num_envs, shapes, self.env.action_dim, self.device
+            cfg.ppo.num_steps,
+            cfg.num_envs,
+            {k: tuple(v.shape[1:]) for k, v in example.items()},
+            self.env.action_dim,
+            self.device,
+            {k: v.dtype for k, v in example.items()},
         )
         window = cfg.success_window or cfg.num_envs
         self.episodes: dict[str, collections.deque] = {
@@ -237,6 +291,7 @@ class Runner:
             "obs": self.cfg.obs,
             "config": dataclasses.asdict(self.cfg),
             "model": self.model.state_dict(),
+            "encoder": self.encoder_identity,
             "optimizer": self.ppo.optimizer.state_dict(),
             "iteration": self.iteration,
             "env_steps": self.env_steps,
@@ -253,7 +308,7 @@ class Runner:
 
     def save(self) -> None:
         if self.dist.is_main:
-            save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload())
+            save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload(), "ppo")
 
     def _restore(self, ckpt: dict[str, Any]) -> None:
         if ckpt["task"] != self.cfg.task or ckpt["obs"] != self.cfg.obs:
@@ -261,6 +316,7 @@ class Runner:
                 f"checkpoint is for {ckpt['task']} ({ckpt['obs']}), "
                 f"not {self.cfg.task} ({self.cfg.obs})"
             )
+        check_encoder(ckpt.get("encoder"), self.encoder, self.cfg)
         try:
             self.model.load_state_dict(ckpt["model"])
         except RuntimeError as err:
@@ -440,7 +496,7 @@ def evaluate(
     video_size: int = 256,
 ) -> dict[str, Any]:
     """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4."""
-    ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT))
+    ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT), "ppo")
     cfg = _config_from_dict(ckpt["config"])
     env = PixMCEnv(
         cfg.task,
@@ -452,6 +508,7 @@ def evaluate(
     )
     try:
         model, encoder = build_model(cfg, env)
+        check_encoder(ckpt.get("encoder"), encoder, cfg)
         try:
             model.load_state_dict(ckpt["model"])
         except RuntimeError as err:

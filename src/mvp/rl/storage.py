@@ -17,10 +17,16 @@ class RolloutStorage:
         obs_shapes: dict[str, tuple[int, ...]],
         action_dim: int,
         device: torch.device,
+        obs_dtypes: dict[str, torch.dtype] | None = None,
     ):
+        """`obs_dtypes`: per observation key (default float32); uint8 keeps images compact."""
         t, n = num_steps, num_envs
         self.num_steps, self.num_envs = t, n
-        self.obs = {k: torch.zeros((t, n, *s), device=device) for k, s in obs_shapes.items()}
+        dtypes = obs_dtypes or {}
+        self.obs = {
+            k: torch.zeros((t, n, *s), dtype=dtypes.get(k, torch.float32), device=device)
+            for k, s in obs_shapes.items()
+        }
         self.actions = torch.zeros((t, n, action_dim), device=device)
         self.log_probs = torch.zeros((t, n), device=device)
         self.values = torch.zeros((t, n), device=device)
