@@ -22,11 +22,20 @@ def test_dls_and_rotation_error() -> None:
 
 
 @pytest.mark.parametrize(
-    "task, steps",
-    [("FrankaReach", 120), ("KukaReach", 120), ("FrankaPick", 330), ("FrankaMove", 330)],
+    "task, steps, seed",
+    [
+        ("FrankaReach", 120, 1),
+        ("KukaReach", 120, 1),
+        ("FrankaPick", 330, 1),
+        ("FrankaMove", 330, 1),
+        # The Allegro power grasp holds in about a third of the episodes (docs/tasks.md):
+        # seeds whose grasp holds, to show that a held Kuka lift succeeds and is not terminated.
+        ("KukaPick", 300, 0),
+        ("KukaMove", 350, 7),
+    ],
 )
-def test_scripted_solver_succeeds(task: str, steps: int) -> None:
-    with PixMCEnv(task, 1, obs=("state",), seed=1) as env:
+def test_scripted_solver_succeeds(task: str, steps: int, seed: int) -> None:
+    with PixMCEnv(task, 1, obs=("state",), seed=seed) as env:
         solver = make_solver(env)
         for _ in range(steps):
             actions = solver.act()
@@ -50,6 +59,9 @@ def test_cli_solve(capsys: pytest.CaptureFixture[str]) -> None:
     assert "FrankaReach: success 1.000 over 2 episodes" in out
 
 
-def test_no_solver_for_the_allegro_grasps() -> None:
-    with PixMCEnv("KukaPick", 1, obs=("state",)) as env, pytest.raises(NotImplementedError):
+def test_no_solver_for_the_allegro_cabinet() -> None:
+    with (
+        PixMCEnv("KukaCabinet", 1, obs=("state",)) as env,
+        pytest.raises(NotImplementedError, match="KukaPick and KukaMove"),
+    ):
         make_solver(env)

@@ -104,6 +104,12 @@ def _kuka_spec() -> mujoco.MjSpec:
     palm.pos = [0.0, 0.0, 0.095]
     arm.attach(hand, prefix="allegro/", site=arm.site("attachment_site"))
     arm.add_exclude(bodyname1="link7", bodyname2="allegro/palm")
+    # The thumb's base sits at the palm's flange end: turned into opposition (thj0 above ~1),
+    # its proximal link sweeps over link 7's flange cover, which a real mount's adapter plate
+    # clears. Without these excludes that self-contact counts as an arm collision and ends the
+    # episode whenever the hand closes the thumb (docs/tasks.md).
+    for thumb in ("th_base", "th_proximal"):
+        arm.add_exclude(bodyname1="link7", bodyname2=f"allegro/{thumb}")
     return arm
 
 

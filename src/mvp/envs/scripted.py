@@ -13,9 +13,10 @@ damped-least-squares differential inverse kinematics on the MuJoCo Jacobians (`m
 position and hand orientation together. Each task is a small phase machine per env (approach,
 descend, close, lift / pull, hold), restarted when the env's episode restarts. They exist to
 check that the tasks are solvable with the chosen physics (contacts, drawer, reach) and to give
-reference success rates (`mvp solve`); they are not part of the benchmark. The Kuka grasping
-tasks have none yet: at the default pose the Allegro palm (the side its fingers flex toward)
-faces up, and a grasp from above needs joint 7 turned by half a turn, to its limit.
+reference success rates (`mvp solve`); they are not part of the benchmark. The Kuka Pick and
+Move solvers steer the palm point, palm down, and close a power grasp (fingers on one side of the
+object, the opposed thumb on the other); it holds in about a third of the episodes
+(docs/tasks.md). KukaCabinet has no solver yet.
 """
 
 from __future__ import annotations
@@ -238,6 +239,66 @@ class MoveSolver(PickSolver):
         return self.env.task.goal[i]
 
 
+# -- Kuka (Allegro hand) ------------------------------------------------------------------------
+def _palm_down(tilt: float) -> np.ndarray:
+    """Allegro palm frame (columns: palm axes in the world): the palm side (+x, toward which the
+    fingers flex) facing down, the fingers (+z) pointing away from the robot (-x), tilted down
+    by `tilt` rad, the thumb side (+y) toward -y."""
+    z = np.array([-np.cos(tilt), 0.0, -np.sin(tilt)])
+    x = np.array([np.sin(tilt), 0.0, -np.cos(tilt)])
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+_KUKA_DOWN = _palm_down(0.4)
+# Hand joint targets, in the order ff j0-3, mf j0-3, rf j0-3, th j0-3.
+_KUKA_OPEN = np.array([0.0] * 12 + [0.263, 0.0, 0.0, 0.0])  # thumb turned aside
+_KUKA_THUMB_IN = np.array([0.0] * 12 + [1.396, 0.0, 0.0, 0.0])  # thumb in opposition
+_KUKA_CLOSED = np.array([0.0, 1.2, 1.2, 1.2] * 3 + [1.396, 0.8, 0.8, 0.8])
+_KUKA_PALM_SITE = np.array([-0.009, 0.0, -0.047])
+"""The `palm` point in the palm frame (the middle of the palm box)."""
+_KUKA_GRASP_CENTRE = np.array([0.046, 0.0, -0.01])
+"""Where a grasped object's centre sits in the palm frame: in front of the palm face, between
+the flexed fingers and the opposed thumb (a power grasp)."""
+
+
+class KukaPickSolver(PickSolver):
+    """Palm down above the object, descend until it sits under the palm, turn the thumb in,
+    close all fingers around it (a power grasp), lift / carry, hold."""
+
+    point = "palm"
+
+    def command(self, i: int) -> Command:
+        obj = self.env.task.object_pos(self.env.readings)[i]
+        p = self.env.readings.points[self.point][i]
+        grasp = obj + _KUKA_DOWN @ (_KUKA_PALM_SITE - _KUKA_GRASP_CENTRE)
+        phase = self.phase[i]
+        if phase == 0:  # above the object, hand open
+            goal = grasp + (0, 0, self.hover)
+            self.advance(i, self.near(i, goal, 0.01), 150)
+            return Command(goal, _KUKA_DOWN, _KUKA_OPEN)
+        if phase == 1:  # down: the object under the palm
+            self.advance(i, self.near(i, grasp, 0.005), 80)
+            return Command(grasp, _KUKA_DOWN, _KUKA_OPEN, SLOW)
+        if phase == 2:  # the thumb swings in beside the object
+            self.hold[i] = grasp
+            self.advance(i, False, 15)
+            return Command(self.hold[i], _KUKA_DOWN, _KUKA_THUMB_IN, SLOW)
+        if phase == 3:  # close the fingers and the thumb around it
+            self.grasped[i] = obj
+            self.advance(i, False, 25)
+            return Command(self.hold[i], _KUKA_DOWN, _KUKA_CLOSED, SLOW)
+        if phase == 4:  # lift / carry: move the hand by the object's remaining error
+            target = self.target(i, obj)
+            self.hold[i] = p + target - obj
+            self.advance(i, bool(np.linalg.norm(target - obj) < 0.01), 250)
+        return Command(self.hold[i], _KUKA_DOWN, _KUKA_CLOSED, SLOW, rot_weight=0.05)
+
+
+class KukaMoveSolver(KukaPickSolver):
+    def target(self, i: int, obj: np.ndarray) -> np.ndarray:
+        return self.env.task.goal[i]
+
+
 HOOK_DEPTH = 0.02
 """How far past the handle centre the Franka finger pads go before closing: the handle then sits
 between the fingers' middles and the closed pads hook behind it."""
@@ -277,7 +338,7 @@ class CabinetSolver(Solver):
 
 def make_solver(env: PixMCEnv) -> Solver:
     """The scripted solver for the env's task: Reach for both robots; Cabinet, Pick and Move for
-    the Franka (the Allegro grasps are not scripted)."""
+    the Franka; Pick and Move for the Kuka (KukaCabinet has none)."""
     from mvp.envs.tasks.cabinet import Cabinet
     from mvp.envs.tasks.move import Move
     from mvp.envs.tasks.pick import Pick
@@ -285,11 +346,14 @@ def make_solver(env: PixMCEnv) -> Solver:
 
     if isinstance(env.task, Reach):
         return ReachSolver(env)
-    if env.robot.name == "franka":
-        for kind, solver in ((Move, MoveSolver), (Pick, PickSolver), (Cabinet, CabinetSolver)):
-            if isinstance(env.task, kind):
-                return solver(env)
+    solvers = {
+        "franka": ((Move, MoveSolver), (Pick, PickSolver), (Cabinet, CabinetSolver)),
+        "kuka": ((Move, KukaMoveSolver), (Pick, KukaPickSolver)),
+    }
+    for kind, solver in solvers[env.robot.name]:
+        if isinstance(env.task, kind):
+            return solver(env)
     raise NotImplementedError(
         f"no scripted solver for task {env.task.name!r}: scripted solvers exist for "
-        "FrankaReach, KukaReach, FrankaCabinet, FrankaPick and FrankaMove"
+        "FrankaReach, KukaReach, FrankaCabinet, FrankaPick, FrankaMove, KukaPick and KukaMove"
     )
