@@ -10,6 +10,8 @@ from __future__ import annotations
 import gc
 import os
 import pathlib
+import socket
+import subprocess
 import sys
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -64,6 +66,34 @@ def shared_env() -> Iterator[MakeEnv]:
     yield get
     for env in envs.values():
         env.close()
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def torchrun() -> Callable[..., None]:
+    """`torchrun(worker, *args, timeout=...)`: run a worker script in 2 CPU processes (gloo),
+    one thread each, and fail with its stderr if it does not exit cleanly."""
+
+    def run(worker: str, *args: str, timeout: float = 180) -> None:
+        cmd = [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node=2",
+            f"--master_port={_free_port()}",
+            worker,
+            *args,
+        ]
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+
+    return run
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

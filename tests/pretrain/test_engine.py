@@ -7,9 +7,6 @@ import hashlib
 import json
 import os
 import pathlib
-import socket
-import subprocess
-import sys
 import tarfile
 
 import numpy as np
@@ -203,13 +200,7 @@ def test_cli_run_with_unreadable_images_then_figure(images: pathlib.Path, tmp_pa
         main(["pretrain", "train", "--resume", str(tmp_path / "nothing")])
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def test_two_processes_keep_identical_parameters(images: pathlib.Path, tmp_path) -> None:
+def test_two_processes_keep_identical_parameters(images: pathlib.Path, tmp_path, torchrun) -> None:
     shards = tmp_path / "shards"
     shards.mkdir()
     files = sorted(images.rglob("*.jpg"))
@@ -218,20 +209,7 @@ def test_two_processes_keep_identical_parameters(images: pathlib.Path, tmp_path)
             for i, f in enumerate(part):
                 tar.add(f, arcname=f"{s}-{i:03d}.jpg")
     worker = os.path.join(os.path.dirname(__file__), "ddp_worker.py")
-    cmd = [
-        sys.executable,
-        "-m",
-        "torch.distributed.run",
-        "--nproc_per_node=2",
-        f"--master_port={_free_port()}",
-        worker,
-        str(images),
-        str(shards),
-        str(tmp_path),
-    ]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    torchrun(worker, str(images), str(shards), str(tmp_path))
     for name in ("folder", "tar"):
         p0 = torch.load(tmp_path / f"{name}_params_0.pt", weights_only=True)
         p1 = torch.load(tmp_path / f"{name}_params_1.pt", weights_only=True)

@@ -5,9 +5,6 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-import socket
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -199,26 +196,8 @@ def test_cli_train_and_eval(tmp_path, capsys) -> None:
         main(["eval", "--run", str(tmp_path / "nothing")])
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def test_two_processes_keep_identical_parameters(tmp_path) -> None:
-    worker = os.path.join(os.path.dirname(__file__), "ddp_worker.py")
-    cmd = [
-        sys.executable,
-        "-m",
-        "torch.distributed.run",
-        "--nproc_per_node=2",
-        f"--master_port={_free_port()}",
-        worker,
-        str(tmp_path),
-    ]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+def test_two_processes_keep_identical_parameters(tmp_path, torchrun) -> None:
+    torchrun(os.path.join(os.path.dirname(__file__), "ddp_worker.py"), str(tmp_path), timeout=120)
     p0 = torch.load(tmp_path / "params_0.pt", weights_only=True)
     p1 = torch.load(tmp_path / "params_1.pt", weights_only=True)
     assert p0.keys() == p1.keys()

@@ -209,6 +209,12 @@ class PickSolver(Solver):
         """Where the object should go (Pick: straight up to the goal height)."""
         return np.array([self.grasped[i, 0], self.grasped[i, 1], 0.8])
 
+    def carry(self, i: int, obj: np.ndarray, p: np.ndarray) -> None:
+        """Lift / carry: move the held hand by the object's remaining error; next phase there."""
+        target = self.target(i, obj)
+        self.hold[i] = p + target - obj
+        self.advance(i, bool(np.linalg.norm(target - obj) < 0.01), 250)
+
     def command(self, i: int) -> Command:
         obj = self.env.task.object_pos(self.env.readings)[i]
         p = self.env.readings.points[self.point][i]
@@ -225,10 +231,8 @@ class PickSolver(Solver):
             self.hold[i] = obj
             self.advance(i, False, CLOSE_STEPS)
             return Command(self.hold[i], _DOWN_Y, CLOSE, SLOW)
-        if phase == 3:  # lift / carry: move the hand by the object's remaining error
-            target = self.target(i, obj)
-            self.hold[i] = p + target - obj
-            self.advance(i, bool(np.linalg.norm(target - obj) < 0.01), 250)
+        if phase == 3:
+            self.carry(i, obj, p)
         # Then hold still. The orientation is loosely held: the hand may tilt where the arm
         # reaches no higher upright.
         return Command(self.hold[i], _DOWN_Y, CLOSE, SLOW, rot_weight=0.05)
@@ -287,10 +291,8 @@ class KukaPickSolver(PickSolver):
             self.grasped[i] = obj
             self.advance(i, False, 25)
             return Command(self.hold[i], _KUKA_DOWN, _KUKA_CLOSED, SLOW)
-        if phase == 4:  # lift / carry: move the hand by the object's remaining error
-            target = self.target(i, obj)
-            self.hold[i] = p + target - obj
-            self.advance(i, bool(np.linalg.norm(target - obj) < 0.01), 250)
+        if phase == 4:
+            self.carry(i, obj, p)
         return Command(self.hold[i], _KUKA_DOWN, _KUKA_CLOSED, SLOW, rot_weight=0.05)
 
 

@@ -12,20 +12,18 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from mvp.envs.scene import add_marker
 from mvp.envs.tasks.base import Readings
+from mvp.envs.tasks.goal import GoalSphere
 from mvp.envs.tasks.pick import Pick
 
 GOAL_CENTER = (0.5, 0.0, 0.7)
 GOAL_RANGE = (0.1, 0.2, 0.1)
 """Goal reset: centre + U(-range, range) per axis."""
-GOAL_RADIUS = 0.04
-GOAL_RGBA = (0.466, 0.674, 0.188, 1.0)
 GOAL_BONUS_DIST = {"franka": 0.04, "kuka": 0.06}  # goal bonus within this distance
 SUCCESS_DIST = {"franka": 0.04, "kuka": 0.0675}
 
 
-class Move(Pick):
+class Move(GoalSphere, Pick):
     """Bring the object to the goal sphere. Options as Pick."""
 
     success_dist = SUCCESS_DIST
@@ -34,12 +32,11 @@ class Move(Pick):
 
     def build(self, spec: mujoco.MjSpec) -> None:
         super().build(spec)
-        add_marker(spec, "goal", GOAL_RADIUS, GOAL_RGBA)
+        self.build_goal(spec)
 
     def bind(self, model: mujoco.MjModel, num_envs: int) -> None:
         super().bind(model, num_envs)
-        self._mocap = model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "goal")]
-        self.goal = np.zeros((num_envs, 3))
+        self.bind_goal(model, num_envs)
 
     def reset(
         self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]
@@ -47,12 +44,6 @@ class Move(Pick):
         super().reset(env_ids, rng, datas)
         goal = np.asarray(GOAL_CENTER) + rng.uniform(-1, 1, (len(env_ids), 3)) * GOAL_RANGE
         self.set_goal(env_ids, goal, datas)
-
-    def set_goal(self, env_ids: np.ndarray, goal: np.ndarray, datas: list[mujoco.MjData]) -> None:
-        """Place the goal of `env_ids` at `goal` (N, 3)."""
-        self.goal[env_ids] = goal
-        for i in env_ids:
-            datas[i].mocap_pos[self._mocap] = self.goal[i]
 
     def goal_distance(self, r: Readings) -> np.ndarray:
         return np.linalg.norm(self.goal - self.object_pos(r), axis=-1)

@@ -6,11 +6,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from mvp.envs.scene import add_marker
 from mvp.envs.tasks.base import Readings, Task, inverse_distance
+from mvp.envs.tasks.goal import GoalSphere
 
-GOAL_RADIUS = 0.04
-GOAL_RGBA = (0.466, 0.674, 0.188, 1.0)
 GOAL_CENTER = {"franka": (0.55, 0.0, 0.7), "kuka": (0.45, 0.0, 0.65)}
 GOAL_RANGE = (0.2, 0.3, 0.2)
 """Goal reset: centre + U(-range, range) per axis."""
@@ -21,18 +19,17 @@ BONUS_WEIGHT = 0.4  # BONUS_WEIGHT * 0.5 while the hand is within SUCCESS_DIST
 SUCCESS_DIST = 0.04
 
 
-class Reach(Task):
+class Reach(GoalSphere, Task):
     episode_length = 200
     feature_dim = 9  # p, goal, goal - p
     state_arrays = ("goal",)
 
     def build(self, spec: mujoco.MjSpec) -> None:
-        add_marker(spec, "goal", GOAL_RADIUS, GOAL_RGBA)
+        self.build_goal(spec)
 
     def bind(self, model: mujoco.MjModel, num_envs: int) -> None:
         super().bind(model, num_envs)
-        self._mocap = model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "goal")]
-        self.goal = np.zeros((num_envs, 3))
+        self.bind_goal(model, num_envs)
 
     def reset(
         self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]
@@ -40,12 +37,6 @@ class Reach(Task):
         center = np.asarray(GOAL_CENTER[self.robot.name])
         goal = center + rng.uniform(-1, 1, (len(env_ids), 3)) * GOAL_RANGE
         self.set_goal(env_ids, goal, datas)
-
-    def set_goal(self, env_ids: np.ndarray, goal: np.ndarray, datas: list[mujoco.MjData]) -> None:
-        """Place the goal of `env_ids` at `goal` (for constructed states and scripted tests)."""
-        self.goal[env_ids] = goal
-        for i in env_ids:
-            datas[i].mocap_pos[self._mocap] = self.goal[i]
 
     def distance(self, r: Readings) -> np.ndarray:
         return np.linalg.norm(self.goal - r.points[self.robot.reach_point], axis=-1)
