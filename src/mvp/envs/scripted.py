@@ -15,8 +15,7 @@ descend, close, lift / pull, hold), restarted when the env's episode restarts. T
 check that the tasks are solvable with the chosen physics (contacts, drawer, reach) and to give
 reference success rates (`mvp solve`); they are not part of the benchmark. The Kuka Pick and
 Move solvers steer the palm point, palm down, and close a power grasp (fingers on one side of the
-object, the opposed thumb on the other); it holds in about a third of the episodes
-(docs/tasks.md). KukaCabinet has no solver yet.
+object, the opposed thumb on the other). KukaCabinet has no solver yet.
 """
 
 from __future__ import annotations
@@ -253,21 +252,23 @@ def _palm_down(tilt: float) -> np.ndarray:
     return np.stack([x, np.cross(z, x), z], axis=1)
 
 
-_KUKA_DOWN = _palm_down(0.4)
+_KUKA_DOWN = _palm_down(0.7)
 # Hand joint targets, in the order ff j0-3, mf j0-3, rf j0-3, th j0-3.
 _KUKA_OPEN = np.array([0.0] * 12 + [0.263, 0.0, 0.0, 0.0])  # thumb turned aside
 _KUKA_THUMB_IN = np.array([0.0] * 12 + [1.396, 0.0, 0.0, 0.0])  # thumb in opposition
 _KUKA_CLOSED = np.array([0.0, 1.2, 1.2, 1.2] * 3 + [1.396, 0.8, 0.8, 0.8])
 _KUKA_PALM_SITE = np.array([-0.009, 0.0, -0.047])
 """The `palm` point in the palm frame (the middle of the palm box)."""
-_KUKA_GRASP_CENTRE = np.array([0.046, 0.0, -0.01])
-"""Where a grasped object's centre sits in the palm frame: in front of the palm face, between
-the flexed fingers and the opposed thumb (a power grasp)."""
+_KUKA_GRASP_CENTRE = np.array([0.07, 0.0, 0.0])
+"""Where the object's centre is placed in the palm frame before closing: 6 cm out from the palm
+face (which is at x = 0.011), level with the knuckles, so that the palm does not press on the
+object and the fingers curl down over its far side while the thumb comes under its near side."""
 
 
 class KukaPickSolver(PickSolver):
-    """Palm down above the object, descend until it sits under the palm, turn the thumb in,
-    close all fingers around it (a power grasp), lift / carry, hold."""
+    """Palm down (fingers away from the robot, pitched 0.7 rad down) above the object, descend
+    until it sits in front of the palm, turn the thumb in, close all fingers around it (a power
+    grasp), lift / carry, hold."""
 
     point = "palm"
 
