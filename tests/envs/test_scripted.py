@@ -30,6 +30,7 @@ def test_dls_and_rotation_error() -> None:
         ("FrankaMove", 330, 1),
         ("KukaPick", 260, 1),
         ("KukaMove", 260, 0),  # seed 1 is one of the ~30 % of KukaMove episodes it drops
+        ("KukaCabinet", 230, 1),
     ],
 )
 def test_scripted_solver_succeeds(task: str, steps: int, seed: int) -> None:
@@ -57,9 +58,11 @@ def test_cli_solve(capsys: pytest.CaptureFixture[str]) -> None:
     assert "FrankaReach: success 1.000 over 2 episodes" in out
 
 
-def test_no_solver_for_the_allegro_cabinet() -> None:
-    with (
-        PixMCEnv("KukaCabinet", 1, obs=("state",)) as env,
-        pytest.raises(NotImplementedError, match="KukaPick and KukaMove"),
-    ):
-        make_solver(env)
+def test_a_task_without_a_solver_is_a_clear_error() -> None:
+    class Custom:
+        name = "MyTask"
+
+    with PixMCEnv("KukaCabinet", 1, obs=("state",)) as env:
+        env.task = Custom()  # a task registered by a user: no scripted solver
+        with pytest.raises(NotImplementedError, match="MyTask.*eight PixMC tasks"):
+            make_solver(env)

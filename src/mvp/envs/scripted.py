@@ -15,7 +15,7 @@ descend, close, lift / pull, hold), restarted when the env's episode restarts. T
 check that the tasks are solvable with the chosen physics (contacts, drawer, reach) and to give
 reference success rates (`mvp solve`); they are not part of the benchmark. The Kuka Pick and
 Move solvers steer the palm point, palm down, and close a power grasp (fingers on one side of the
-object, the opposed thumb on the other). KukaCabinet has no solver yet.
+object, the opposed thumb on the other); KukaCabinet hooks curled fingers behind the handle.
 """
 
 from __future__ import annotations
@@ -302,6 +302,57 @@ class KukaMoveSolver(KukaPickSolver):
         return self.env.task.goal[i]
 
 
+_KUKA_HOOK = _palm_down(0.0)  # palm down, fingers level, toward the cabinet
+_KUKA_HOOK_OPEN = np.array([-0.47, 1.2, 0.3, 0.3] + [0.0, 1.2, 0.3, 0.3] * 2 + [0.263, 0, 0, 0])
+"""Fingers pre-curled to hang down behind the handle; the index turned toward the thumb side."""
+_KUKA_HOOK_THUMB = _KUKA_HOOK_OPEN.copy()
+_KUKA_HOOK_THUMB[12] = 1.396
+_KUKA_HOOK_CLOSED = np.array(
+    [-0.47, 1.6, 1.4, 1.4] + [0.0, 1.6, 1.4, 1.4] * 2 + [1.396, 0.7, 0.7, 0.7]
+)
+_KUKA_HANDLE_IN_PALM = np.array([0.075, 0.01, 0.02])
+"""Where the handle centre is placed in the palm frame before closing: under the palm, the
+knuckles just past it, so that the curled fingers hook behind it and the thumb comes under its
+front, both within the success distance (4 cm) of its centre."""
+
+
+class KukaCabinetSolver(Solver):
+    """Palm down above the handle, fingers curled; descend so that they hang behind it, turn
+    the thumb in under it, close (a hook grasp), pull the drawer open, hold."""
+
+    point = "palm"
+
+    def __init__(self, env: PixMCEnv):
+        super().__init__(env)
+        self.hold = np.zeros((env.num_envs, 3))
+
+    def command(self, i: int) -> Command:
+        r = self.env.readings
+        h = self.env.task.handle(r)[i]
+        grasp = h + _KUKA_HOOK @ (_KUKA_PALM_SITE - _KUKA_HANDLE_IN_PALM)
+        phase = self.phase[i]
+        if phase == 0:
+            goal = grasp + (0, 0, 0.08)
+            self.advance(i, self.near(i, goal, 0.01), 150)
+            return Command(goal, _KUKA_HOOK, _KUKA_HOOK_OPEN)
+        if phase == 1:
+            self.advance(i, self.near(i, grasp, 0.005), 80)
+            return Command(grasp, _KUKA_HOOK, _KUKA_HOOK_OPEN, SLOW)
+        if phase == 2:
+            self.advance(i, False, 15)
+            return Command(grasp, _KUKA_HOOK, _KUKA_HOOK_THUMB, SLOW)
+        if phase == 3:
+            self.advance(i, False, 25)
+            return Command(grasp, _KUKA_HOOK, _KUKA_HOOK_CLOSED, SLOW)
+        if phase == 4:  # pull until nearly fully open, then hold still
+            self.hold[i] = grasp + (0.1, 0, 0)
+            self.advance(i, bool(self.env.task.opening(r)[i] >= 0.38), 300)
+            return Command(self.hold[i], _KUKA_HOOK, _KUKA_HOOK_CLOSED, PULL)
+        if self.phase_step[i] == 0:
+            self.hold[i] = r.points[self.point][i]
+        return Command(self.hold[i], _KUKA_HOOK, _KUKA_HOOK_CLOSED, PULL)
+
+
 HOOK_DEPTH = 0.02
 """How far past the handle centre the Franka finger pads go before closing: the handle then sits
 between the fingers' middles and the closed pads hook behind it."""
@@ -340,8 +391,8 @@ class CabinetSolver(Solver):
 
 
 def make_solver(env: PixMCEnv) -> Solver:
-    """The scripted solver for the env's task: Reach for both robots; Cabinet, Pick and Move for
-    the Franka; Pick and Move for the Kuka (KukaCabinet has none)."""
+    """The scripted solver for the env's task (all eight tasks; a task registered later may
+    have none)."""
     from mvp.envs.tasks.cabinet import Cabinet
     from mvp.envs.tasks.move import Move
     from mvp.envs.tasks.pick import Pick
@@ -351,12 +402,12 @@ def make_solver(env: PixMCEnv) -> Solver:
         return ReachSolver(env)
     solvers = {
         "franka": ((Move, MoveSolver), (Pick, PickSolver), (Cabinet, CabinetSolver)),
-        "kuka": ((Move, KukaMoveSolver), (Pick, KukaPickSolver)),
+        "kuka": ((Move, KukaMoveSolver), (Pick, KukaPickSolver), (Cabinet, KukaCabinetSolver)),
     }
     for kind, solver in solvers[env.robot.name]:
         if isinstance(env.task, kind):
             return solver(env)
     raise NotImplementedError(
-        f"no scripted solver for task {env.task.name!r}: scripted solvers exist for "
-        "FrankaReach, KukaReach, FrankaCabinet, FrankaPick, FrankaMove, KukaPick and KukaMove"
+        f"no scripted solver for task {env.task.name!r}: scripted solvers exist for the eight "
+        "PixMC tasks (Reach, Cabinet, Pick, Move for the Franka and the Kuka)"
     )
