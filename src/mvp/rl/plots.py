@@ -16,19 +16,10 @@ def read_metrics(run_dir: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def plot_success(
-    runs: Sequence[tuple[str, str]], out: str, title: str = "", key: str = "success_rate"
-) -> None:
-    """`runs`: (label, run_dir) pairs; runs sharing a label are drawn as mean and min-max band."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> None:
     groups: dict[str, list[list[dict]]] = collections.defaultdict(list)
     for label, run_dir in runs:
         groups[label].append(read_metrics(run_dir))
-    fig, ax = plt.subplots(figsize=(5, 3.5), dpi=120)
     for label, group in groups.items():
         n = min(len(rows) for rows in group)
         steps = np.array([r["env_steps"] for r in group[0][:n]]) / 1e6
@@ -40,11 +31,34 @@ def plot_success(
             ax.fill_between(steps, values.min(0), values.max(0), alpha=0.2)
     ax.set_xlabel("env steps (M)")
     ax.set_ylabel(key.replace("_", " "))
-    ax.set_ylim(-0.02, 1.02)
+    if key == "success_rate":
+        ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="lower right" if key == "success_rate" else "upper left", fontsize=8)
+
+
+def plot_panels(
+    panels: Sequence[tuple[str, Sequence[tuple[str, str]]]], out: str, key: str = "success_rate"
+) -> None:
+    """One panel per (title, runs) side by side; in each, runs sharing a label are drawn as
+    their mean and min-max band over env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.5), dpi=120, squeeze=False)
+    for ax, (title, runs) in zip(axes[0], panels, strict=True):
+        _draw(ax, runs, key, title)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     fig.savefig(out)
     plt.close(fig)
+
+
+def plot_success(
+    runs: Sequence[tuple[str, str]], out: str, title: str = "", key: str = "success_rate"
+) -> None:
+    """`runs`: (label, run_dir) pairs; runs sharing a label are drawn as mean and min-max band."""
+    plot_panels([(title, runs)], out, key)
