@@ -79,7 +79,12 @@ def test_no_weight_decay_on_norms_biases_and_tokens() -> None:
 def test_bf16_auto() -> None:
     assert use_bf16("bf16", torch.device("cpu")) and not use_bf16("fp32", torch.device("cpu"))
     flags = pathlib.Path("/proc/cpuinfo").read_text()
-    assert use_bf16("auto", torch.device("cpu")) == ("avx512_bf16" in flags or "amx_bf16" in flags)
+    native = "avx512_bf16" in flags or "amx_bf16" in flags
+    assert use_bf16("auto", torch.device("cpu")) == native
+    # On a CPU, auto keeps small models in fp32 (they train faster there) and wide ones in bf16.
+    assert use_bf16("auto", torch.device("cpu"), width=384) == native
+    assert not use_bf16("auto", torch.device("cpu"), width=128)
+    assert use_bf16("bf16", torch.device("cpu"), width=128)
 
 
 def test_resume_reproduces_the_uninterrupted_run(images: pathlib.Path, tmp_path) -> None:

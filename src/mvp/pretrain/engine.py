@@ -17,6 +17,7 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader
 
+from mvp.encoders.frozen import bf16_native
 from mvp.pretrain.data import (
     CROP_SCALES,
     DataKind,
@@ -74,7 +75,8 @@ class PretrainConfig:
     betas: tuple[float, float] = (0.9, 0.95)
     """AdamW betas."""
     precision: Literal["auto", "fp32", "bf16"] = "auto"
-    """bf16 autocast; auto: on where the hardware has bf16 (CUDA, or a CPU with AVX512-BF16/AMX)."""
+    """bf16 autocast; auto: on where the hardware has bf16 (CUDA, or a CPU with AVX512-BF16/AMX
+    for models of width >= 256: on a CPU the small ones train faster in fp32)."""
     device: str = "auto"
     """Torch device; auto: cuda if available, else cpu (`cuda` uses the rank's local GPU)."""
     num_workers: int = 2
@@ -143,21 +145,26 @@ def param_groups(model: MaskedAutoencoderViT, weight_decay: float) -> list[dict[
 
 
 def cpu_has_bf16() -> bool:
-    """AVX512-BF16 or AMX in /proc/cpuinfo (where bf16 matrix products are fast)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = {w for line in f if line.startswith("flags") for w in line.split()}
-    except OSError:
-        return False
-    return bool(flags & {"avx512_bf16", "amx_bf16"})
+    """AVX512-BF16 or AMX on this CPU (where bf16 matrix products are fast)."""
+    return bf16_native(torch.device("cpu"))
 
 
-def use_bf16(precision: str, device: torch.device) -> bool:
+CPU_BF16_MIN_WIDTH = 256
+"""On a CPU, `--precision auto` uses bf16 for encoders at least this wide. Measured with
+`mvp bench pretrain` on AVX512-BF16 (docs/benchmarks.md): ViT-S/16 (width 384) trains 1.65x
+faster under bf16, `cpu_tiny` (width 128) 0.8x: its matrices are too small for the bf16
+kernels to pay for the conversions."""
+
+
+def use_bf16(precision: str, device: torch.device, width: int | None = None) -> bool:
+    """Whether to train under bf16 autocast; `auto`: on GPUs with bf16, and on CPUs with native
+    bf16 for models of encoder width >= CPU_BF16_MIN_WIDTH (any width when `width` is None)."""
     if precision != "auto":
         return precision == "bf16"
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
-    return device.type == "cpu" and cpu_has_bf16()
+    wide = width is None or width >= CPU_BF16_MIN_WIDTH
+    return device.type == "cpu" and cpu_has_bf16() and wide
 
 
 class Pretrainer:
@@ -196,7 +203,7 @@ class Pretrainer:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             cfg = dataclasses.replace(cfg, run_dir=os.path.join("runs", f"mae-{cfg.model}-{stamp}"))
         self.cfg = cfg
-        self.bf16 = use_bf16(cfg.precision, self.device)
+        self.bf16 = use_bf16(cfg.precision, self.device, MAE_PRESETS[cfg.model].embed_dim)
 
         torch.manual_seed(cfg.seed)  # the same initial weights on every rank
         self.model = build_mae(cfg.model, cfg.mask_ratio, cfg.norm_pix_loss).to(self.device)
