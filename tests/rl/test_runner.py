@@ -298,3 +298,27 @@ def test_a_changed_encoder_file_is_refused_at_eval_and_resume(tmp_path) -> None:
 def test_pixels_without_encoder_is_an_error(tmp_path) -> None:
     with pytest.raises(ValueError, match="--encoder"):
         Runner(small(str(tmp_path), obs="pixels"))
+
+
+def test_rollout_runs_the_policy_on_one_thread_and_restores_the_count(
+    tmp_path, monkeypatch
+) -> None:
+    from mvp.rl import runner as runner_module
+
+    seen: list[int] = []
+    runner = Runner(small(str(tmp_path), iterations=1))
+    act = runner.model.act
+
+    def spy(*args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return act(*args, **kwargs)
+
+    monkeypatch.setattr(runner.model, "act", spy)
+    before = torch.get_num_threads()
+    try:
+        runner.rollout()
+    finally:
+        runner.close()
+    assert set(seen) == {1} and torch.get_num_threads() == before
+    with runner_module.torch_threads(0):  # 0 leaves the count alone
+        assert torch.get_num_threads() == before

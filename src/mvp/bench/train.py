@@ -44,6 +44,8 @@ class TrainBenchConfig:
     """Frozen-encoder precision."""
     unfreeze: bool = False
     """Train the encoder end to end (pixels only): the update runs the ViT forward and backward."""
+    rollout_threads: int = 1
+    """torch threads of the policy in the rollout (0: torch's default); see `mvp train --help`."""
     device: str = "cpu"
     """Torch device of the networks and the encoder."""
     out: str = "out/bench_train.json"
@@ -64,6 +66,7 @@ def _train_config(cfg: TrainBenchConfig, run_dir: str) -> TrainConfig:
         encoder_dtype=cfg.encoder_dtype,
         unfreeze=cfg.unfreeze,
         device=cfg.device,
+        rollout_threads=cfg.rollout_threads,
         ppo=PPOConfig(num_steps=cfg.steps_per_iteration),
     )
 

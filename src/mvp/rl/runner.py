@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import contextlib
 import csv
 import dataclasses
 import json
@@ -75,6 +76,11 @@ class TrainConfig:
     rollout then stores uint8 images (T x N x 3 x H x W bytes: 1.2 GB for 256 envs at 224 px)
     instead of features, and each PPO minibatch runs the ViT forward and backward, keeping its
     activations (docs/benchmarks.md has measured figures)."""
+    rollout_threads: int = 1
+    """torch threads for the policy's forward passes in the rollout on a CPU (0: torch's
+    default). One: a batch of num_envs through small MLPs is slower on two threads than on one,
+    and the env's own worker threads need the cores (docs/benchmarks.md). The frozen encoder and
+    the update keep torch's default."""
     success_window: int = 0
     """Success rate = mean over this many most recent finished episodes (0: num_envs)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -134,6 +140,20 @@ def build_model(
 def obs_keys(cfg: TrainConfig) -> tuple[str, ...]:
     """What the env must return for `cfg.obs`."""
     return ("state",) if cfg.obs == "state" else ("pixels", "proprio")
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run the block with `n` torch intra-op threads (0: as they are)."""
+    old = torch.get_num_threads()
+    if n <= 0 or n == old:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 def encoder_identity(encoder: Any) -> dict[str, Any] | None:
@@ -342,10 +362,14 @@ class Runner:
         storage, env, model = self.storage, self.env, self.model
         storage.step = 0
         terms_sum: dict[str, float] = collections.defaultdict(float)
+        # The policy's threads; an unfrozen encoder inside the model needs torch's default.
+        small = self.device.type == "cpu" and not (self.encoder and self.encoder.trainable)
+        threads = self.cfg.rollout_threads if small else 0
         start = time.perf_counter()
         for _ in range(storage.num_steps):
             obs = self._model_obs(self.obs)
-            actions, log_probs, values = model.act(obs)
+            with torch_threads(threads):
+                actions, log_probs, values = model.act(obs)
             if not torch.isfinite(actions).all():
                 raise NonFiniteLossError(
                     "the policy produced non-finite actions (its parameters hold NaN or inf); "
@@ -357,7 +381,9 @@ class Runner:
             final_values = torch.zeros_like(values)
             if truncated.any():
                 final = {k: v[truncated] for k, v in info["final_obs"].items()}
-                final_values[truncated] = model.value(self._model_obs(final))
+                final_obs = self._model_obs(final)
+                with torch_threads(threads):
+                    final_values[truncated] = model.value(final_obs)
             storage.add(
                 obs, actions, log_probs, values, reward, terminated, truncated, final_values
             )
@@ -370,7 +396,9 @@ class Runner:
                 self.episodes["length"].extend(info["episode_length"][done].tolist())
             self.obs = next_obs
         rollout_time = time.perf_counter() - start
-        last_values = model.value(self._model_obs(self.obs))
+        last_obs = self._model_obs(self.obs)
+        with torch_threads(threads):
+            last_values = model.value(last_obs)
         storage.advantages, storage.returns = compute_gae(
             storage.rewards,
             storage.values,
