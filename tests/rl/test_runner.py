@@ -263,8 +263,10 @@ def test_unfrozen_encoder_trains_end_to_end_and_reloads(tmp_path) -> None:
         ckpt["model"]["input.encoder.vit.pos_embed"], trained["input.encoder.vit.pos_embed"]
     )
     assert evaluate(str(tmp_path), episodes=2, num_envs=2, video_episodes=0)["episodes"] >= 2
-    with pytest.raises(ValueError, match="--obs pixels"):
+    with pytest.raises(ValueError, match="--unfreeze.*--obs pixels"):
         Runner(small(str(tmp_path / "state"), unfreeze=True))
+    with pytest.raises(ValueError, match="--encoder-random.*--obs pixels"):
+        Runner(small(str(tmp_path / "state2"), encoder_random=True))
 
 
 def test_a_changed_encoder_file_is_refused_at_eval_and_resume(tmp_path) -> None:
@@ -293,6 +295,11 @@ def test_a_changed_encoder_file_is_refused_at_eval_and_resume(tmp_path) -> None:
         evaluate(str(tmp_path / "run"), episodes=1, num_envs=1, video_episodes=0)
     with pytest.raises(CheckpointError, match="other weights"):
         Runner(TrainConfig(resume=str(tmp_path / "run"), progress=False))
+
+
+def test_minibatches_of_one_sample_are_refused(tmp_path) -> None:
+    with pytest.raises(ValueError, match="fewer than 2 samples per minibatch"):
+        Runner(small(str(tmp_path), num_envs=1, ppo=PPOConfig(num_steps=4, num_minibatches=4)))
 
 
 def test_pixels_without_encoder_is_an_error(tmp_path) -> None:

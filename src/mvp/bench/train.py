@@ -106,8 +106,6 @@ def _sync(device: torch.device) -> None:
 
 
 def run(cfg: TrainBenchConfig) -> dict:
-    if cfg.unfreeze and cfg.obs != "pixels":
-        raise ValueError("--unfreeze trains the encoder: it needs --obs pixels")
     with tempfile.TemporaryDirectory() as tmp:
         train_cfg = _train_config(cfg, tmp)
         env_only = _env_only(cfg, train_cfg)

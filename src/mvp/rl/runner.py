@@ -114,8 +114,9 @@ def build_model(
     """
     hidden, std = cfg.ppo.hidden, cfg.ppo.init_std
     if cfg.obs == "state":
-        if cfg.unfreeze:
-            raise ValueError("--unfreeze trains the encoder: it needs --obs pixels")
+        for flag, on in (("--unfreeze", cfg.unfreeze), ("--encoder-random", cfg.encoder_random)):
+            if on:
+                raise ValueError(f"{flag} is about the pixel encoder: it needs --obs pixels")
         return ActorCritic(StateInput(env.state_dim), env.action_dim, hidden, std).to(device), None
     if not cfg.encoder:
         raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
@@ -265,6 +266,13 @@ class Runner:
         random.seed(cfg.seed)
         np.random.seed(cfg.seed)
         torch.manual_seed(cfg.seed)  # identical initial networks on every rank
+        samples = cfg.ppo.num_steps * cfg.num_envs
+        if samples // cfg.ppo.num_minibatches < 2:
+            raise ValueError(
+                f"{cfg.num_envs} envs x {cfg.ppo.num_steps} steps in {cfg.ppo.num_minibatches} "
+                "minibatches leaves fewer than 2 samples per minibatch (advantages cannot be "
+                "normalised); raise --num-envs or --ppo.num-steps, or lower --ppo.num-minibatches"
+            )
         self.env = PixMCEnv(
             cfg.task,
             cfg.num_envs,

@@ -1,0 +1,55 @@
+"""`mvp bench train` and `mvp bench env` run end to end on tiny cases (figures are printed and
+written, never asserted)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mvp.cli import main as cli_main
+
+TINY = ["--num-envs", "4", "--iterations", "1", "--steps-per-iteration", "2"]
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        [],
+        ["--obs", "pixels", "--image-size", "32", "--encoder", "vit_tiny_patch16.random"],
+        [
+            "--obs",
+            "pixels",
+            "--image-size",
+            "32",
+            "--encoder",
+            "vit_tiny_patch16.random",
+            "--unfreeze",
+            "--encoder-dtype",
+            "fp32",
+        ],
+    ],
+)
+def test_bench_train_writes_json(tmp_path, capsys, extra) -> None:
+    out = tmp_path / "bench.json"
+    cli_main(["bench", "train", *TINY, *extra, "--out", str(out)])
+    result = json.loads(out.read_text())
+    assert result["train_steps_per_s"] > 0 and result["peak_rss_mib"] > 0
+    assert 0 < result["update_share"] < 1 and result["machine"]["cpus"] >= 1
+    pixels = "--obs" in extra
+    assert ("encoder_only_images_per_s" in result) == pixels
+    assert "train_steps_per_s" in capsys.readouterr().out
+
+
+def test_bench_train_unfreeze_needs_pixels(tmp_path) -> None:
+    with pytest.raises(ValueError, match="--unfreeze.*--obs pixels"):
+        cli_main(["bench", "train", *TINY, "--unfreeze", "--out", str(tmp_path / "b.json")])
+
+
+def test_bench_env_writes_json(tmp_path) -> None:
+    out = tmp_path / "env.json"
+    args = ["--tasks", "KukaMove", "--num-envs", "2", "--image-sizes", "32", "--seconds", "0.2"]
+    cli_main(["bench", "env", *args, "--out", str(out)])
+    result = json.loads(out.read_text())
+    assert {row["obs"] for row in result["rows"]} >= {"state"}
+    assert all(row["task"] == "KukaMove" for row in result["rows"])
