@@ -237,9 +237,17 @@ class PickSolver(Solver):
         return Command(self.hold[i], _DOWN_Y, CLOSE, SLOW, rot_weight=0.05)
 
 
-class MoveSolver(PickSolver):
+class _ToGoal:
+    """Move: carry the object to the task's goal point instead of straight up."""
+
+    env: PixMCEnv
+
     def target(self, i: int, obj: np.ndarray) -> np.ndarray:
         return self.env.task.goal[i]
+
+
+class MoveSolver(_ToGoal, PickSolver):
+    pass
 
 
 # -- Kuka (Allegro hand) ------------------------------------------------------------------------
@@ -297,9 +305,8 @@ class KukaPickSolver(PickSolver):
         return Command(self.hold[i], _KUKA_DOWN, _KUKA_CLOSED, SLOW, rot_weight=0.05)
 
 
-class KukaMoveSolver(KukaPickSolver):
-    def target(self, i: int, obj: np.ndarray) -> np.ndarray:
-        return self.env.task.goal[i]
+class KukaMoveSolver(_ToGoal, KukaPickSolver):
+    pass
 
 
 _KUKA_HOOK = _palm_down(0.0)  # palm down, fingers level, toward the cabinet
