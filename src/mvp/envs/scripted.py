@@ -273,6 +273,46 @@ face (which is at x = 0.011), level with the knuckles, so that the palm does not
 object and the fingers curl down over its far side while the thumb comes under its near side."""
 
 
+@dataclass
+class _KukaHand:
+    """Hand joint targets of one Kuka grasp, in the order it uses them."""
+
+    open: np.ndarray
+    thumb_in: np.ndarray
+    closed: np.ndarray
+
+
+def _kuka_grasp(
+    solver: Solver,
+    i: int,
+    grasp: np.ndarray,
+    close_at: np.ndarray,
+    rot: np.ndarray,
+    hand: _KukaHand,
+    hover: float,
+) -> Command | None:
+    """Phases 0-3 that the Kuka grasps share: the palm point `hover` above `grasp` with the hand
+    open, down to `grasp`, the thumb turned in, then closed (at `close_at`); None after."""
+    phase = solver.phase[i]
+    if phase == 0:
+        goal = grasp + (0, 0, hover)
+        solver.advance(i, solver.near(i, goal, 0.01), 150)
+        return Command(goal, rot, hand.open)
+    if phase == 1:
+        solver.advance(i, solver.near(i, grasp, 0.005), 80)
+        return Command(grasp, rot, hand.open, SLOW)
+    if phase == 2:
+        solver.advance(i, False, 15)
+        return Command(close_at, rot, hand.thumb_in, SLOW)
+    if phase == 3:
+        solver.advance(i, False, 25)
+        return Command(close_at, rot, hand.closed, SLOW)
+    return None
+
+
+_KUKA_POWER = _KukaHand(_KUKA_OPEN, _KUKA_THUMB_IN, _KUKA_CLOSED)
+
+
 class KukaPickSolver(PickSolver):
     """Palm down (fingers away from the robot, pitched 0.7 rad down) above the object, descend
     until it sits in front of the palm, turn the thumb in, close all fingers around it (a power
@@ -285,21 +325,13 @@ class KukaPickSolver(PickSolver):
         p = self.env.readings.points[self.point][i]
         grasp = obj + _KUKA_DOWN @ (_KUKA_PALM_SITE - _KUKA_GRASP_CENTRE)
         phase = self.phase[i]
-        if phase == 0:  # above the object, hand open
-            goal = grasp + (0, 0, self.hover)
-            self.advance(i, self.near(i, goal, 0.01), 150)
-            return Command(goal, _KUKA_DOWN, _KUKA_OPEN)
-        if phase == 1:  # down: the object under the palm
-            self.advance(i, self.near(i, grasp, 0.005), 80)
-            return Command(grasp, _KUKA_DOWN, _KUKA_OPEN, SLOW)
-        if phase == 2:  # the thumb swings in beside the object
+        if phase == 2:  # the thumb swings in: the hand stays where it was then
             self.hold[i] = grasp
-            self.advance(i, False, 15)
-            return Command(self.hold[i], _KUKA_DOWN, _KUKA_THUMB_IN, SLOW)
-        if phase == 3:  # close the fingers and the thumb around it
+        elif phase == 3:
             self.grasped[i] = obj
-            self.advance(i, False, 25)
-            return Command(self.hold[i], _KUKA_DOWN, _KUKA_CLOSED, SLOW)
+        cmd = _kuka_grasp(self, i, grasp, self.hold[i], _KUKA_DOWN, _KUKA_POWER, self.hover)
+        if cmd is not None:
+            return cmd
         if phase == 4:
             self.carry(i, obj, p)
         return Command(self.hold[i], _KUKA_DOWN, _KUKA_CLOSED, SLOW, rot_weight=0.05)
@@ -312,10 +344,10 @@ class KukaMoveSolver(_ToGoal, KukaPickSolver):
 _KUKA_HOOK = _palm_down(0.0)  # palm down, fingers level, toward the cabinet
 _KUKA_HOOK_OPEN = np.array([-0.47, 1.2, 0.3, 0.3] + [0.0, 1.2, 0.3, 0.3] * 2 + [0.263, 0, 0, 0])
 """Fingers pre-curled to hang down behind the handle; the index turned toward the thumb side."""
-_KUKA_HOOK_THUMB = _KUKA_HOOK_OPEN.copy()
-_KUKA_HOOK_THUMB[12] = 1.396
-_KUKA_HOOK_CLOSED = np.array(
-    [-0.47, 1.6, 1.4, 1.4] + [0.0, 1.6, 1.4, 1.4] * 2 + [1.396, 0.7, 0.7, 0.7]
+_KUKA_HOOK_HAND = _KukaHand(
+    _KUKA_HOOK_OPEN,
+    np.concatenate([_KUKA_HOOK_OPEN[:12], [1.396, 0, 0, 0]]),  # thumb in
+    np.array([-0.47, 1.6, 1.4, 1.4] + [0.0, 1.6, 1.4, 1.4] * 2 + [1.396, 0.7, 0.7, 0.7]),
 )
 _KUKA_HANDLE_IN_PALM = np.array([0.075, 0.01, 0.02])
 """Where the handle centre is placed in the palm frame before closing: under the palm, the
@@ -337,27 +369,17 @@ class KukaCabinetSolver(Solver):
         r = self.env.readings
         h = self.env.task.handle(r)[i]
         grasp = h + _KUKA_HOOK @ (_KUKA_PALM_SITE - _KUKA_HANDLE_IN_PALM)
-        phase = self.phase[i]
-        if phase == 0:
-            goal = grasp + (0, 0, 0.08)
-            self.advance(i, self.near(i, goal, 0.01), 150)
-            return Command(goal, _KUKA_HOOK, _KUKA_HOOK_OPEN)
-        if phase == 1:
-            self.advance(i, self.near(i, grasp, 0.005), 80)
-            return Command(grasp, _KUKA_HOOK, _KUKA_HOOK_OPEN, SLOW)
-        if phase == 2:
-            self.advance(i, False, 15)
-            return Command(grasp, _KUKA_HOOK, _KUKA_HOOK_THUMB, SLOW)
-        if phase == 3:
-            self.advance(i, False, 25)
-            return Command(grasp, _KUKA_HOOK, _KUKA_HOOK_CLOSED, SLOW)
-        if phase == 4:  # pull until nearly fully open, then hold still
+        closed = _KUKA_HOOK_HAND.closed
+        cmd = _kuka_grasp(self, i, grasp, grasp, _KUKA_HOOK, _KUKA_HOOK_HAND, 0.08)
+        if cmd is not None:
+            return cmd
+        if self.phase[i] == 4:  # pull until nearly fully open, then hold still
             self.hold[i] = grasp + (0.1, 0, 0)
             self.advance(i, bool(self.env.task.opening(r)[i] >= 0.38), 300)
-            return Command(self.hold[i], _KUKA_HOOK, _KUKA_HOOK_CLOSED, PULL)
+            return Command(self.hold[i], _KUKA_HOOK, closed, PULL)
         if self.phase_step[i] == 0:
             self.hold[i] = r.points[self.point][i]
-        return Command(self.hold[i], _KUKA_HOOK, _KUKA_HOOK_CLOSED, PULL)
+        return Command(self.hold[i], _KUKA_HOOK, closed, PULL)
 
 
 HOOK_DEPTH = 0.02
