@@ -33,6 +33,14 @@ def machine(**extra: Any) -> dict[str, Any]:
     }
 
 
+def sync(device: Any) -> None:
+    """Wait for the device's queued work (CUDA runs asynchronously), so that a timer is true."""
+    if device.type == "cuda":
+        import torch
+
+        torch.cuda.synchronize(device)
+
+
 def peak_rss_mib() -> float:
     """Peak resident memory of this process so far, in MiB (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Literal
 
 import torch
 
-from mvp.bench.common import machine, write_result
+from mvp.bench.common import machine, sync, write_result
 
 if TYPE_CHECKING:
     from mvp.encoders import FrozenEncoder
@@ -47,17 +47,13 @@ def _images_per_second(
         0, 256, (batch, 3, encoder.image_size, encoder.image_size), dtype=torch.uint8
     ).to(cfg.device)
 
-    def sync() -> None:
-        if encoder.device.type == "cuda":
-            torch.cuda.synchronize()
-
     encoder(images)  # warm-up: allocator, oneDNN kernel selection
-    sync()
+    sync(encoder.device)
     batches, start = 0, time.perf_counter()
     while batches < cfg.min_batches or time.perf_counter() - start < cfg.seconds:
         encoder(images)
         batches += 1
-    sync()
+    sync(encoder.device)
     return batches * batch / (time.perf_counter() - start), batches
 
 

@@ -14,7 +14,7 @@ from typing import Literal
 
 import torch
 
-from mvp.bench.common import machine, write_result
+from mvp.bench.common import machine, sync, write_result
 from mvp.pretrain.engine import cpu_has_bf16, param_groups
 from mvp.pretrain.mae import MAE_PRESETS, build_mae
 
@@ -69,13 +69,11 @@ def measure(
 
     for _ in range(warmup):
         step()
-    if device.type == "cuda":
-        torch.cuda.synchronize()
+    sync(device)
     start = time.perf_counter()
     for _ in range(steps):
         step()
-    if device.type == "cuda":
-        torch.cuda.synchronize()
+    sync(device)
     return steps * batch_size / (time.perf_counter() - start)
 
 

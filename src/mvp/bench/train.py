@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from mvp.bench.common import machine, peak_rss_mib, write_result
+from mvp.bench.common import machine, peak_rss_mib, sync, write_result
 from mvp.envs import PixMCEnv
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.runner import Runner, TrainConfig, obs_keys
@@ -87,22 +87,17 @@ def _env_only(cfg: TrainBenchConfig, train_cfg: TrainConfig) -> float:
 
 def _encoder_only(runner: Runner, cfg: TrainBenchConfig) -> float:
     """Images/s of the run's own encoder on batches of num_envs frames (as in the rollout)."""
-    encoder = runner.encoder if runner.encoder is not None else runner.model.input.encoder
+    encoder = runner.encoder
     images = runner.obs["pixels"]
     batches = max(2, cfg.iterations * cfg.steps_per_iteration // 4)
     with torch.no_grad():
         encoder(images)
-        _sync(runner.device)
+        sync(runner.device)
         start = time.perf_counter()
         for _ in range(batches):
             encoder(images)
-        _sync(runner.device)
+        sync(runner.device)
     return batches * images.shape[0] / (time.perf_counter() - start)
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
 
 
 def run(cfg: TrainBenchConfig) -> dict:

@@ -170,15 +170,19 @@ def encoder_identity(encoder: Any) -> dict[str, Any] | None:
     }
 
 
-def check_encoder(saved: dict[str, Any] | None, encoder: Any, cfg: TrainConfig) -> None:
+def check_encoder(
+    saved: dict[str, Any] | None, current: dict[str, Any] | None, cfg: TrainConfig
+) -> None:
     """Refuse a frozen encoder whose weights differ from those the policy was trained on.
 
-    (A moved or rewritten weights file, a changed hub file or timm init would otherwise give
-    a policy features it has never seen.) Unfrozen encoders are restored from the checkpoint.
+    `saved` and `current` are `encoder_identity` records (the checkpoint's, the rebuilt
+    encoder's). A moved or rewritten weights file, a changed hub file or timm init would
+    otherwise give a policy features it has never seen. Unfrozen encoders are restored from the
+    checkpoint.
     """
-    if saved is None or encoder is None or saved["trained"]:
+    if saved is None or current is None or saved["trained"]:
         return
-    now = encoder.fingerprint()
+    now = current["sha256"]
     if now != saved["sha256"]:
         raise CheckpointError(
             f"--encoder {cfg.encoder!r} now loads other weights (sha256 {now[:12]}) than the "
@@ -344,7 +348,7 @@ class Runner:
                 f"checkpoint is for {ckpt['task']} ({ckpt['obs']}), "
                 f"not {self.cfg.task} ({self.cfg.obs})"
             )
-        check_encoder(ckpt.get("encoder"), self.encoder, self.cfg)
+        check_encoder(ckpt.get("encoder"), self.encoder_identity, self.cfg)
         try:
             self.model.load_state_dict(ckpt["model"])
         except RuntimeError as err:
@@ -371,7 +375,8 @@ class Runner:
         storage.step = 0
         terms_sum: dict[str, float] = collections.defaultdict(float)
         # The policy's threads; an unfrozen encoder inside the model needs torch's default.
-        small = self.device.type == "cpu" and not (self.encoder and self.encoder.trainable)
+        unfrozen = self.encoder is not None and self.encoder.trainable
+        small = self.device.type == "cpu" and not unfrozen
         threads = self.cfg.rollout_threads if small else 0
         start = time.perf_counter()
         for _ in range(storage.num_steps):
@@ -544,7 +549,7 @@ def evaluate(
     )
     try:
         model, encoder = build_model(cfg, env)
-        check_encoder(ckpt.get("encoder"), encoder, cfg)
+        check_encoder(ckpt.get("encoder"), encoder_identity(encoder), cfg)
         try:
             model.load_state_dict(ckpt["model"])
         except RuntimeError as err:
