@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mvp.rl.gae import compute_gae
-from mvp.rl.networks import ActorCritic, StateInput, mlp
+from mvp.rl.networks import SELU, ActorCritic, StateInput, mlp
 from mvp.rl.ppo import cosine_lr, policy_loss, value_loss
 
 
@@ -70,13 +70,28 @@ def test_cosine_schedule() -> None:
     assert cosine_lr(1e-3, 10, 10) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_selu_matches_torch_values_and_gradients() -> None:
+    x = (torch.randn(4000, dtype=torch.float64) * 20).requires_grad_()  # up to e^-80 and 80
+    ours, theirs = SELU()(x), torch.nn.functional.selu(x)
+    torch.testing.assert_close(ours, theirs)
+    (g_ours,) = torch.autograd.grad(ours.sum(), x)
+    (g_theirs,) = torch.autograd.grad(theirs.sum(), x)
+    torch.testing.assert_close(g_ours, g_theirs)
+    small = torch.randn(30, dtype=torch.float64).requires_grad_()
+    assert torch.autograd.gradcheck(SELU(), (small,))
+    x32 = torch.randn(2048, 64) * 5
+    torch.testing.assert_close(SELU()(x32), torch.nn.functional.selu(x32), atol=1e-5, rtol=1e-5)
+    with torch.no_grad():  # no slope kept without gradients; same values
+        torch.testing.assert_close(SELU()(x32), torch.nn.functional.selu(x32), atol=1e-5, rtol=1e-5)
+
+
 def test_actor_critic_init() -> None:
     torch.manual_seed(0)
     model = ActorCritic(StateInput(10), action_dim=4)
     torch.testing.assert_close(model.log_std.exp(), torch.ones(4))
     hidden = [m for m in model.actor if isinstance(m, torch.nn.Linear)]
     assert [h.out_features for h in hidden] == [256, 128, 64, 4]
-    assert all(isinstance(m, torch.nn.SELU) for m in list(model.actor)[1:-1:2])
+    assert all(isinstance(m, SELU) for m in list(model.actor)[1:-1:2])
     # orthogonal with gain 0.01 on the policy head: rows have norm 0.01
     torch.testing.assert_close(
         hidden[-1].weight.norm(dim=1), torch.full((4,), 0.01), rtol=1e-4, atol=1e-6

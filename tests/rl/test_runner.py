@@ -78,6 +78,30 @@ def test_resume_reproduces_uninterrupted_run(tmp_path) -> None:
             assert a[key] == b[key], key
 
 
+def test_a_killed_run_resumes_with_each_iteration_logged_once(tmp_path) -> None:
+    cfg = small(str(tmp_path), iterations=4, checkpoint_every=2)
+    runner = Runner(cfg)
+    real_iteration = runner.train_iteration
+
+    def killed_during_iteration_4() -> dict[str, float]:
+        if runner.iteration == 3:  # iterations 1-3 logged, the checkpoint holds iteration 2
+            raise KeyboardInterrupt
+        return real_iteration()
+
+    runner.train_iteration = killed_during_iteration_4
+    with pytest.raises(KeyboardInterrupt):
+        runner.train()
+    runner.close()
+    assert len((tmp_path / "metrics.jsonl").read_text().splitlines()) == 3
+    summary = train(TrainConfig(resume=str(tmp_path), progress=False))
+    rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1, 2, 3, 4]
+    csv_lines = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert [line.split(",")[0] for line in csv_lines] == ["iteration", "1", "2", "3", "4"]
+    # wall-clock over both sessions: at least the four logged iterations' own times
+    assert summary["wall_clock_s"] >= 0.99 * sum(r["iteration_time"] for r in rows)
+
+
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path, monkeypatch) -> None:
     cfg = small(str(tmp_path), iterations=3, checkpoint_every=1)
     runner = Runner(cfg)

@@ -6,6 +6,7 @@ import collections
 import contextlib
 import csv
 import dataclasses
+import io
 import json
 import math
 import os
@@ -203,9 +204,15 @@ def model_obs(
 
 
 class Logger:
-    """metrics.jsonl and metrics.csv in the run folder, and TensorBoard when available."""
+    """metrics.jsonl and metrics.csv in the run folder, and TensorBoard when available.
 
-    def __init__(self, run_dir: str, tensorboard: bool):
+    `resume_from` (a resumed run's checkpoint iteration and env steps): rows logged after the
+    checkpoint by the killed run are dropped, since the resumed run logs those iterations again.
+    """
+
+    def __init__(self, run_dir: str, tensorboard: bool, resume_from: tuple[int, int] | None = None):
+        if resume_from is not None:
+            _drop_rows_after(run_dir, resume_from[0])
         self.jsonl = open(os.path.join(run_dir, "metrics.jsonl"), "a")  # noqa: SIM115  (closed in close())
         self.csv_path = os.path.join(run_dir, "metrics.csv")
         self.csv_fields: list[str] | None = None
@@ -214,7 +221,8 @@ class Logger:
             try:
                 from torch.utils.tensorboard import SummaryWriter
 
-                self.tb = SummaryWriter(os.path.join(run_dir, "tb"))
+                purge = None if resume_from is None else resume_from[1] + 1
+                self.tb = SummaryWriter(os.path.join(run_dir, "tb"), purge_step=purge)
             except ImportError:
                 self.tb = None
 
@@ -238,6 +246,35 @@ class Logger:
         self.jsonl.close()
         if self.tb is not None:
             self.tb.close()
+
+
+def _drop_rows_after(run_dir: str, iteration: int) -> None:
+    """Keep only the metrics rows of iterations <= `iteration` (rewritten atomically)."""
+    jsonl_path = os.path.join(run_dir, "metrics.jsonl")
+    if os.path.exists(jsonl_path):
+        with open(jsonl_path) as f:
+            lines = [line for line in f if line.strip()]
+        kept = [line for line in lines if json.loads(line)["iteration"] <= iteration]
+        if len(kept) < len(lines):
+            _write_atomic(jsonl_path, "".join(kept))
+    csv_path = os.path.join(run_dir, "metrics.csv")
+    if os.path.exists(csv_path):
+        with open(csv_path, newline="") as f:
+            rows = list(csv.reader(f))
+        if len(rows) > 1:
+            column = rows[0].index("iteration")
+            kept_rows = [rows[0]] + [r for r in rows[1:] if int(r[column]) <= iteration]
+            if len(kept_rows) < len(rows):
+                buffer = io.StringIO()
+                csv.writer(buffer).writerows(kept_rows)
+                _write_atomic(csv_path, buffer.getvalue())
+
+
+def _write_atomic(path: str, text: str) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 class Runner:
@@ -306,6 +343,7 @@ class Runner:
         }
         self.iteration = 0
         self.env_steps = 0
+        self.train_time_s = 0.0  # training wall-clock over all sessions of a resumed run
         if checkpoint is not None:
             self._restore(checkpoint)
         if self.dist.is_main:
@@ -336,6 +374,7 @@ class Runner:
             },
             "env": self.env.get_state(),
             "episodes": {k: list(v) for k, v in self.episodes.items()},
+            "train_time_s": self.train_time_s,
         }
 
     def save(self) -> None:
@@ -359,6 +398,7 @@ class Runner:
             ckpt["env_steps"],
             ckpt["ppo_epoch"],
         )
+        self.train_time_s = float(ckpt.get("train_time_s", 0.0))
         torch.set_rng_state(ckpt["rng"]["torch"])
         self.ppo.generator.set_state(ckpt["rng"]["ppo"])
         np.random.set_state(("MT19937", ckpt["rng"]["numpy"].numpy(), 624, 0, 0.0))
@@ -455,7 +495,8 @@ class Runner:
 
     def train(self) -> dict[str, Any]:
         cfg = self.cfg
-        logger = Logger(cfg.run_dir, cfg.tensorboard) if self.dist.is_main else None
+        resume_from = (self.iteration, self.env_steps) if cfg.resume else None
+        logger = Logger(cfg.run_dir, cfg.tensorboard, resume_from) if self.dist.is_main else None
         bar = None
         if cfg.progress and self.dist.is_main:
             from tqdm import tqdm
@@ -466,11 +507,12 @@ class Runner:
                 unit="it",
                 desc=f"{cfg.task} ({cfg.obs})",
             )
-        start = time.perf_counter()
+        start, before = time.perf_counter(), self.train_time_s
         row: dict[str, float] = {}
         try:
             while self.iteration < cfg.total_iterations:
                 row = self.train_iteration()
+                self.train_time_s = before + time.perf_counter() - start
                 if logger:
                     logger.log(row)
                 if bar:
@@ -495,7 +537,7 @@ class Runner:
             "env_steps": self.env_steps,
             "final_success_rate": row.get("success_rate"),
             "final_episode_return": row.get("episode_return"),
-            "wall_clock_s": time.perf_counter() - start,
+            "wall_clock_s": self.train_time_s,
             "world_size": self.dist.world_size,
         }
         if self.dist.is_main:
