@@ -1,0 +1,68 @@
+"""How a trained Cabinet policy holds the handle (docs/results.md): with deterministic actions for
+300 steps of the first episode, every 50 steps the drawer's opening and the distance from the
+handle centre of the points the success condition reads (Franka: both finger points; Kuka: index
+and thumb tips); for Franka also where the finger points sit relative to the handle over the
+last 50 steps (the pinch the `around` term asks for puts them on opposite sides in height).
+
+    python benchmarks/cabinet_hold.py RUN_DIR [--envs 16] [--seed 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from mvp.envs import PixMCEnv
+from mvp.rl.checkpoint import load_checkpoint
+from mvp.rl.runner import CHECKPOINT, _config_from_dict, build_model, model_obs, obs_keys
+
+STEPS = 300  # within every env's first episode (500 steps) unless it ends early
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir")
+    parser.add_argument("--envs", type=int, default=16)
+    parser.add_argument("--seed", type=int, default=7)
+    args = parser.parse_args()
+    ckpt = load_checkpoint(f"{args.run_dir}/{CHECKPOINT}", "ppo")
+    cfg = _config_from_dict(ckpt["config"])
+    if not cfg.task.endswith("Cabinet"):
+        raise SystemExit(f"{args.run_dir} is a {cfg.task} run, not a Cabinet task")
+    points = ("lf", "rf") if cfg.task.startswith("Franka") else ("index", "thumb")
+    env = PixMCEnv(cfg.task, args.envs, obs=obs_keys(cfg), seed=args.seed)
+    model, encoder = build_model(cfg, env)
+    model.load_state_dict(ckpt["model"])
+    model.eval()
+    obs = env.reset(seed=args.seed)
+    print(f"{cfg.task}, checkpoint at iteration {ckpt['iteration']}, {args.envs} envs")
+    offsets = []
+    for t in range(1, STEPS + 1):
+        with torch.no_grad():
+            actions, _, _ = model.act(model_obs(obs, encoder), deterministic=True)
+        obs, _, terminated, _, _ = env.step(actions)
+        if terminated.any():
+            print(f"step {t}: envs {np.flatnonzero(terminated).tolist()} terminated (reset)")
+        r = env.readings
+        h = r.extra["handle"]
+        offsets.append(np.stack([r.points[p] - h for p in points], 1))  # (N, 2, 3)
+        if t % 50 == 0:
+            dist = np.linalg.norm(offsets[-1], axis=-1) * 100
+            print(f"step {t}: open (cm) {np.round(r.extra['open'][:, 0] * 100).astype(int)}")
+            for k, p in enumerate(points):
+                print(f"  {p} - handle (cm) {np.round(dist[:, k]).astype(int)}")
+    env.close()
+    if points == ("lf", "rf"):
+        last = np.stack(offsets[-50:]).mean(0) * 100  # (N, 2, 3) in cm
+        print("mean over the last 50 steps: env | left finger - handle | right finger - handle")
+        for i in range(args.envs):
+            lf, rf = (", ".join(f"{v:+.1f}" for v in last[i, k]) for k in (0, 1))
+            print(f"{i:3d} | {lf} | {rf}  (x, y, z cm)")
+        straddle = (np.sign(last[:, 0, 2]) != np.sign(last[:, 1, 2])).sum()
+        print(f"finger points on opposite sides of the handle in height: {straddle} of {args.envs}")
+
+
+if __name__ == "__main__":
+    main()
