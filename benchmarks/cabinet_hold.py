@@ -14,9 +14,7 @@ import argparse
 import numpy as np
 import torch
 
-from mvp.envs import PixMCEnv
-from mvp.rl.checkpoint import load_checkpoint
-from mvp.rl.runner import CHECKPOINT, _config_from_dict, build_model, model_obs, obs_keys
+from mvp.rl.runner import load_policy, model_obs
 
 STEPS = 300  # within every env's first episode (500 steps) unless it ends early
 
@@ -27,15 +25,18 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--seed", type=int, default=7)
     args = parser.parse_args()
-    ckpt = load_checkpoint(f"{args.run_dir}/{CHECKPOINT}", "ppo")
-    cfg = _config_from_dict(ckpt["config"])
+    policy = load_policy(args.run_dir, args.envs, args.seed)
+    ckpt, cfg, env, model, encoder = (
+        policy.checkpoint,
+        policy.cfg,
+        policy.env,
+        policy.model,
+        policy.encoder,
+    )
     if not cfg.task.endswith("Cabinet"):
+        env.close()
         raise SystemExit(f"{args.run_dir} is a {cfg.task} run, not a Cabinet task")
     points = ("lf", "rf") if cfg.task.startswith("Franka") else ("index", "thumb")
-    env = PixMCEnv(cfg.task, args.envs, obs=obs_keys(cfg), seed=args.seed)
-    model, encoder = build_model(cfg, env)
-    model.load_state_dict(ckpt["model"])
-    model.eval()
     obs = env.reset(seed=args.seed)
     print(f"{cfg.task}, checkpoint at iteration {ckpt['iteration']}, {args.envs} envs")
     offsets = []

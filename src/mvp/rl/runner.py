@@ -570,15 +570,20 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 @torch.no_grad()
-def evaluate(
-    run_dir: str,
-    episodes: int = 200,
-    num_envs: int = 50,
-    seed: int = 12345,
-    video_episodes: int = 3,
-    video_size: int = 256,
-) -> dict[str, Any]:
-    """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4."""
+@dataclass
+class Policy:
+    """A trained run's policy, ready to act: its checkpoint, config, a fresh env and the model."""
+
+    checkpoint: dict[str, Any]
+    cfg: TrainConfig
+    env: PixMCEnv
+    model: ActorCritic
+    encoder: Any
+
+
+def load_policy(run_dir: str, num_envs: int, seed: int) -> Policy:
+    """The run's checkpointed policy (in eval mode) on a new env of `num_envs`; the caller closes
+    `env`. A frozen encoder whose weights changed, or a checkpoint that does not fit, is refused."""
     ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT), "ppo")
     cfg = _config_from_dict(ckpt["config"])
     env = PixMCEnv(
@@ -596,7 +601,31 @@ def evaluate(
             model.load_state_dict(ckpt["model"])
         except RuntimeError as err:
             raise CheckpointError(f"checkpoint does not fit the {cfg.task} model: {err}") from err
-        model.eval()
+    except BaseException:
+        env.close()
+        raise
+    model.eval()
+    return Policy(ckpt, cfg, env, model, encoder)
+
+
+def evaluate(
+    run_dir: str,
+    episodes: int = 200,
+    num_envs: int = 50,
+    seed: int = 12345,
+    video_episodes: int = 3,
+    video_size: int = 256,
+) -> dict[str, Any]:
+    """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4."""
+    policy = load_policy(run_dir, num_envs, seed)
+    ckpt, cfg, env, model, encoder = (
+        policy.checkpoint,
+        policy.cfg,
+        policy.env,
+        policy.model,
+        policy.encoder,
+    )
+    try:
         obs = env.reset(seed=seed)
         successes: list[float] = []
         returns: list[float] = []
