@@ -569,7 +569,6 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-@torch.no_grad()
 @dataclass
 class Policy:
     """A trained run's policy, ready to act: its checkpoint, config, a fresh env and the model."""
@@ -608,6 +607,7 @@ def load_policy(run_dir: str, num_envs: int, seed: int) -> Policy:
     return Policy(ckpt, cfg, env, model, encoder)
 
 
+@torch.no_grad()
 def evaluate(
     run_dir: str,
     episodes: int = 200,
