@@ -1,8 +1,9 @@
 """How a trained Cabinet policy holds the handle (docs/results.md): with deterministic actions for
 300 steps of the first episode, every 50 steps the drawer's opening and the distance from the
 handle centre of the points the success condition reads (Franka: both finger points; Kuka: index
-and thumb tips); for Franka also where the finger points sit relative to the handle over the
-last 50 steps (the pinch the `around` term asks for puts them on opposite sides in height).
+and thumb tips), and where those points sit relative to the handle over the last 50 steps
+(Franka: the pinch the `around` term asks for puts them on opposite sides in height); and in
+how many envs the drawer reaches the success opening at all, and with the hand on the handle.
 
     python benchmarks/cabinet_hold.py RUN_DIR [--envs 16] [--seed 7]
 """
@@ -14,6 +15,7 @@ import argparse
 import numpy as np
 import torch
 
+from mvp.envs.tasks.cabinet import SUCCESS_OPEN
 from mvp.rl.runner import load_policy, model_obs
 
 STEPS = 300  # within every env's first episode (500 steps) unless it ends early
@@ -40,27 +42,35 @@ def main() -> None:
     obs = env.reset(seed=args.seed)
     print(f"{cfg.task}, checkpoint at iteration {ckpt['iteration']}, {args.envs} envs")
     offsets = []
+    opened = np.zeros(args.envs, bool)  # open >= SUCCESS_OPEN at some step (hand anywhere)
+    succeeded = np.zeros(args.envs, bool)  # the task's success condition at some step
     for t in range(1, STEPS + 1):
         with torch.no_grad():
             actions, _, _ = model.act(model_obs(obs, encoder), deterministic=True)
         obs, _, terminated, _, _ = env.step(actions)
+        succeeded |= env.task.success(env.readings)
         if terminated.any():
             print(f"step {t}: envs {np.flatnonzero(terminated).tolist()} terminated (reset)")
         r = env.readings
         h = r.extra["handle"]
         offsets.append(np.stack([r.points[p] - h for p in points], 1))  # (N, 2, 3)
+        opened |= r.extra["open"][:, 0] >= SUCCESS_OPEN
         if t % 50 == 0:
             dist = np.linalg.norm(offsets[-1], axis=-1) * 100
             print(f"step {t}: open (cm) {np.round(r.extra['open'][:, 0] * 100).astype(int)}")
             for k, p in enumerate(points):
                 print(f"  {p} - handle (cm) {np.round(dist[:, k]).astype(int)}")
     env.close()
+    print(
+        f"drawer open >= {SUCCESS_OPEN} m at some step: {opened.sum()} of {args.envs} envs; "
+        f"with the hand on the handle as success requires: {succeeded.sum()} of {args.envs}"
+    )
+    last = np.stack(offsets[-50:]).mean(0) * 100  # (N, 2, 3) in cm
+    print(f"mean over the last 50 steps: env | {points[0]} - handle | {points[1]} - handle")
+    for i in range(args.envs):
+        a, b = (", ".join(f"{v:+.1f}" for v in last[i, k]) for k in (0, 1))
+        print(f"{i:3d} | {a} | {b}  (x, y, z cm)")
     if points == ("lf", "rf"):
-        last = np.stack(offsets[-50:]).mean(0) * 100  # (N, 2, 3) in cm
-        print("mean over the last 50 steps: env | left finger - handle | right finger - handle")
-        for i in range(args.envs):
-            lf, rf = (", ".join(f"{v:+.1f}" for v in last[i, k]) for k in (0, 1))
-            print(f"{i:3d} | {lf} | {rf}  (x, y, z cm)")
         straddle = (np.sign(last[:, 0, 2]) != np.sign(last[:, 1, 2])).sum()
         print(f"finger points on opposite sides of the handle in height: {straddle} of {args.envs}")
 

@@ -3,7 +3,8 @@
     python benchmarks/oracle_report.py RUNS_DIR docs/figures
 
 Reads every RUNS_DIR/<Task>-state-s<seed>/ (metrics.jsonl, summary.json, eval.json) and prints a
-markdown table; writes docs/figures/oracle_<Task>.png.
+markdown table (the eval column adds a task's other criteria, e.g. Cabinet `opened`); writes
+docs/figures/oracle_<Task>.png.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ def main(runs_dir: str, fig_dir: str) -> None:
             e = _json(eval_path)
             lo, hi = e["success_ci95"]
             ev = f"{e['success_rate']:.3f} ({lo:.2f}–{hi:.2f}, n={e['episodes']})"
+            for k, c in e.get("criteria", {}).items():  # e.g. Cabinet `opened`
+                ev += f"; {k} {c['rate']:.3f} ({c['ci95'][0]:.2f}–{c['ci95'][1]:.2f})"
         done = "" if os.path.exists(summary_path) else " (running)"
         cfg = _json(os.path.join(run, "config.json"))
         cmd = f"`mvp train --task {task} --obs state --seed {cfg['seed']}`"

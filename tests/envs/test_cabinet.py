@@ -199,12 +199,25 @@ def test_open_drawer_without_the_hand_is_no_success(make_env, task: str) -> None
     # At the reset pose the Franka hand is where the open drawer goes: let it be pushed.
     env = make_env(task, num_envs=1, arm_contact_force=1e9)
     env.reset(seed=6)
-    for _ in range(SUCCESS_STEPS + 2):
+    for step in range(1, SUCCESS_STEPS + 3):
         env.task.set_opening(np.array([0]), 0.35, env.datas)
         _, _, terminated, _, info = env.step(np.zeros((1, env.action_dim)))
         assert not terminated.any()
         assert info["reward_terms"]["goal_bonus"].item() == 1.0  # to_goal 0.05 <= 0.1
+        # The original code's criterion, open >= 0.32 alone, latches after 10 steps.
+        assert info["criteria"]["opened"].item() == float(step >= SUCCESS_STEPS)
+        if step == SUCCESS_STEPS - 1:
+            saved = env.get_state()
     assert info["success"].item() == 0.0  # the hand is not on the handle
+    env.set_state(saved)  # the criterion's counter is part of the env state
+    env.task.set_opening(np.array([0]), 0.35, env.datas)
+    info = env.step(np.zeros((1, env.action_dim)))[-1]
+    assert info["criteria"]["opened"].item() == 1.0
+    del saved["criteria_count"], saved["criteria"]  # an env state from before the criteria
+    env.set_state(saved)
+    env.task.set_opening(np.array([0]), 0.35, env.datas)
+    info = env.step(np.zeros((1, env.action_dim)))[-1]
+    assert info["criteria"]["opened"].item() == 0.0  # its count restarted from zero
 
 
 def test_franka_opens_the_drawer_by_its_handle() -> None:

@@ -102,6 +102,45 @@ def test_a_killed_run_resumes_with_each_iteration_logged_once(tmp_path) -> None:
     assert summary["wall_clock_s"] >= 0.99 * sum(r["iteration_time"] for r in rows)
 
 
+def test_a_resumed_run_appends_to_the_csv_columns_it_finds(tmp_path) -> None:
+    """A run from an older version with other columns: the resumed rows follow the file's
+    header (metrics.jsonl keeps every key)."""
+    import csv
+
+    cfg = small(str(tmp_path), iterations=3, checkpoint_every=2)
+    runner = Runner(cfg)
+    for _ in range(2):
+        runner.train_iteration()
+    runner.save()
+    runner.close()
+    old_columns = ["success_rate", "iteration", "env_steps"]
+    with open(tmp_path / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=old_columns)
+        writer.writeheader()
+        writer.writerows({"success_rate": 0, "iteration": i, "env_steps": 128 * i} for i in (1, 2))
+    train(TrainConfig(resume=str(tmp_path), progress=False))
+    with open(tmp_path / "metrics.csv", newline="") as f:
+        reader = csv.reader(f)
+        assert next(reader) == old_columns
+        rows = list(reader)
+    assert [r[1:] for r in rows] == [["1", "128"], ["2", "256"], ["3", "384"]]
+
+
+def test_cabinet_runs_log_and_evaluate_the_opened_criterion(tmp_path) -> None:
+    cfg = small(str(tmp_path), task="KukaCabinet", num_envs=2, iterations=1)
+    cfg.ppo = PPOConfig(num_steps=8, epochs=1, num_minibatches=2)
+    summary = train(cfg)
+    row = json.loads((tmp_path / "metrics.jsonl").read_text().splitlines()[0])
+    assert row["criterion/opened"] == 0.0  # no episode has ended yet
+    assert summary["final_criterion/opened"] == 0.0
+    result = evaluate(str(tmp_path), episodes=2, num_envs=2, video_episodes=0)
+    opened = result["criteria"]["opened"]
+    lo, hi = opened["ci95"]
+    assert 0.0 <= lo <= opened["rate"] <= hi <= 1.0
+    assert opened["rate"] >= result["success_rate"]  # the spec's success implies it
+    assert json.loads((tmp_path / "eval.json").read_text())["criteria"] == result["criteria"]
+
+
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path, monkeypatch) -> None:
     cfg = small(str(tmp_path), iterations=3, checkpoint_every=1)
     runner = Runner(cfg)
@@ -182,6 +221,7 @@ def test_eval_writes_result_and_video(tmp_path) -> None:
     assert lo <= result["success_rate"] <= hi
     assert (tmp_path / "eval.mp4").stat().st_size > 0
     assert json.loads(pathlib.Path(tmp_path / "eval.json").read_text())["task"] == "FrankaReach"
+    assert result["criteria"] == {}  # Reach has no criteria beside success
 
 
 def test_wilson_interval() -> None:

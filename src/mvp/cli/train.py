@@ -49,3 +49,6 @@ def main_eval(cfg: EvalConfig) -> None:
         f"{result['task']}: success {result['success_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}) over "
         f"{result['episodes']} episodes, mean return {result['mean_return']:.2f}"
     )
+    for name, c in result["criteria"].items():
+        lo, hi = c["ci95"]
+        print(f"  criterion {name}: {c['rate']:.3f} (95% CI {lo:.3f}-{hi:.3f})")

@@ -135,6 +135,9 @@ class PixMCEnv:
         self.episode_return = np.zeros(num_envs)
         self._success_count = np.zeros(num_envs, dtype=np.int64)
         self.success = np.zeros(num_envs, dtype=bool)
+        names = self.task.criteria_names
+        self._criteria_count = {k: np.zeros(num_envs, dtype=np.int64) for k in names}
+        self.criteria = {k: np.zeros(num_envs, dtype=bool) for k in names}
         if "pixels" in self.obs_keys:
             self._pixels = np.zeros((num_envs, image_size, image_size, 3), dtype=np.uint8)
         self._rng = np.random.default_rng(seed)
@@ -202,6 +205,9 @@ class PixMCEnv:
         self.episode_return[ids] = 0.0
         self._success_count[ids] = 0
         self.success[ids] = False
+        for k in self.criteria:
+            self._criteria_count[k][ids] = 0
+            self.criteria[k][ids] = False
         return self._read()
 
     def _write_ctrl(self, ids: np.ndarray | slice) -> None:
@@ -229,6 +235,9 @@ class PixMCEnv:
         cond = self.task.success(r)
         self._success_count = np.where(cond, self._success_count + 1, 0)
         self.success |= self._success_count >= SUCCESS_STEPS
+        for k, c in self.task.criteria(r).items():
+            self._criteria_count[k] = np.where(c, self._criteria_count[k] + 1, 0)
+            self.criteria[k] |= self._criteria_count[k] >= SUCCESS_STEPS
         self.episode_step += 1
         self.episode_return += reward
         arm_contact = (r.touch > self.arm_contact_force).any(axis=-1)
@@ -239,6 +248,7 @@ class PixMCEnv:
         obs = self._observe(r)
         info: dict[str, Any] = {
             "success": self._tensor(self.success.astype(np.float32)),
+            "criteria": {k: self._tensor(v.astype(np.float32)) for k, v in self.criteria.items()},
             "reward_terms": {k: self._tensor(v.astype(np.float32)) for k, v in terms.items()},
             "arm_contact": self._tensor(arm_contact),
             "episode_return": self._tensor(self.episode_return.astype(np.float32)),
@@ -275,6 +285,8 @@ class PixMCEnv:
             "episode_return": self.episode_return.copy(),
             "success_count": self._success_count.copy(),
             "success": self.success.copy(),
+            "criteria_count": {k: v.copy() for k, v in self._criteria_count.items()},
+            "criteria": {k: v.copy() for k, v in self.criteria.items()},
             "rng": self._rng.bit_generator.state,
             "task": {k: getattr(self.task, k).copy() for k in self.task.state_arrays},
         }
@@ -298,6 +310,14 @@ class PixMCEnv:
         self.episode_return = np.array(state["episode_return"])
         self._success_count = np.array(state["success_count"])
         self.success = np.array(state["success"])
+        # Env states saved before the criteria existed restart them from zero.
+        for k in self.criteria:
+            self._criteria_count[k] = np.array(
+                state.get("criteria_count", {}).get(k, np.zeros(self.num_envs, np.int64))
+            )
+            self.criteria[k] = np.array(
+                state.get("criteria", {}).get(k, np.zeros(self.num_envs, bool))
+            )
         self._rng.bit_generator.state = state["rng"]
         for k, v in state["task"].items():
             getattr(self.task, k)[:] = v

@@ -60,6 +60,7 @@ class PixMCVectorEnv(VectorEnv):
         done = info["done"].cpu().numpy()
         infos: dict[str, Any] = {
             "success": info["success"].cpu().numpy(),
+            "criteria": {k: v.cpu().numpy() for k, v in info["criteria"].items()},
             "reward_terms": {k: v.cpu().numpy() for k, v in info["reward_terms"].items()},
             "episode_return": info["episode_return"].cpu().numpy(),
             "episode_length": info["episode_length"].cpu().numpy(),

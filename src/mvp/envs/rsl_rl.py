@@ -72,6 +72,8 @@ class RslRlEnv(VecEnv):
         }
         if done.any():
             extras["log"]["/success"] = info["success"][done].mean()
+            for k, v in info["criteria"].items():
+                extras["log"][f"/criterion/{k}"] = v[done].mean()
         return self._tensordict(self._obs), reward, done.long(), extras
 
     def close(self) -> None:

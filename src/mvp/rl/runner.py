@@ -231,7 +231,8 @@ class Logger:
         self.jsonl.flush()
         new = not os.path.exists(self.csv_path) or os.path.getsize(self.csv_path) == 0
         if self.csv_fields is None:
-            self.csv_fields = list(row)
+            # A resumed run keeps the columns of the file it appends to (metrics.jsonl has all).
+            self.csv_fields = list(row) if new else _csv_header(self.csv_path)
         with open(self.csv_path, "a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=self.csv_fields, extrasaction="ignore")
             if new:
@@ -246,6 +247,11 @@ class Logger:
         self.jsonl.close()
         if self.tb is not None:
             self.tb.close()
+
+
+def _csv_header(path: str) -> list[str]:
+    with open(path, newline="") as f:
+        return next(csv.reader(f))
 
 
 def _drop_rows_after(run_dir: str, iteration: int) -> None:
@@ -339,7 +345,8 @@ class Runner:
         )
         window = cfg.success_window or cfg.num_envs
         self.episodes: dict[str, collections.deque] = {
-            k: collections.deque(maxlen=window) for k in ("success", "return", "length")
+            k: collections.deque(maxlen=window)
+            for k in ("success", "return", "length", *self.env.task.criteria_names)
         }
         self.iteration = 0
         self.env_steps = 0
@@ -447,6 +454,8 @@ class Runner:
                 self.episodes["success"].extend(info["success"][done].tolist())
                 self.episodes["return"].extend(info["episode_return"][done].tolist())
                 self.episodes["length"].extend(info["episode_length"][done].tolist())
+                for k, v in info["criteria"].items():
+                    self.episodes[k].extend(v[done].tolist())
             self.obs = next_obs
         rollout_time = time.perf_counter() - start
         last_obs = self._model_obs(self.obs)
@@ -485,6 +494,10 @@ class Runner:
             ),
             "episode_return": float(np.mean(ep["return"])) if ep["return"] else 0.0,
             "episode_length": float(np.mean(ep["length"])) if ep["length"] else 0.0,
+            **{
+                f"criterion/{k}": all_mean(float(np.mean(ep[k])) if ep[k] else 0.0, self.device)
+                for k in self.env.task.criteria_names
+            },
             **losses,
             **stats,
             "update_time": update_time,
@@ -537,6 +550,10 @@ class Runner:
             "env_steps": self.env_steps,
             "final_success_rate": row.get("success_rate"),
             "final_episode_return": row.get("episode_return"),
+            **{
+                f"final_criterion/{k}": row.get(f"criterion/{k}")
+                for k in self.env.task.criteria_names
+            },
             "wall_clock_s": self.train_time_s,
             "world_size": self.dist.world_size,
         }
@@ -628,6 +645,7 @@ def evaluate(
     try:
         obs = env.reset(seed=seed)
         successes: list[float] = []
+        criteria: dict[str, list[float]] = {k: [] for k in env.task.criteria_names}
         returns: list[float] = []
         frames: list[np.ndarray] = []
         video_done = 0
@@ -649,6 +667,8 @@ def evaluate(
             if bool(done[0]):
                 video_done += 1
             successes.extend(info["success"][done].tolist())
+            for k, v in info["criteria"].items():
+                criteria[k].extend(v[done].tolist())
             returns.extend(info["episode_return"][done].tolist())
     finally:
         env.close()
@@ -660,6 +680,10 @@ def evaluate(
         "success_rate": k / n,
         "success_ci95": [lo, hi],
         "mean_return": float(np.mean(returns)),
+        "criteria": {
+            k: {"rate": sum(v) / n, "ci95": list(wilson_interval(int(sum(v)), n))}
+            for k, v in criteria.items()
+        },
         "iteration": ckpt["iteration"],
         "env_steps": ckpt["env_steps"],
     }

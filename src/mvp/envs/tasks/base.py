@@ -48,6 +48,9 @@ class Task:
     """Length of the oracle task features appended to proprio in `state`."""
     state_arrays: tuple[str, ...] = ()
     """Names of the per-env numpy arrays of task state (saved in env checkpoints)."""
+    criteria_names: tuple[str, ...] = ()
+    """Other success criteria the env reports beside `success` (`criteria`), e.g. the original
+    PixMC code's where it differs from the spec's."""
 
     def __init__(self, robot: Robot):
         self.robot = robot
@@ -79,6 +82,10 @@ class Task:
     def success(self, r: Readings) -> np.ndarray:
         """(N,) bool: the task condition; success latches after it holds for 10 steps."""
         raise NotImplementedError
+
+    def criteria(self, r: Readings) -> dict[str, np.ndarray]:
+        """name -> (N,) bool for each of `criteria_names`; each latches like success."""
+        return {}
 
     def terminated(self, r: Readings) -> np.ndarray:
         """(N,) bool: task-specific early ends (the env adds arm contact)."""

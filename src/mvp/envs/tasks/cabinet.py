@@ -111,6 +111,9 @@ _STANDOFF_Y = 0.085
 class Cabinet(Task):
     table = False
     episode_length = 500
+    criteria_names = ("opened",)
+    """`opened`: open >= SUCCESS_OPEN wherever the hand is, the original PixMC code's success
+    (it dropped the hand condition), so that runs can be compared with the paper's curves."""
 
     def __init__(self, robot: Robot):
         super().__init__(robot)
@@ -266,6 +269,9 @@ class Cabinet(Task):
         else:
             holds = (dist["index"] <= HOLD_DIST) & (dist["thumb"] <= HOLD_DIST)
         return holds * self.opening(r) >= SUCCESS_OPEN
+
+    def criteria(self, r: Readings) -> dict[str, np.ndarray]:
+        return {"opened": self.opening(r) >= SUCCESS_OPEN}
 
     # -- for constructed states and scripted tests ---------------------------------------------
     def set_opening(
