@@ -27,14 +27,7 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--seed", type=int, default=7)
     args = parser.parse_args()
-    policy = load_policy(args.run_dir, args.envs, args.seed)
-    ckpt, cfg, env, model, encoder = (
-        policy.checkpoint,
-        policy.cfg,
-        policy.env,
-        policy.model,
-        policy.encoder,
-    )
+    ckpt, cfg, env, model, encoder = load_policy(args.run_dir, args.envs, args.seed)
     if not cfg.task.endswith("Cabinet"):
         env.close()
         raise SystemExit(f"{args.run_dir} is a {cfg.task} run, not a Cabinet task")
@@ -48,13 +41,13 @@ def main() -> None:
         with torch.no_grad():
             actions, _, _ = model.act(model_obs(obs, encoder), deterministic=True)
         obs, _, terminated, _, _ = env.step(actions)
-        succeeded |= env.task.success(env.readings)
         if terminated.any():
             print(f"step {t}: envs {np.flatnonzero(terminated).tolist()} terminated (reset)")
         r = env.readings
+        succeeded |= env.task.success(r)
+        opened |= env.task.criteria(r)["opened"]
         h = r.extra["handle"]
         offsets.append(np.stack([r.points[p] - h for p in points], 1))  # (N, 2, 3)
-        opened |= r.extra["open"][:, 0] >= SUCCESS_OPEN
         if t % 50 == 0:
             dist = np.linalg.norm(offsets[-1], axis=-1) * 100
             print(f"step {t}: open (cm) {np.round(r.extra['open'][:, 0] * 100).astype(int)}")

@@ -13,7 +13,7 @@ import os
 import random
 import time
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -247,6 +247,11 @@ class Logger:
         self.jsonl.close()
         if self.tb is not None:
             self.tb.close()
+
+
+def _mean(values: collections.deque) -> float:
+    """Mean of the window's episodes; 0 before any episode ended."""
+    return float(np.mean(values)) if values else 0.0
 
 
 def _csv_header(path: str) -> list[str]:
@@ -489,13 +494,11 @@ class Runner:
         row = {
             "iteration": self.iteration,
             "env_steps": self.env_steps,
-            "success_rate": all_mean(
-                float(np.mean(ep["success"])) if ep["success"] else 0.0, self.device
-            ),
-            "episode_return": float(np.mean(ep["return"])) if ep["return"] else 0.0,
-            "episode_length": float(np.mean(ep["length"])) if ep["length"] else 0.0,
+            "success_rate": all_mean(_mean(ep["success"]), self.device),
+            "episode_return": _mean(ep["return"]),
+            "episode_length": _mean(ep["length"]),
             **{
-                f"criterion/{k}": all_mean(float(np.mean(ep[k])) if ep[k] else 0.0, self.device)
+                f"criterion/{k}": all_mean(_mean(ep[k]), self.device)
                 for k in self.env.task.criteria_names
             },
             **losses,
@@ -586,8 +589,7 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-@dataclass
-class Policy:
+class Policy(NamedTuple):
     """A trained run's policy, ready to act: its checkpoint, config, a fresh env and the model."""
 
     checkpoint: dict[str, Any]
@@ -634,14 +636,7 @@ def evaluate(
     video_size: int = 256,
 ) -> dict[str, Any]:
     """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4."""
-    policy = load_policy(run_dir, num_envs, seed)
-    ckpt, cfg, env, model, encoder = (
-        policy.checkpoint,
-        policy.cfg,
-        policy.env,
-        policy.model,
-        policy.encoder,
-    )
+    ckpt, cfg, env, model, encoder = load_policy(run_dir, num_envs, seed)
     try:
         obs = env.reset(seed=seed)
         successes: list[float] = []
