@@ -116,6 +116,37 @@ def test_terms_success_termination_features_at_constructed_states(name: str) -> 
     np.testing.assert_allclose(features, np.concatenate(head + tail, axis=-1))
 
 
+@pytest.mark.parametrize("name", PICK_MOVE)
+def test_held_reward_pays_lift_and_goal_terms_only_with_the_object_in_the_hand(name: str) -> None:
+    spec, task = make_task(name), make_task(name, held_reward=True)
+    robot = task.robot.name
+    for t in (spec, task):
+        t.num_envs, t.start_height = 2, 0.4 + SIDE[robot] / 2
+        if is_move(name):
+            t.goal = np.tile([0.5, 0.0, 0.8], (2, 1))
+    obj = np.tile([0.5, 0.0, 0.8], (2, 1))  # at the goal, both envs
+    pts = finger_points(robot, obj, np.random.default_rng(1))
+    pts = {k: v + [[0.0, 0.0, 0.0], [0.0, 0.0, 0.5]] for k, v in pts.items()}  # env 1: 0.5 m off
+    r = readings(task, pts, obj)
+    gated, plain = task.reward_terms(r), spec.reward_terms(r)
+    lift_and_goal = ("lift_bonus", "goal_distance", "goal_bonus")
+    for key in plain:
+        np.testing.assert_array_equal(gated[key][0], plain[key][0], err_msg=key)
+        if key in lift_and_goal:
+            assert plain[key][1] > 0 and gated[key][1] == 0, key
+        else:
+            assert gated[key][1] == plain[key][1] > 0, key
+    np.testing.assert_array_equal(task.success(r), [True, True])  # success stays the spec's
+    np.testing.assert_array_equal(task.criteria(r)["held"], [True, False])
+    # The edge: a finger point just inside / just outside HELD_DIST of the object's centre.
+    for offset, paid in ((0.079, True), (0.081, False)):
+        near = {k: obj + [0.3, 0.0, 0.0] for k in pts}
+        near[next(iter(k for k in pts if k != "palm"))] = obj + [0.0, offset, 0.0]
+        assert (task.reward_terms(readings(task, near, obj))["lift_bonus"] > 0).all() == paid
+    with pytest.raises(ValueError, match="held_reward must be true or false"):
+        make_task(name, held_reward="yes")
+
+
 def object_body(env: PixMCEnv, name: str = "object") -> int:
     return mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, name)
 
@@ -336,6 +367,7 @@ def test_command_line_task_options() -> None:
         "FrankaPick", ["object=meshes/mug.obj", "distractor=None", "mesh_scale=0.001"]
     ) == {"object": "meshes/mug.obj", "distractor": None, "mesh_scale": 0.001}
     assert parse_task_options("KukaCabinet", ["pull=TRUE"]) == {"pull": True}
+    assert parse_task_options("KukaPick", ["held_reward=true"]) == {"held_reward": True}
     assert parse_task_options("KukaCabinet", ["pull=false"]) == {"pull": False}
     assert parse_task_options("FrankaPick", ["mesh_scale=2", "object=a=b"]) == {
         "mesh_scale": 2,

@@ -30,6 +30,13 @@ the scripted Franka grasp (`mvp.envs.scripted`, 8 seeds): lifted at 0.24 m/s to 
 pyramidal cones all 8 (docs/tasks.md).
 
 The object point of the reward and the features is the object's centre of mass.
+
+Option `held_reward` (a reward variant, not the benchmark): the spec's `lift_bonus`,
+`goal_distance` and `goal_bonus` pay wherever the object is, in the hand or in flight, and
+oracle-state PPO on KukaPick learns to bat the box into the air instead of grasping it
+(docs/results.md). `Pick(KUKA, held_reward=True)` (`--task-options held_reward=true`) pays those
+three terms only while a finger point is within HELD_DIST of the object's centre, the hand
+condition of the `held` criterion. Success stays the spec's; `held` tells the two apart.
 """
 
 from __future__ import annotations
@@ -105,7 +112,8 @@ def _check_choice(name: str, value: object, choices: tuple) -> None:
 
 
 class Pick(Task):
-    """Lift the object to GOAL_HEIGHT. Options: `object`, `distractor`, `mesh_scale`."""
+    """Lift the object to GOAL_HEIGHT. Options: `object`, `distractor`, `mesh_scale`,
+    `held_reward`."""
 
     episode_length = 500
     criteria_names = ("held",)
@@ -123,6 +131,7 @@ class Pick(Task):
         object: str = "box",
         distractor: str | None = None,
         mesh_scale: float = 1.0,
+        held_reward: bool = False,
     ):
         super().__init__(robot)
         self.name = f"{robot.name.title()}{type(self).__name__}"
@@ -139,8 +148,12 @@ class Pick(Task):
             _check_choice("distractor", distractor, (None, *DISTRACTORS))
         if not mesh_scale > 0:
             raise ValueError(f"mesh_scale must be positive, got {mesh_scale}")
+        if held_reward not in (True, False):
+            raise ValueError(f"held_reward must be true or false, got {held_reward!r}")
         self.distractor = distractor
         self.mesh_scale = float(mesh_scale)
+        self.held_reward = bool(held_reward)
+        """Whether the lift and goal terms pay only with the object in the hand."""
         self.feature_dim = finger_feature_dim(robot) + self.goal_feature_dim
 
     # -- scene ---------------------------------------------------------------------------------
@@ -265,9 +278,13 @@ class Pick(Task):
         terms = finger_terms(dist, FINGER_WEIGHTS[robot], FINGER_EPS, FINGER_DMIN[robot])
         above = self.lifted(r)
         og_d = self.goal_distance(r)
+        bonus = og_d <= self.goal_bonus_dist[robot]
+        if self.held_reward:
+            in_hand = _nearest(dist) <= HELD_DIST
+            above, bonus = above & in_hand, bonus & in_hand
         terms["lift_bonus"] = LIFT_WEIGHT * 0.5 * above
         terms["goal_distance"] = GOAL_DIST_WEIGHT * inverse_distance(og_d, GOAL_DIST_EPS) * above
-        terms["goal_bonus"] = GOAL_WEIGHT * 0.5 * (og_d <= self.goal_bonus_dist[robot])
+        terms["goal_bonus"] = GOAL_WEIGHT * 0.5 * bonus
         return terms
 
     def success(self, r: Readings) -> np.ndarray:
@@ -275,14 +292,17 @@ class Pick(Task):
 
     def nearest_finger(self, r: Readings) -> np.ndarray:
         """(N,) distance from the object's centre to the nearest finger point."""
-        dist = finger_distances(self.robot, r, self.object_pos(r))
-        return np.min(list(dist.values()), axis=0)
+        return _nearest(finger_distances(self.robot, r, self.object_pos(r)))
 
     def criteria(self, r: Readings) -> dict[str, np.ndarray]:
         return {"held": self.success(r) & (self.nearest_finger(r) <= HELD_DIST)}
 
     def terminated(self, r: Readings) -> np.ndarray:
         return self.object_pos(r)[:, 2] < self.start_height - DROP[self.robot.name]
+
+
+def _nearest(dist: dict[str, np.ndarray]) -> np.ndarray:
+    return np.min(list(dist.values()), axis=0)
 
 
 def _lowest_point(model: mujoco.MjModel, body: int) -> float:
