@@ -29,3 +29,24 @@ def test_plot_success_from_metrics(tmp_path) -> None:
     runs = [("mae", str(tmp_path / "run0")), ("random", str(tmp_path / "run1"))]
     plot_panels([("FrankaReach", runs), ("KukaReach", runs)], str(out), key="episode_return")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_success_plot_draws_the_criteria_every_row_logs(tmp_path) -> None:
+    def run(name: str, criteria: dict[str, float], partial: bool = False) -> str:
+        path = tmp_path / name
+        path.mkdir()
+        rows = [{"env_steps": 10 * i, "success_rate": 0.1 * i, **criteria} for i in range(5)]
+        if partial:  # a run logged before the criterion existed, then resumed
+            del rows[0]["criterion/held"]
+        (path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        return str(path)
+
+    runs = [
+        ("held run", run("a", {"criterion/held": 0.2, "criterion/opened": 0.5})),
+        ("old run", run("b", {})),
+        ("resumed", run("c", {"criterion/held": 0.1}, partial=True)),
+    ]
+    out = tmp_path / "success.png"
+    labels = plot_success(runs, str(out), title="KukaPick")
+    assert labels == ["held run", "held run: held", "held run: opened", "old run", "resumed"]
+    assert plot_panels([("t", runs[:1])], str(out), key="criterion/held") == [["held run"]]

@@ -1,5 +1,6 @@
 """Success-rate curves over env steps from runs' metrics.jsonl, one line per run (or the mean and
-range over seeds when runs share a label)."""
+range over seeds when runs share a label). A success-rate plot also draws, dashed in the run's
+colour, each task criterion the runs log (`criterion/<name>`, e.g. Pick's `held`)."""
 
 from __future__ import annotations
 
@@ -16,19 +17,28 @@ def read_metrics(run_dir: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> None:
+def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> list[str]:
     groups: dict[str, list[list[dict]]] = collections.defaultdict(list)
     for label, run_dir in runs:
         groups[label].append(read_metrics(run_dir))
+    labels = []
     for label, group in groups.items():
         n = min(len(rows) for rows in group)
         steps = np.array([r["env_steps"] for r in group[0][:n]]) / 1e6
-        values = np.array([[r[key] for r in rows[:n]] for rows in group])
-        ax.plot(
-            steps, values.mean(0), label=f"{label} (n={len(group)})" if len(group) > 1 else label
-        )
-        if len(group) > 1:
-            ax.fill_between(steps, values.min(0), values.max(0), alpha=0.2)
+        name = f"{label} (n={len(group)})" if len(group) > 1 else label
+        keys = [(key, name, "-")]
+        if key == "success_rate":  # criteria every row of every run of the group logs
+            logged = set.intersection(*(set(r) for rows in group for r in rows[:n]))
+            for k in sorted(k for k in logged if k.startswith("criterion/")):
+                keys.append((k, f"{name}: {k.split('/', 1)[1]}", "--"))
+        colour = None
+        for k, text, style in keys:
+            values = np.array([[r[k] for r in rows[:n]] for rows in group])
+            (line,) = ax.plot(steps, values.mean(0), style, color=colour, label=text)
+            colour = line.get_color()
+            if len(group) > 1:
+                ax.fill_between(steps, values.min(0), values.max(0), color=colour, alpha=0.2)
+            labels.append(text)
     ax.set_xlabel("env steps (M)")
     ax.set_ylabel(key.replace("_", " "))
     if key == "success_rate":
@@ -36,29 +46,33 @@ def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.set_title(title)
     ax.legend(loc="lower right" if key == "success_rate" else "upper left", fontsize=8)
+    return labels
 
 
 def plot_panels(
     panels: Sequence[tuple[str, Sequence[tuple[str, str]]]], out: str, key: str = "success_rate"
-) -> None:
+) -> list[list[str]]:
     """One panel per (title, runs) side by side; in each, runs sharing a label are drawn as
-    their mean and min-max band over env steps."""
+    their mean and min-max band over env steps. Returns each panel's curve labels."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.5), dpi=120, squeeze=False)
-    for ax, (title, runs) in zip(axes[0], panels, strict=True):
-        _draw(ax, runs, key, title)
+    labels = [
+        _draw(ax, runs, key, title) for ax, (title, runs) in zip(axes[0], panels, strict=True)
+    ]
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     fig.savefig(out)
     plt.close(fig)
+    return labels
 
 
 def plot_success(
     runs: Sequence[tuple[str, str]], out: str, title: str = "", key: str = "success_rate"
-) -> None:
-    """`runs`: (label, run_dir) pairs; runs sharing a label are drawn as mean and min-max band."""
-    plot_panels([(title, runs)], out, key)
+) -> list[str]:
+    """`runs`: (label, run_dir) pairs; runs sharing a label are drawn as mean and min-max band.
+    Returns the curve labels."""
+    return plot_panels([(title, runs)], out, key)[0]
