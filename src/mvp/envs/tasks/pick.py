@@ -280,8 +280,8 @@ class Pick(Task):
         og_d = self.goal_distance(r)
         bonus = og_d <= self.goal_bonus_dist[robot]
         if self.held_reward:
-            in_hand = _nearest(dist) <= HELD_DIST
-            above, bonus = above & in_hand, bonus & in_hand
+            hand = _in_hand(dist)
+            above, bonus = above & hand, bonus & hand
         terms["lift_bonus"] = LIFT_WEIGHT * 0.5 * above
         terms["goal_distance"] = GOAL_DIST_WEIGHT * inverse_distance(og_d, GOAL_DIST_EPS) * above
         terms["goal_bonus"] = GOAL_WEIGHT * 0.5 * bonus
@@ -295,7 +295,8 @@ class Pick(Task):
         return _nearest(finger_distances(self.robot, r, self.object_pos(r)))
 
     def criteria(self, r: Readings) -> dict[str, np.ndarray]:
-        return {"held": self.success(r) & (self.nearest_finger(r) <= HELD_DIST)}
+        dist = finger_distances(self.robot, r, self.object_pos(r))
+        return {"held": self.success(r) & _in_hand(dist)}
 
     def terminated(self, r: Readings) -> np.ndarray:
         return self.object_pos(r)[:, 2] < self.start_height - DROP[self.robot.name]
@@ -303,6 +304,11 @@ class Pick(Task):
 
 def _nearest(dist: dict[str, np.ndarray]) -> np.ndarray:
     return np.min(list(dist.values()), axis=0)
+
+
+def _in_hand(dist: dict[str, np.ndarray]) -> np.ndarray:
+    """The hand condition of `held` and `held_reward`: a finger point within HELD_DIST."""
+    return _nearest(dist) <= HELD_DIST
 
 
 def _lowest_point(model: mujoco.MjModel, body: int) -> float:
