@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mvp.envs import TASKS, PixMCEnv, UnknownTaskError, make_task
-from mvp.envs.core import SUCCESS_STEPS
+from mvp.envs.core import SUCCESS_STEPS, Latch
 from mvp.envs.tasks.base import Readings, inverse_distance
 
 N = 3
@@ -204,3 +204,22 @@ def test_final_obs_keeps_pre_reset_pixels() -> None:
         assert (final - last["pixels"].float()).abs().mean() < (
             obs["pixels"].float() - final
         ).abs().mean()
+
+
+def test_latch_counts_consecutive_steps_and_holds_until_reset() -> None:
+    latch = Latch(2)
+    on, off = np.array([True, True]), np.array([True, False])
+    for _ in range(SUCCESS_STEPS - 1):
+        latch.update(on)
+    latch.update(np.array([True, False]))  # env 1 breaks its streak one step short
+    np.testing.assert_array_equal(latch.reached, [True, False])
+    for _ in range(SUCCESS_STEPS - 1):
+        latch.update(off[::-1])  # env 0 now fails, env 1 starts over
+    np.testing.assert_array_equal(latch.reached, [True, False])  # env 0 stays reached
+    latch.update(off[::-1])
+    np.testing.assert_array_equal(latch.reached, [True, True])
+    latch.reset(np.array([0]))
+    np.testing.assert_array_equal(latch.reached, [False, True])
+    np.testing.assert_array_equal(latch.count, [0, SUCCESS_STEPS])
+    with pytest.raises(ValueError, match="does not fit 2 envs"):
+        latch.set(np.zeros(3, np.int64), np.zeros(3, bool))

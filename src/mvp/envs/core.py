@@ -45,6 +45,32 @@ ARM_CONTACT_FORCE = 1.0
 """Newtons of normal contact force on any arm link that end the episode."""
 
 
+class Latch:
+    """Per-env condition that must hold SUCCESS_STEPS consecutive steps, then stays reached until
+    its env resets: the spec's success, and each task criterion."""
+
+    def __init__(self, num_envs: int):
+        self.count = np.zeros(num_envs, dtype=np.int64)
+        self.reached = np.zeros(num_envs, dtype=bool)
+
+    def update(self, cond: np.ndarray) -> None:
+        self.count = np.where(cond, self.count + 1, 0)
+        self.reached |= self.count >= SUCCESS_STEPS
+
+    def reset(self, ids: np.ndarray) -> None:
+        self.count[ids] = 0
+        self.reached[ids] = False
+
+    def set(self, count: np.ndarray, reached: np.ndarray) -> None:
+        if count.shape != self.count.shape or reached.shape != self.reached.shape:
+            raise ValueError(
+                f"latch state of shapes {count.shape}, {reached.shape} does not fit "
+                f"{len(self.count)} envs"
+            )
+        self.count = count.astype(np.int64)
+        self.reached = reached.astype(bool)
+
+
 class PixMCEnv:
     """N envs of one PixMC task, stepped together; observations are torch tensors on `device`.
 
@@ -133,11 +159,8 @@ class PixMCEnv:
         self.targets = np.zeros((num_envs, robot.action_dim))
         self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.episode_return = np.zeros(num_envs)
-        self._success_count = np.zeros(num_envs, dtype=np.int64)
-        self.success = np.zeros(num_envs, dtype=bool)
-        names = self.task.criteria_names
-        self._criteria_count = {k: np.zeros(num_envs, dtype=np.int64) for k in names}
-        self.criteria = {k: np.zeros(num_envs, dtype=bool) for k in names}
+        self._success = Latch(num_envs)
+        self._criteria = {k: Latch(num_envs) for k in self.task.criteria_names}
         if "pixels" in self.obs_keys:
             self._pixels = np.zeros((num_envs, image_size, image_size, 3), dtype=np.uint8)
         self._rng = np.random.default_rng(seed)
@@ -159,6 +182,16 @@ class PixMCEnv:
     @property
     def state_dim(self) -> int:
         return self.proprio_dim + self.task.feature_dim
+
+    @property
+    def success(self) -> np.ndarray:
+        """(N,) bool: the task condition has held SUCCESS_STEPS steps this episode."""
+        return self._success.reached
+
+    @property
+    def criteria(self) -> dict[str, np.ndarray]:
+        """name -> (N,) bool for each task criterion, latched like `success`."""
+        return {k: v.reached for k, v in self._criteria.items()}
 
     @property
     def episode_length(self) -> int:
@@ -203,11 +236,8 @@ class PixMCEnv:
             self._sensors[i] = d.sensordata
         self.episode_step[ids] = 0
         self.episode_return[ids] = 0.0
-        self._success_count[ids] = 0
-        self.success[ids] = False
-        for k in self.criteria:
-            self._criteria_count[k][ids] = 0
-            self.criteria[k][ids] = False
+        for latch in (self._success, *self._criteria.values()):
+            latch.reset(ids)
         return self._read()
 
     def _write_ctrl(self, ids: np.ndarray | slice) -> None:
@@ -232,12 +262,9 @@ class PixMCEnv:
         terms = self.task.reward_terms(r)
         terms["action_penalty"] = -ACTION_PENALTY * np.sum(a * a, axis=-1)
         reward = sum(terms.values())
-        cond = self.task.success(r)
-        self._success_count = np.where(cond, self._success_count + 1, 0)
-        self.success |= self._success_count >= SUCCESS_STEPS
+        self._success.update(self.task.success(r))
         for k, c in self.task.criteria(r).items():
-            self._criteria_count[k] = np.where(c, self._criteria_count[k] + 1, 0)
-            self.criteria[k] |= self._criteria_count[k] >= SUCCESS_STEPS
+            self._criteria[k].update(c)
         self.episode_step += 1
         self.episode_return += reward
         arm_contact = (r.touch > self.arm_contact_force).any(axis=-1)
@@ -283,10 +310,10 @@ class PixMCEnv:
             "targets": self.targets.copy(),
             "episode_step": self.episode_step.copy(),
             "episode_return": self.episode_return.copy(),
-            "success_count": self._success_count.copy(),
-            "success": self.success.copy(),
-            "criteria_count": {k: v.copy() for k, v in self._criteria_count.items()},
-            "criteria": {k: v.copy() for k, v in self.criteria.items()},
+            "success_count": self._success.count.copy(),
+            "success": self._success.reached.copy(),
+            "criteria_count": {k: v.count.copy() for k, v in self._criteria.items()},
+            "criteria": {k: v.reached.copy() for k, v in self._criteria.items()},
             "rng": self._rng.bit_generator.state,
             "task": {k: getattr(self.task, k).copy() for k in self.task.state_arrays},
         }
@@ -308,15 +335,13 @@ class PixMCEnv:
         self._write_ctrl(slice(None))
         self.episode_step = np.array(state["episode_step"])
         self.episode_return = np.array(state["episode_return"])
-        self._success_count = np.array(state["success_count"])
-        self.success = np.array(state["success"])
+        self._success.set(np.asarray(state["success_count"]), np.asarray(state["success"]))
         # Env states saved before the criteria existed restart them from zero.
-        for k in self.criteria:
-            self._criteria_count[k] = np.array(
-                state.get("criteria_count", {}).get(k, np.zeros(self.num_envs, np.int64))
-            )
-            self.criteria[k] = np.array(
-                state.get("criteria", {}).get(k, np.zeros(self.num_envs, bool))
+        zeros = np.zeros(self.num_envs, np.int64)
+        for k, latch in self._criteria.items():
+            latch.set(
+                np.asarray(state.get("criteria_count", {}).get(k, zeros)),
+                np.asarray(state.get("criteria", {}).get(k, zeros)),
             )
         self._rng.bit_generator.state = state["rng"]
         for k, v in state["task"].items():
