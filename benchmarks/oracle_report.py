@@ -4,7 +4,8 @@
 
 Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
 summary.json, eval.json) and prints a markdown table, one row per run (a run with task options,
-e.g. `--task-options pull=true`, is named with them; the eval column adds a task's other
+e.g. `--task-options pull=true`, is named with them, and so is a learning rate other than the
+preset's; the eval column adds a task's other
 criteria, e.g. Cabinet `opened`); writes docs/figures/oracle_<Task>.png with the curves of every
 run of the task.
 """
@@ -50,9 +51,12 @@ def main(runs_dir: str, fig_dir: str) -> None:
                 ev += f"; {k} {c['rate']:.3f} ({c['ci95'][0]:.2f}–{c['ci95'][1]:.2f})"
         done = "" if os.path.exists(summary_path) else " (running)"
         cmd = f"mvp train --task {task} --obs state --seed {cfg['seed']}"
+        label = f"{task} {options}".strip()
         if options:
             cmd += f" --task-options {options}"
-        label = f"{task} {options}".strip()
+        if cfg.get("learning_rate"):  # overrides the task preset
+            cmd += f" --learning-rate {cfg['learning_rate']:g}"
+            label += f" lr {cfg['learning_rate']:g}"
         print(
             f"| {label} | {rows[-1]['iteration']}{done} | {rows[-1]['env_steps']:,} | "
             f"{rows[-1]['success_rate']:.3f} | {ev} | {wall / 60:.1f} min | `{cmd}` |"
