@@ -1,0 +1,74 @@
+"""How the joint gradient-norm clip splits between actor and critic, at a run's checkpoint.
+
+    python benchmarks/grad_norms.py RUN_DIR [--iterations 2]
+
+Loads RUN_DIR's checkpoint (a copy: the run is not touched), collects `--iterations` rollouts
+with the run's own settings, and for every minibatch of one update epoch computes the PPO loss,
+its gradient and the gradient norms before clipping: the actor's (its MLP and the log-std), the
+critic's (value weight included) and their joint norm, which `clip_grad_norm_(max_grad_norm)`
+scales down to max_grad_norm. No optimiser step is taken. Prints medians over the minibatches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import tempfile
+
+import torch
+
+from mvp.rl.ppo import policy_loss, value_loss
+from mvp.rl.runner import CHECKPOINT, Runner, TrainConfig
+
+
+def _norm(params) -> float:
+    grads = [p.grad.reshape(-1) for p in params if p.grad is not None]
+    return float(torch.linalg.vector_norm(torch.cat(grads))) if grads else 0.0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run_dir")
+    ap.add_argument("--iterations", type=int, default=2, help="rollouts to measure (default 2)")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copy(os.path.join(args.run_dir, CHECKPOINT), tmp)
+        runner = Runner(TrainConfig(resume=tmp, tensorboard=False, progress=False))
+        cfg, model = runner.cfg.ppo, runner.model
+        actor = [*model.actor.parameters(), model.log_std]
+        critic = list(model.critic.parameters())
+        rows: dict[str, list[float]] = {k: [] for k in ("actor", "critic", "joint", "scale")}
+        print(f"{args.run_dir}: iteration {runner.iteration}, max_grad_norm {cfg.max_grad_norm}")
+        for _ in range(args.iterations):
+            runner.rollout()
+            for batch in runner.storage.minibatches(cfg.num_minibatches, runner.ppo.generator):
+                adv = batch["advantages"]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                log_probs, entropy, values = model.evaluate(batch["obs"], batch["actions"])
+                pl = policy_loss(log_probs, batch["log_probs"], adv, cfg.clip_coef)
+                clip = cfg.clip_coef if cfg.clip_value_loss else None
+                vl = value_loss(values, batch["values"], batch["returns"], clip)
+                model.zero_grad(set_to_none=True)
+                (pl + cfg.value_coef * vl - cfg.entropy_coef * entropy.mean()).backward()
+                a, c = _norm(actor), _norm(critic)
+                joint = (a * a + c * c) ** 0.5
+                scale = min(1.0, cfg.max_grad_norm / joint)
+                for k, v in zip(rows, (a, c, joint, scale), strict=True):
+                    rows[k].append(v)
+        runner.close()
+    med = {k: statistics.median(v) for k, v in rows.items()}
+    print(f"minibatches: {len(rows['actor'])}")
+    print(
+        f"median gradient norm before the clip: actor {med['actor']:.4g}, critic "
+        f"{med['critic']:.4g}, joint {med['joint']:.4g}"
+    )
+    print(
+        f"median clip scale: {med['scale']:.3g}; the actor's gradient after the clip: "
+        f"{med['actor'] * med['scale']:.3g} (max {max(rows['actor']):.4g} before)"
+    )
+
+
+if __name__ == "__main__":
+    main()
