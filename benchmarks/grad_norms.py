@@ -19,7 +19,6 @@ import tempfile
 
 import torch
 
-from mvp.rl.ppo import policy_loss, value_loss
 from mvp.rl.runner import CHECKPOINT, Runner, TrainConfig
 
 
@@ -44,14 +43,8 @@ def main() -> None:
         for _ in range(args.iterations):
             runner.rollout()
             for batch in runner.storage.minibatches(cfg.num_minibatches, runner.ppo.generator):
-                adv = batch["advantages"]
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                log_probs, entropy, values = model.evaluate(batch["obs"], batch["actions"])
-                pl = policy_loss(log_probs, batch["log_probs"], adv, cfg.clip_coef)
-                clip = cfg.clip_coef if cfg.clip_value_loss else None
-                vl = value_loss(values, batch["values"], batch["returns"], clip)
                 model.zero_grad(set_to_none=True)
-                (pl + cfg.value_coef * vl - cfg.entropy_coef * entropy.mean()).backward()
+                runner.ppo.minibatch_loss(batch).total.backward()
                 a, c = _norm(actor), _norm(critic)
                 joint = (a * a + c * c) ** 0.5
                 scale = min(1.0, cfg.max_grad_norm / joint)

@@ -208,15 +208,15 @@ def test_final_obs_keeps_pre_reset_pixels() -> None:
 
 def test_latch_counts_consecutive_steps_and_holds_until_reset() -> None:
     latch = Latch(2)
-    on, off = np.array([True, True]), np.array([True, False])
+    both, only_0, only_1 = np.array([True, True]), np.array([True, False]), np.array([False, True])
     for _ in range(SUCCESS_STEPS - 1):
-        latch.update(on)
-    latch.update(np.array([True, False]))  # env 1 breaks its streak one step short
+        latch.update(both)
+    latch.update(only_0)  # env 1 breaks its streak one step short
     np.testing.assert_array_equal(latch.reached, [True, False])
     for _ in range(SUCCESS_STEPS - 1):
-        latch.update(off[::-1])  # env 0 now fails, env 1 starts over
+        latch.update(only_1)  # env 0 now fails, env 1 starts over
     np.testing.assert_array_equal(latch.reached, [True, False])  # env 0 stays reached
-    latch.update(off[::-1])
+    latch.update(only_1)
     np.testing.assert_array_equal(latch.reached, [True, True])
     latch.reset(np.array([0]))
     np.testing.assert_array_equal(latch.reached, [False, True])

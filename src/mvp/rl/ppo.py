@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 import torch.distributed as dist
@@ -73,6 +74,17 @@ def value_loss(
     return loss.mean()
 
 
+class MinibatchLoss(NamedTuple):
+    """The PPO loss of one minibatch and its pieces."""
+
+    total: torch.Tensor
+    policy: torch.Tensor
+    value: torch.Tensor
+    entropy: torch.Tensor
+    log_probs: torch.Tensor
+    """(B,) log-probabilities of the minibatch's actions under the current policy."""
+
+
 class NonFiniteLossError(RuntimeError):
     """A PPO loss became NaN or infinite; training stops without writing a checkpoint."""
 
@@ -114,6 +126,24 @@ class PPO:
             g.copy_(flat[offset : offset + g.numel()].view_as(g))
             offset += g.numel()
 
+    def minibatch_loss(self, batch: dict[str, torch.Tensor]) -> MinibatchLoss:
+        """Clipped surrogate + value_coef * value loss - entropy_coef * entropy, with the
+        advantages normalised over the minibatch."""
+        cfg = self.cfg
+        adv = batch["advantages"]
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        log_probs, entropy, values = self.model.evaluate(batch["obs"], batch["actions"])
+        pl = policy_loss(log_probs, batch["log_probs"], adv, cfg.clip_coef)
+        vl = value_loss(
+            values,
+            batch["values"],
+            batch["returns"],
+            cfg.clip_coef if cfg.clip_value_loss else None,
+        )
+        ent = entropy.mean()
+        total = pl + cfg.value_coef * vl - cfg.entropy_coef * ent
+        return MinibatchLoss(total, pl, vl, ent, log_probs)
+
     def update(self, storage: RolloutStorage) -> dict[str, float]:
         cfg = self.cfg
         sums = {
@@ -127,18 +157,7 @@ class PPO:
         for _ in range(cfg.epochs):
             self._set_lr()
             for batch in storage.minibatches(cfg.num_minibatches, self.generator):
-                adv = batch["advantages"]
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                log_probs, entropy, values = self.model.evaluate(batch["obs"], batch["actions"])
-                pl = policy_loss(log_probs, batch["log_probs"], adv, cfg.clip_coef)
-                vl = value_loss(
-                    values,
-                    batch["values"],
-                    batch["returns"],
-                    cfg.clip_coef if cfg.clip_value_loss else None,
-                )
-                ent = entropy.mean()
-                loss = pl + cfg.value_coef * vl - cfg.entropy_coef * ent
+                loss, pl, vl, ent, log_probs = self.minibatch_loss(batch)
                 if not torch.isfinite(loss):
                     raise NonFiniteLossError(
                         f"non-finite PPO loss (policy {pl.item()}, value {vl.item()}) at epoch "
