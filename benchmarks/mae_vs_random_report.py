@@ -16,7 +16,8 @@ import sys
 
 import numpy as np
 
-from mvp.rl.plots import plot_panels, read_metrics
+from mvp.rl.plots import plot_panels
+from mvp.rl.records import read_metrics
 
 LABELS = {"mae": "MAE (ours), frozen", "random": "random weights, frozen"}
 

@@ -1,55 +1,66 @@
 """Success curves and the results table of oracle-state runs, for docs/results.md.
 
-    python benchmarks/oracle_report.py RUNS_DIR docs/figures
+    python benchmarks/oracle_report.py RUNS_DIR docs/figures [--records docs/runs]
 
 Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
 summary.json, eval.json) and prints a markdown table, one row per run (a run with task options,
 e.g. `--task-options pull=true`, is named with them, and so is a learning rate other than the
-preset's; the eval column adds a task's other
-criteria, e.g. Cabinet `opened`); writes docs/figures/oracle_<Task>.png with the curves of every
-run of the task.
+preset's; the eval column adds a task's other criteria, e.g. Cabinet `opened`); writes
+docs/figures/oracle_<Task>.png with the curves of every run of the task.
+
+With `--records DIR`, each run folder's record (`mvp.rl.records`: config, summary, eval and
+curves, a few hundred kB) is written to DIR/<run>.json, and the records already in DIR whose run
+folder is gone are reported and drawn too: the table and figures outlive the run folders.
 """
 
 from __future__ import annotations
 
+import argparse
 import glob
-import json
 import os
-import sys
 
-from mvp.rl.plots import plot_success, read_metrics
-
-
-def _json(path: str) -> dict:
-    with open(path) as f:
-        return json.load(f)
+from mvp.rl.plots import plot_success
+from mvp.rl.records import load_record, make_record, record_rows, write_record
 
 
-def main(runs_dir: str, fig_dir: str) -> None:
+def _runs(runs_dir: str, records_dir: str | None) -> dict[str, tuple[str, dict]]:
+    """name -> (source for the plots: run folder or record file, record), sorted by name."""
+    runs: dict[str, tuple[str, dict]] = {}
+    if records_dir:
+        for path in glob.glob(os.path.join(records_dir, "*-state-s*.json")):
+            record = load_record(path)
+            runs[record["run"]] = (path, record)
+    for run in glob.glob(os.path.join(runs_dir, "*-state-s*")):
+        if not os.path.isfile(os.path.join(run, "metrics.jsonl")):
+            continue
+        name = os.path.basename(run)
+        if records_dir:
+            record = write_record(run, os.path.join(records_dir, f"{name}.json"))
+        else:
+            record = make_record(run)
+        runs[name] = (run, record)
+    return dict(sorted(runs.items()))
+
+
+def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
     print(
         "| task | iterations | env steps | train success (last window) | eval success (95 % CI) "
         "| wall-clock | command |"
     )
     print("|---|---|---|---|---|---|---|")
     by_task: dict[str, list[tuple[str, str]]] = {}
-    for run in sorted(glob.glob(os.path.join(runs_dir, "*-state-s*"))):
-        rows = read_metrics(run)
-        if not rows:
-            continue
-        cfg = _json(os.path.join(run, "config.json"))
+    for name, (source, record) in _runs(runs_dir, records_dir).items():
+        rows, cfg, e = record_rows(record), record["config"], record["eval"]
         task, options = cfg["task"], " ".join(cfg.get("task_options", []))
-        by_task.setdefault(task, []).append((os.path.basename(run), run))
-        summary_path = os.path.join(run, "summary.json")
-        eval_path = os.path.join(run, "eval.json")
+        by_task.setdefault(task, []).append((name, source))
         wall = sum(r["iteration_time"] for r in rows)
         ev = "–"
-        if os.path.exists(eval_path):
-            e = _json(eval_path)
+        if e:
             lo, hi = e["success_ci95"]
             ev = f"{e['success_rate']:.3f} ({lo:.2f}–{hi:.2f}, n={e['episodes']})"
             for k, c in e.get("criteria", {}).items():  # e.g. Cabinet `opened`
                 ev += f"; {k} {c['rate']:.3f} ({c['ci95'][0]:.2f}–{c['ci95'][1]:.2f})"
-        done = "" if os.path.exists(summary_path) else " (running)"
+        done = "" if record["summary"] else " (running)"
         cmd = f"mvp train --task {task} --obs state --seed {cfg['seed']}"
         label = f"{task} {options}".strip()
         if options:
@@ -66,4 +77,9 @@ def main(runs_dir: str, fig_dir: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs_dir", help="folder of run folders <Task>[-<variant>]-state-s<seed>")
+    parser.add_argument("fig_dir", help="where oracle_<Task>.png go")
+    parser.add_argument("--records", help="folder of run records to write and to read")
+    args = parser.parse_args()
+    main(args.runs_dir, args.fig_dir, args.records)

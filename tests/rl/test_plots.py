@@ -2,7 +2,8 @@ from __future__ import annotations
 
 import json
 
-from mvp.rl.plots import plot_panels, plot_success, read_metrics
+from mvp.rl.plots import plot_panels, plot_success
+from mvp.rl.records import read_metrics
 
 
 def test_plot_success_from_metrics(tmp_path) -> None:

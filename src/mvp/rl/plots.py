@@ -1,20 +1,17 @@
 """Success-rate curves over env steps from runs' metrics.jsonl, one line per run (or the mean and
-range over seeds when runs share a label). A success-rate plot also draws, dashed in the run's
+range over seeds when runs share a label); a run is its folder or its record file
+(`mvp.rl.records`). A success-rate plot also draws, dashed in the run's
 colour, each task criterion the runs log (`criterion/<name>`, e.g. Pick's `held`)."""
 
 from __future__ import annotations
 
 import collections
-import json
 import os
 from collections.abc import Sequence
 
 import numpy as np
 
-
-def read_metrics(run_dir: str) -> list[dict]:
-    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-        return [json.loads(line) for line in f if line.strip()]
+from mvp.rl.records import read_metrics
 
 
 def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> list[str]:

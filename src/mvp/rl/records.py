@@ -1,0 +1,111 @@
+"""Run records: one small JSON file per run with what its results need — the resolved config,
+summary, evaluation and per-iteration curves (success, criteria, return, length, reward terms,
+iteration time) — so tables and figures can be remade once the run folder (checkpoints,
+TensorBoard logs, losses) is gone. `read_metrics` reads a record as it reads a run folder."""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+RECORD_FORMAT = 1
+# Curves a record keeps: enough for docs/results.md's tables and figures. Losses, KL and
+# timings other than the iteration's stay in the run folder's metrics.jsonl.
+RECORD_KEYS = (
+    "iteration",
+    "env_steps",
+    "success_rate",
+    "episode_return",
+    "episode_length",
+    "iteration_time",
+)
+RECORD_PREFIXES = ("criterion/", "reward/")
+
+
+class RecordError(ValueError):
+    """A run record that cannot be read."""
+
+
+def read_metrics(path: str) -> list[dict[str, Any]]:
+    """Per-iteration rows of a run folder (its metrics.jsonl) or of a run record file (.json)."""
+    if path.endswith(".json") and os.path.isfile(path):
+        return record_rows(load_record(path))
+    with open(os.path.join(path, "metrics.jsonl")) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def _json_or_none(path: str) -> dict[str, Any] | None:
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def _short(value: Any) -> Any:
+    # 6 significant digits: below every figure docs/results.md quotes, a third of the size.
+    return float(f"{value:.6g}") if isinstance(value, float) else value
+
+
+def make_record(run_dir: str) -> dict[str, Any]:
+    """The record of a run folder: config.json, summary.json and eval.json when present, and the
+    kept curves as columns (None where a row lacks a key, e.g. a criterion added mid-run)."""
+    rows = read_metrics(run_dir)
+    if not rows:
+        raise RecordError(f"{run_dir}: metrics.jsonl has no rows; nothing to record")
+    keys: list[str] = []
+    for row in rows:
+        keys += [
+            k for k in row if k not in keys and (k in RECORD_KEYS or k.startswith(RECORD_PREFIXES))
+        ]
+    config = _json_or_none(os.path.join(run_dir, "config.json"))
+    if config is None:
+        raise RecordError(f"{run_dir}: no config.json; is this a run folder of `mvp train`?")
+    return {
+        "format": RECORD_FORMAT,
+        "run": os.path.basename(os.path.normpath(run_dir)),
+        "config": config,
+        "summary": _json_or_none(os.path.join(run_dir, "summary.json")),
+        "eval": _json_or_none(os.path.join(run_dir, "eval.json")),
+        "metrics": {k: [_short(r.get(k)) for r in rows] for k in keys},
+    }
+
+
+def write_record(run_dir: str, path: str) -> dict[str, Any]:
+    """Writes `run_dir`'s record to `path` (atomically) and returns it."""
+    record = make_record(run_dir)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(record, f, separators=(",", ":"))
+        f.write("\n")
+    os.replace(tmp, path)
+    return record
+
+
+def load_record(path: str) -> dict[str, Any]:
+    try:
+        with open(path) as f:
+            record = json.load(f)
+    except json.JSONDecodeError as err:
+        raise RecordError(
+            f"{path} is not a run record (bad JSON: {err}); remake it with "
+            "benchmarks/oracle_report.py RUNS_DIR FIG_DIR --records DIR"
+        ) from err
+    if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
+        raise RecordError(
+            f"{path} is not a run record of format {RECORD_FORMAT} (found "
+            f"{record.get('format') if isinstance(record, dict) else type(record).__name__!r})"
+        )
+    columns = record.get("metrics", {})
+    lengths = {len(v) for v in columns.values()}
+    if not columns or len(lengths) != 1:
+        raise RecordError(f"{path}: its metrics columns are missing or of unequal lengths")
+    return record
+
+
+def record_rows(record: dict[str, Any]) -> list[dict[str, Any]]:
+    """The record's curves as per-iteration rows, without the keys a row did not log."""
+    columns = record["metrics"]
+    n = len(next(iter(columns.values())))
+    return [{k: v[i] for k, v in columns.items() if v[i] is not None} for i in range(n)]
