@@ -3,10 +3,11 @@
     python benchmarks/oracle_report.py RUNS_DIR docs/figures [--records docs/runs]
 
 Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
-summary.json, eval.json) and prints a markdown table, one row per run (a run with task options,
-e.g. `--task-options pull=true`, is named with them, and so is a learning rate other than the
-preset's; the eval column adds a task's other criteria, e.g. Cabinet `opened`); writes
-docs/figures/oracle_<Task>.png with the curves of every run of the task.
+summary.json, eval.json) and prints a markdown table, one row per run. A run with task options
+(e.g. `--task-options pull=true`) is named with them, and so are a learning rate other than the
+preset's and PPO settings other than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval
+column adds a task's other criteria (e.g. Cabinet `opened`). Writes docs/figures/oracle_<Task>.png
+with the curves of every run of the task.
 
 With `--records DIR`, each run folder's record (`mvp.rl.records`: config, summary, eval and
 curves, a few hundred kB) is written to DIR/<run>.json, and the records already in DIR whose run
@@ -16,10 +17,12 @@ folder is gone are reported and drawn too: the table and figures outlive the run
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import glob
 import os
 
 from mvp.rl.plots import plot_success
+from mvp.rl.ppo import PPOConfig
 from mvp.rl.records import load_record, make_record, record_rows, write_record
 
 
@@ -42,6 +45,28 @@ def _runs(runs_dir: str, records_dir: str | None) -> dict[str, tuple[str, dict]]
     return dict(sorted(runs.items()))
 
 
+def _ppo_overrides(ppo: dict) -> list[tuple[str, str]]:
+    """(label, command-line flag) of each PPO setting that differs from the paper's default;
+    the learning rate is left out: the task preset sets it and `--learning-rate` overrides it."""
+    out = []
+    for field in dataclasses.fields(PPOConfig):
+        name, default = field.name, field.default
+        if name == "learning_rate" or name not in ppo:
+            continue
+        value = ppo[name]
+        if isinstance(default, tuple):
+            value = tuple(value)
+        if value == default:
+            continue
+        flag = "--ppo." + name.replace("_", "-")
+        if isinstance(default, bool):
+            out.append((f"{name}={value}", flag if value else flag.replace(".", ".no-", 1)))
+        else:
+            text = " ".join(map(str, value)) if isinstance(value, tuple) else f"{value:g}"
+            out.append((f"{name}={text.replace(' ', ',')}", f"{flag} {text}"))
+    return out
+
+
 def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
     print(
         "| task | iterations | env steps | train success (last window) | eval success (95 % CI) "
@@ -60,7 +85,7 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
             ev = f"{e['success_rate']:.3f} ({lo:.2f}–{hi:.2f}, n={e['episodes']})"
             for k, c in e.get("criteria", {}).items():  # e.g. Cabinet `opened`
                 ev += f"; {k} {c['rate']:.3f} ({c['ci95'][0]:.2f}–{c['ci95'][1]:.2f})"
-        done = "" if record["summary"] else " (running)"
+        done = "" if record["summary"] is not None else " (running)"
         cmd = f"mvp train --task {task} --obs state --seed {cfg['seed']}"
         label = f"{task} {options}".strip()
         if options:
@@ -68,6 +93,9 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
         if cfg.get("learning_rate"):  # overrides the task preset
             cmd += f" --learning-rate {cfg['learning_rate']:g}"
             label += f" lr {cfg['learning_rate']:g}"
+        for text, flag in _ppo_overrides(cfg.get("ppo", {})):
+            cmd += f" {flag}"
+            label += f" {text}"
         print(
             f"| {label} | {rows[-1]['iteration']}{done} | {rows[-1]['env_steps']:,} | "
             f"{rows[-1]['success_rate']:.3f} | {ev} | {wall / 60:.1f} min | `{cmd}` |"

@@ -1,0 +1,69 @@
+"""benchmarks/oracle_report.py: the results table and figures of docs/results.md."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+import os
+
+from mvp.rl.ppo import PPOConfig
+
+_PATH = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "oracle_report.py")
+_spec = importlib.util.spec_from_file_location("oracle_report", _PATH)
+oracle_report = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(oracle_report)
+
+
+def _run(root, name: str, task: str, evaluated: bool, **config) -> None:
+    run = root / name
+    run.mkdir(parents=True)
+    ppo = dataclasses.asdict(PPOConfig()) | config.pop("ppo", {})
+    cfg = {"task": task, "task_options": [], "seed": 0, "learning_rate": 0.0, "ppo": ppo} | config
+    (run / "config.json").write_text(json.dumps(cfg))
+    rows = [
+        {"iteration": i, "env_steps": 8192 * i, "success_rate": 0.25 * i, "iteration_time": 30.0}
+        for i in (1, 2)
+    ]
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    if evaluated:
+        (run / "summary.json").write_text("{}")
+        result = {"success_rate": 0.5, "success_ci95": [0.43, 0.57], "episodes": 200}
+        result["criteria"] = {"held": {"rate": 0.25, "ci95": [0.2, 0.31]}}
+        (run / "eval.json").write_text(json.dumps(result))
+
+
+def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_path, capsys) -> None:
+    runs, figs, records = tmp_path / "runs", tmp_path / "figs", tmp_path / "records"
+    _run(runs, "FrankaMove-state-s0", "FrankaMove", evaluated=True)
+    _run(
+        runs,
+        "FrankaMove-x-state-s0",
+        "FrankaMove",
+        evaluated=False,
+        learning_rate=1e-3,
+        task_options=["held_reward=true"],
+        ppo={"clip_value_loss": False, "hidden": [64, 64]},
+    )
+    oracle_report.main(str(runs), str(figs), str(records))
+    table = capsys.readouterr().out.splitlines()
+    assert len(table) == 4
+    assert table[2].startswith("| FrankaMove | 2 | 16,384 | 0.500 | 0.500 (0.43–0.57, n=200); ")
+    assert "held 0.250 (0.20–0.31) | 1.0 min | `mvp train --task FrankaMove --obs state" in table[2]
+    assert table[3].startswith(
+        "| FrankaMove held_reward=true lr 0.001 clip_value_loss=False hidden=64,64 | 2 (running) |"
+    )
+    assert table[3].endswith(
+        "--task-options held_reward=true --learning-rate 0.001 --ppo.no-clip-value-loss "
+        "--ppo.hidden 64 64` |"
+    )
+    assert (figs / "oracle_FrankaMove.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(os.listdir(records)) == ["FrankaMove-state-s0.json", "FrankaMove-x-state-s0.json"]
+
+    # The run folders are gone: the records alone give the same table.
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    os.remove(figs / "oracle_FrankaMove.png")
+    oracle_report.main(str(empty), str(figs), str(records))
+    assert capsys.readouterr().out.splitlines() == table
+    assert (figs / "oracle_FrankaMove.png").exists()
