@@ -6,7 +6,10 @@ Loads RUN_DIR's checkpoint (a copy: the run is not touched), collects `--iterati
 with the run's own settings, and for every minibatch of one update epoch computes the PPO loss,
 its gradient and the gradient norms before clipping: the actor's (its MLP and the log-std), the
 critic's (value weight included) and their joint norm, which `clip_grad_norm_(max_grad_norm)`
-scales down to max_grad_norm. No optimiser step is taken. Prints medians over the minibatches.
+scales down to max_grad_norm. No optimiser step is taken. Prints medians over the minibatches,
+and how far the critic is from its targets: the RMS of (GAE return - rollout value) beside the
+mean target, against the value clip (with `clip_value_loss`, an update may move a value at most
+clip_coef from its rollout value before that sample's value gradient stops).
 """
 
 from __future__ import annotations
@@ -38,7 +41,8 @@ def main() -> None:
         cfg, model = runner.cfg.ppo, runner.model
         actor = [*model.actor.parameters(), model.log_std]
         critic = list(model.critic.parameters())
-        rows: dict[str, list[float]] = {k: [] for k in ("actor", "critic", "joint", "scale")}
+        keys = ("actor", "critic", "joint", "scale", "value_rmse", "target_mean")
+        rows: dict[str, list[float]] = {k: [] for k in keys}
         print(f"{args.run_dir}: iteration {runner.iteration}, max_grad_norm {cfg.max_grad_norm}")
         for _ in range(args.iterations):
             runner.rollout()
@@ -48,7 +52,10 @@ def main() -> None:
                 a, c = _norm(actor), _norm(critic)
                 joint = (a * a + c * c) ** 0.5
                 scale = min(1.0, cfg.max_grad_norm / joint)
-                for k, v in zip(rows, (a, c, joint, scale), strict=True):
+                error = batch["returns"] - batch["values"]  # (B,)
+                rmse = float(error.pow(2).mean().sqrt())
+                target = float(batch["returns"].mean())
+                for k, v in zip(rows, (a, c, joint, scale, rmse, target), strict=True):
                     rows[k].append(v)
         runner.close()
     med = {k: statistics.median(v) for k, v in rows.items()}
@@ -60,6 +67,11 @@ def main() -> None:
     print(
         f"median clip scale: {med['scale']:.3g}; the actor's gradient after the clip: "
         f"{med['actor'] * med['scale']:.3g} (max {max(rows['actor']):.4g} before)"
+    )
+    print(
+        f"median critic error RMS(return - value): {med['value_rmse']:.4g}, mean target "
+        f"{med['target_mean']:.4g}; value clip {'on' if cfg.clip_value_loss else 'off'} "
+        f"(clip_coef {cfg.clip_coef})"
     )
 
 
