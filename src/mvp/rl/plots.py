@@ -42,7 +42,7 @@ def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> list[str
         ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    ax.legend(loc="lower right" if key == "success_rate" else "upper left", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     return labels
 
 
