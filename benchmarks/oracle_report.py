@@ -6,7 +6,8 @@ Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jso
 summary.json, eval.json) and prints a markdown table, one row per run. A run with task options
 (e.g. `--task-options pull=true`) is named with them, and so are a learning rate other than the
 preset's and PPO settings other than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval
-column adds a task's other criteria (e.g. Cabinet `opened`). Writes docs/figures/oracle_<Task>.png
+column adds a task's other criteria (e.g. Cabinet `opened`); a run without summary.json (still
+running, or stopped before its budget) is marked unfinished. Writes docs/figures/oracle_<Task>.png
 with the curves of every run of the task.
 
 With `--records DIR`, each run folder's record (`mvp.rl.records`: config, summary, eval and
@@ -85,7 +86,7 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
             ev = f"{e['success_rate']:.3f} ({lo:.2f}–{hi:.2f}, n={e['episodes']})"
             for k, c in e.get("criteria", {}).items():  # e.g. Cabinet `opened`
                 ev += f"; {k} {c['rate']:.3f} ({c['ci95'][0]:.2f}–{c['ci95'][1]:.2f})"
-        done = "" if record["summary"] is not None else " (running)"
+        done = "" if record["summary"] is not None else " (unfinished)"
         cmd = f"mvp train --task {task} --obs state --seed {cfg['seed']}"
         label = f"{task} {options}".strip()
         if options:

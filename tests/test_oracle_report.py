@@ -51,7 +51,8 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     assert table[2].startswith("| FrankaMove | 2 | 16,384 | 0.500 | 0.500 (0.43–0.57, n=200); ")
     assert "held 0.250 (0.20–0.31) | 1.0 min | `mvp train --task FrankaMove --obs state" in table[2]
     assert table[3].startswith(
-        "| FrankaMove held_reward=true lr 0.001 clip_value_loss=False hidden=64,64 | 2 (running) |"
+        "| FrankaMove held_reward=true lr 0.001 clip_value_loss=False hidden=64,64 "
+        "| 2 (unfinished) |"
     )
     assert table[3].endswith(
         "--task-options held_reward=true --learning-rate 0.001 --ppo.no-clip-value-loss "
