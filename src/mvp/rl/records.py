@@ -53,11 +53,8 @@ def make_record(run_dir: str) -> dict[str, Any]:
     rows = read_metrics(run_dir)
     if not rows:
         raise RecordError(f"{run_dir}: metrics.jsonl has no rows; nothing to record")
-    keys: list[str] = []
-    for row in rows:
-        keys += [
-            k for k in row if k not in keys and (k in RECORD_KEYS or k.startswith(RECORD_PREFIXES))
-        ]
+    kept = (k for row in rows for k in row if k in RECORD_KEYS or k.startswith(RECORD_PREFIXES))
+    keys = list(dict.fromkeys(kept))  # first-logged order
     config = _json_or_none(os.path.join(run_dir, "config.json"))
     if config is None:
         raise RecordError(f"{run_dir}: no config.json; is this a run folder of `mvp train`?")
@@ -75,12 +72,16 @@ def write_record(run_dir: str, path: str) -> dict[str, Any]:
     """Writes `run_dir`'s record to `path` (atomically) and returns it."""
     record = make_record(run_dir)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(record, f, separators=(",", ":"))
-        f.write("\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(record, separators=(",", ":")) + "\n")
     return record
+
+
+def write_text_atomic(path: str, text: str) -> None:
+    """Write to `path`.tmp, then rename: a reader never sees a half-written file."""
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 def load_record(path: str) -> dict[str, Any]:

@@ -26,6 +26,7 @@ from mvp.rl.gae import compute_gae
 from mvp.rl.networks import ActorCritic, StateInput
 from mvp.rl.ppo import PPO, NonFiniteLossError, PPOConfig
 from mvp.rl.presets import preset_iterations, preset_learning_rate
+from mvp.rl.records import write_text_atomic
 from mvp.rl.storage import RolloutStorage
 
 CHECKPOINT = "checkpoint.pt"
@@ -286,7 +287,7 @@ def _drop_rows_after(run_dir: str, iteration: int) -> None:
             lines = [line for line in f if line.strip()]
         kept = [line for line in lines if json.loads(line)["iteration"] <= iteration]
         if len(kept) < len(lines):
-            _write_atomic(jsonl_path, "".join(kept))
+            write_text_atomic(jsonl_path, "".join(kept))
     csv_path = os.path.join(run_dir, "metrics.csv")
     if os.path.exists(csv_path):
         with open(csv_path, newline="") as f:
@@ -297,14 +298,7 @@ def _drop_rows_after(run_dir: str, iteration: int) -> None:
             if len(kept_rows) < len(rows):
                 buffer = io.StringIO()
                 csv.writer(buffer).writerows(kept_rows)
-                _write_atomic(csv_path, buffer.getvalue())
-
-
-def _write_atomic(path: str, text: str) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        f.write(text)
-    os.replace(tmp, path)
+                write_text_atomic(csv_path, buffer.getvalue())
 
 
 class Runner:
