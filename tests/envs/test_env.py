@@ -149,15 +149,27 @@ def test_reach_reward_in_env_and_success_latch(name: str) -> None:
         np.testing.assert_allclose(
             info["reward_terms"]["distance"].numpy(), 0.08 / (0.04 + dist), rtol=1e-5
         )
-        # Goal on the hand: success after exactly SUCCESS_STEPS steps, then latched.
+        assert e.criteria_names == ("once",) and info["criteria"]["once"].item() == 0.0
+        # Goal on the hand: success after exactly SUCCESS_STEPS steps, then latched; `once`
+        # from the first of them.
         for step in range(1, SUCCESS_STEPS + 1):
             p = e.readings.points[e.robot.reach_point]
             e.task.set_goal(np.array([0]), p, e.datas)
             _, _, _, _, info = e.step(zeros)
             assert float(info["success"][0]) == float(step >= SUCCESS_STEPS), step
+            assert info["criteria"]["once"].item() == 1.0
         e.task.set_goal(np.array([0]), p + 0.3, e.datas)
         _, _, _, _, info = e.step(zeros)
         assert float(info["success"][0]) == 1.0
+        # A new episode: one step at the goal, then away, is `once` but not success.
+        e.reset(seed=1)
+        p = e.readings.points[e.robot.reach_point]
+        e.task.set_goal(np.array([0]), p, e.datas)
+        e.step(zeros)
+        e.task.set_goal(np.array([0]), p + 0.3, e.datas)
+        for _ in range(SUCCESS_STEPS):
+            _, _, _, _, info = e.step(zeros)
+        assert info["success"].item() == 0.0 and info["criteria"]["once"].item() == 1.0
 
 
 def test_unknown_task_lists_names() -> None:
@@ -223,3 +235,7 @@ def test_latch_counts_consecutive_steps_and_holds_until_reset() -> None:
     np.testing.assert_array_equal(latch.count, [0, SUCCESS_STEPS])
     with pytest.raises(ValueError, match="does not fit 2 envs"):
         latch.set(np.zeros(3, np.int64), np.zeros(3, bool))
+    once = Latch(2, steps=1)
+    once.update(only_1)
+    once.update(only_0)
+    np.testing.assert_array_equal(once.reached, [True, True])

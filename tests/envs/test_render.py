@@ -4,6 +4,9 @@ camera behind the pixel observations, and the worker pool."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import textwrap
 import threading
 
 import mujoco
@@ -81,3 +84,23 @@ def test_worker_pool() -> None:
     finally:
         pool.close()
     pool.close()  # idempotent
+
+
+def test_an_optimiser_after_rendering_does_not_crash() -> None:
+    """torch imports its compiler stack lazily (here: when Adam is made); imported beside a live
+    EGL context it crashed the process, so the renderer loads it first. A fresh interpreter,
+    since the crash needs the first import to come after the first context."""
+    script = textwrap.dedent(
+        f"""
+        import torch
+        from mvp.envs import PixMCEnv
+        with PixMCEnv({next(iter(TASKS))!r}, 1, obs=("pixels",), image_size=16) as env:
+            env.step(torch.zeros(1, env.action_dim))
+        torch.optim.Adam(torch.nn.Linear(2, 2).parameters())
+        print("made", flush=True)
+        """
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert proc.returncode == 0 and proc.stdout.strip() == "made", proc.stderr[-2000:]

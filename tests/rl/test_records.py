@@ -17,7 +17,8 @@ def _run(tmp_path, finished: bool = True):
             "env_steps": 8192 * i,
             "success_rate": 0.1 * i,
             "episode_return": 12.3456789 * i,
-            "policy_loss": 0.5,  # not kept: losses stay in the run folder
+            "policy_loss": 0.5,  # not kept: stays in the run folder
+            "entropy": 9.5 - 0.1 * i,  # kept: the action std's trend
             "reward/lift_bonus": 0.25 * i,
             "iteration_time": 1.5,
             **({"criterion/held": 0.05 * i} if i > 1 else {}),  # a criterion added on resume

@@ -147,6 +147,7 @@ def test_cabinet_runs_log_and_evaluate_the_opened_criterion(tmp_path) -> None:
     lo, hi = opened["ci95"]
     assert 0.0 <= lo <= opened["rate"] <= hi <= 1.0
     assert opened["rate"] >= result["success_rate"]  # the spec's success implies it
+    assert list(result["criteria"]) == ["opened", "once"]
     assert json.loads((tmp_path / "eval.json").read_text())["criteria"] == result["criteria"]
     assert result["task_options"] == ["pull=true"]
 
@@ -235,7 +236,9 @@ def test_eval_writes_result_and_video(tmp_path) -> None:
     assert lo <= result["success_rate"] <= hi
     assert (tmp_path / "eval.mp4").stat().st_size > 0
     assert json.loads(pathlib.Path(tmp_path / "eval.json").read_text())["task"] == "FrankaReach"
-    assert result["criteria"] == {}  # Reach has no criteria beside success
+    assert list(result["criteria"]) == ["once"]  # Reach has none of its own
+    # One step at the goal is part of ten: `once` is at least the success rate.
+    assert result["criteria"]["once"]["rate"] >= result["success_rate"]
 
 
 def test_wilson_interval() -> None:

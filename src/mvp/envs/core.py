@@ -41,21 +41,26 @@ RESET_NOISE = 0.125
 OBS_CLIP = 5.0
 SUCCESS_STEPS = 10
 """The task condition must hold this many consecutive steps; success then latches."""
+ONCE = "once"
+"""The criterion every env reports beside the task's own: the task's success condition at any
+single step, latched (no 10-step window). The original PixMC code's FrankaMove counted success
+this way; see docs/tasks.md."""
 ARM_CONTACT_FORCE = 1.0
 """Newtons of normal contact force on any arm link that end the episode."""
 
 
 class Latch:
-    """Per-env condition that must hold SUCCESS_STEPS consecutive steps, then stays reached until
-    its env resets: the spec's success, and each task criterion."""
+    """Per-env condition that must hold `steps` consecutive steps, then stays reached until its
+    env resets: the spec's success and each task criterion (SUCCESS_STEPS), `once` (1)."""
 
-    def __init__(self, num_envs: int):
+    def __init__(self, num_envs: int, steps: int = SUCCESS_STEPS):
+        self.steps = steps
         self.count = np.zeros(num_envs, dtype=np.int64)
         self.reached = np.zeros(num_envs, dtype=bool)
 
     def update(self, cond: np.ndarray) -> None:
         self.count = np.where(cond, self.count + 1, 0)
-        self.reached |= self.count >= SUCCESS_STEPS
+        self.reached |= self.count >= self.steps
 
     def reset(self, ids: np.ndarray) -> None:
         self.count[ids] = 0
@@ -160,7 +165,10 @@ class PixMCEnv:
         self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.episode_return = np.zeros(num_envs)
         self._success = Latch(num_envs)
+        if ONCE in self.task.criteria_names:
+            raise ValueError(f"task criterion name {ONCE!r} is taken by the env's own criterion")
         self._criteria = {k: Latch(num_envs) for k in self.task.criteria_names}
+        self._criteria[ONCE] = Latch(num_envs, steps=1)
         if "pixels" in self.obs_keys:
             self._pixels = np.zeros((num_envs, image_size, image_size, 3), dtype=np.uint8)
         self._rng = np.random.default_rng(seed)
@@ -189,8 +197,14 @@ class PixMCEnv:
         return self._success.reached
 
     @property
+    def criteria_names(self) -> tuple[str, ...]:
+        """The task's criteria, then `once`."""
+        return tuple(self._criteria)
+
+    @property
     def criteria(self) -> dict[str, np.ndarray]:
-        """name -> (N,) bool for each task criterion, latched like `success`."""
+        """name -> (N,) bool for each of `criteria_names`: the task's, latched like `success`,
+        and `once`, the success condition at any one step."""
         return {k: v.reached for k, v in self._criteria.items()}
 
     @property
@@ -262,7 +276,9 @@ class PixMCEnv:
         terms = self.task.reward_terms(r)
         terms["action_penalty"] = -ACTION_PENALTY * np.sum(a * a, axis=-1)
         reward = sum(terms.values())
-        self._success.update(self.task.success(r))
+        cond = self.task.success(r)
+        self._success.update(cond)
+        self._criteria[ONCE].update(cond)
         for k, c in self.task.criteria(r).items():
             self._criteria[k].update(c)
         self.episode_step += 1

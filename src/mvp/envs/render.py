@@ -70,6 +70,11 @@ def make_renderer(model: Any, height: int, width: int) -> Any:
             "MUJOCO_GL=osmesa (before mujoco is imported)"
         )
     _bind_backend(backend)
+    # Load torch's compiler stack (torch._dynamo, which loads triton and the CUDA bindings) before
+    # the first GL context: imported later, beside a live EGL context, it crashes the process
+    # (segmentation fault), and torch imports it lazily, e.g. when an optimiser is made.
+    import torch._dynamo  # noqa: F401
+
     try:
         return mujoco.Renderer(model, height, width)
     except Exception as err:  # the GL stack reports failures with assorted exception types

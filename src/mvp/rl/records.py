@@ -1,7 +1,8 @@
 """Run records: one small JSON file per run with what its results need — the resolved config,
 summary, evaluation and per-iteration curves (success, criteria, return, length, reward terms,
-iteration time) — so tables and figures can be remade once the run folder (checkpoints,
-TensorBoard logs, losses) is gone. `read_metrics` reads a record as it reads a run folder."""
+entropy, value loss, KL, iteration time) — so tables and figures can be remade once the run
+folder (checkpoints, TensorBoard logs) is gone. `read_metrics` reads a record as it reads a
+run folder."""
 
 from __future__ import annotations
 
@@ -10,14 +11,18 @@ import os
 from typing import Any
 
 RECORD_FORMAT = 1
-# Curves a record keeps: enough for docs/results.md's tables and figures. Losses, KL and
-# timings other than the iteration's stay in the run folder's metrics.jsonl.
+# Curves a record keeps: enough for docs/results.md's tables and figures, and the entropy (the
+# policy's action std), value loss and KL that a diagnosis of a stalled run starts from. The
+# policy loss, clip fraction and timings other than the iteration's stay in metrics.jsonl.
 RECORD_KEYS = (
     "iteration",
     "env_steps",
     "success_rate",
     "episode_return",
     "episode_length",
+    "entropy",
+    "value_loss",
+    "approx_kl",
     "iteration_time",
 )
 RECORD_PREFIXES = ("criterion/", "reward/")

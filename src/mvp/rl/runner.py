@@ -356,7 +356,7 @@ class Runner:
         window = cfg.success_window or cfg.num_envs
         self.episodes: dict[str, collections.deque] = {
             k: collections.deque(maxlen=window)
-            for k in ("success", "return", "length", *self.env.task.criteria_names)
+            for k in ("success", "return", "length", *self.env.criteria_names)
         }
         self.iteration = 0
         self.env_steps = 0
@@ -504,7 +504,7 @@ class Runner:
             "episode_length": _mean(ep["length"]),
             **{
                 f"criterion/{k}": all_mean(_mean(ep[k]), self.device)
-                for k in self.env.task.criteria_names
+                for k in self.env.criteria_names
             },
             **losses,
             **stats,
@@ -558,10 +558,7 @@ class Runner:
             "env_steps": self.env_steps,
             "final_success_rate": row.get("success_rate"),
             "final_episode_return": row.get("episode_return"),
-            **{
-                f"final_criterion/{k}": row.get(f"criterion/{k}")
-                for k in self.env.task.criteria_names
-            },
+            **{f"final_criterion/{k}": row.get(f"criterion/{k}") for k in self.env.criteria_names},
             "wall_clock_s": self.train_time_s,
             "world_size": self.dist.world_size,
         }
@@ -638,7 +635,7 @@ def evaluate(
     try:
         obs = env.reset(seed=seed)
         successes: list[float] = []
-        criteria: dict[str, list[float]] = {k: [] for k in env.task.criteria_names}
+        criteria: dict[str, list[float]] = {k: [] for k in env.criteria_names}
         returns: list[float] = []
         frames: list[np.ndarray] = []
         video_done = 0
