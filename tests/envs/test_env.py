@@ -172,6 +172,13 @@ def test_reach_reward_in_env_and_success_latch(name: str) -> None:
         assert info["success"].item() == 0.0 and info["criteria"]["once"].item() == 1.0
 
 
+def test_a_task_criterion_may_not_take_the_envs_name() -> None:
+    task = make_task("FrankaReach")
+    task.criteria_names = ("once",)
+    with pytest.raises(ValueError, match="'once' is taken by the env's own criterion"):
+        PixMCEnv(task, 1)
+
+
 def test_unknown_task_lists_names() -> None:
     with pytest.raises(UnknownTaskError) as err:
         PixMCEnv("FrankaRaech", 1)

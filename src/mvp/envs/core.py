@@ -120,6 +120,8 @@ class PixMCEnv:
         self.device = torch.device(device)
         self.arm_contact_force = arm_contact_force
         robot = self.robot = self.task.robot
+        if ONCE in self.task.criteria_names:
+            raise ValueError(f"task criterion name {ONCE!r} is taken by the env's own criterion")
 
         spec = build_scene(robot, visual, table=self.task.table)
         self.task.build(spec)
@@ -165,8 +167,6 @@ class PixMCEnv:
         self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.episode_return = np.zeros(num_envs)
         self._success = Latch(num_envs)
-        if ONCE in self.task.criteria_names:
-            raise ValueError(f"task criterion name {ONCE!r} is taken by the env's own criterion")
         self._criteria = {k: Latch(num_envs) for k in self.task.criteria_names}
         self._criteria[ONCE] = Latch(num_envs, steps=1)
         if "pixels" in self.obs_keys:
