@@ -142,8 +142,9 @@ def test_pull_option_adds_or_drops_the_pull_term() -> None:
     r = readings(franka, {"lf": lf, "rf": rf}, h1, np.array([0.3]))
     expected = franka_expected(lf, rf, h1, np.array([0.3]))
     assert expected["pull"][0] > 0 and set(franka.reward_terms(r)) == set(expected) - {"pull"}
-    with pytest.raises(ValueError, match="pull must be true, false or none"):
-        make_task("KukaCabinet", pull="yes")
+    for bad in ("yes", 1, 0):  # 1 / 0 are not booleans here (`--task-options pull=1`)
+        with pytest.raises(ValueError, match="pull must be true, false or none"):
+            make_task("KukaCabinet", pull=bad)
 
 
 def body(env: PixMCEnv, name: str) -> int:

@@ -143,8 +143,9 @@ def test_held_reward_pays_lift_and_goal_terms_only_with_the_object_in_the_hand(n
         near = {k: obj + [0.3, 0.0, 0.0] for k in pts}
         near[next(iter(k for k in pts if k != "palm"))] = obj + [0.0, offset, 0.0]
         assert (task.reward_terms(readings(task, near, obj))["lift_bonus"] > 0).all() == paid
-    with pytest.raises(ValueError, match="held_reward must be true or false"):
-        make_task(name, held_reward="yes")
+    for bad in ("yes", 1, 0):  # 1 / 0 are not booleans here (`--task-options held_reward=1`)
+        with pytest.raises(ValueError, match="held_reward must be true or false"):
+            make_task(name, held_reward=bad)
 
 
 def object_body(env: PixMCEnv, name: str = "object") -> int:

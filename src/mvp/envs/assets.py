@@ -15,10 +15,11 @@ from __future__ import annotations
 import hashlib
 import os
 import pathlib
-import tempfile
 
 import mujoco
 import numpy as np
+
+from mvp.files import write_atomic
 
 
 class ModelNotFoundError(RuntimeError):
@@ -82,10 +83,8 @@ def _decimate(vert: np.ndarray, face: np.ndarray, max_faces: int) -> tuple[np.nd
     vd, fd = fast_simplification.simplify(
         vert.astype(np.float32), face.astype(np.int32), target_reduction=1.0 - max_faces / len(face)
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as tmp:
-        np.savez(tmp, vert=vd, face=fd)
-    os.replace(tmp.name, path)  # atomic: concurrent builders never see a half-written file
+    # atomic: concurrent builders never see a half-written file
+    write_atomic(path, lambda f: np.savez(f, vert=vd, face=fd))
     return vd, fd
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass
 from functools import partial
 from typing import Any
@@ -19,6 +18,8 @@ from typing import Any
 import torch
 import torch.nn as nn
 from timm.models.vision_transformer import Block, PatchEmbed
+
+from mvp.files import write_atomic
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -375,23 +376,13 @@ def save_encoder(
     **extra: Any,
 ) -> None:
     """Write the encoder as safetensors, atomically (temporary file, then rename)."""
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
     tensors = {
         k: v.detach().cpu().contiguous().clone() for k, v in model.encoder_state_dict().items()
     }
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata=encoder_metadata(model, mean, std, **extra))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    data = save(tensors, metadata=encoder_metadata(model, mean, std, **extra))
+    write_atomic(path, lambda f: f.write(data))
 
 
 def read_encoder_metadata(path: str | os.PathLike) -> dict[str, Any]:

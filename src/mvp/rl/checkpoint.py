@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import os
 import pathlib
-import tempfile
 from typing import Any
 
 import numpy as np
 import torch
+
+from mvp.files import write_atomic
 
 
 class CheckpointError(RuntimeError):
@@ -58,19 +59,7 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any], kind: str)
     if kind not in KINDS:
         raise ValueError(f"unknown checkpoint kind {kind!r}; one of: {', '.join(KINDS)}")
     payload = {**payload, "kind": kind}
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(_to_torch(payload), f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, lambda f: torch.save(_to_torch(payload), f))
 
 
 def load_checkpoint(path: str | os.PathLike, kind: str) -> dict[str, Any]:

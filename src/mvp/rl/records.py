@@ -10,6 +10,8 @@ import json
 import os
 from typing import Any
 
+from mvp.files import write_text_atomic
+
 RECORD_FORMAT = 1
 # Curves a record keeps: enough for docs/results.md's tables and figures, and the entropy (the
 # policy's action std), value loss and KL that a diagnosis of a stalled run starts from. The
@@ -79,14 +81,6 @@ def write_record(run_dir: str, path: str) -> dict[str, Any]:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     write_text_atomic(path, json.dumps(record, separators=(",", ":")) + "\n")
     return record
-
-
-def write_text_atomic(path: str, text: str) -> None:
-    """Write to `path`.tmp, then rename: a reader never sees a half-written file."""
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def load_record(path: str) -> dict[str, Any]:

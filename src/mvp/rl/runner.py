@@ -20,13 +20,13 @@ import torch
 
 from mvp.envs import PixMCEnv
 from mvp.envs.tasks import make_task, parse_task_options
+from mvp.files import write_text_atomic
 from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, to_numpy
 from mvp.rl.distributed import Dist, all_mean, broadcast_parameters, init_distributed
 from mvp.rl.gae import compute_gae
 from mvp.rl.networks import ActorCritic, StateInput
 from mvp.rl.ppo import PPO, NonFiniteLossError, PPOConfig
 from mvp.rl.presets import preset_iterations, preset_learning_rate
-from mvp.rl.records import write_text_atomic
 from mvp.rl.storage import RolloutStorage
 
 CHECKPOINT = "checkpoint.pt"

@@ -126,7 +126,7 @@ class Cabinet(Task):
     def __init__(self, robot: Robot, pull: bool | None = None):
         super().__init__(robot)
         self.name = f"{robot.name.title()}Cabinet"
-        if pull not in (None, True, False):
+        if pull is not None and not isinstance(pull, bool):  # not 1 / 0
             raise ValueError(f"pull must be true, false or none (the spec's reward), got {pull!r}")
         self.pull = robot.name == "franka" if pull is None else pull
         """Whether the reward has the `pull` term (None: as the spec, Franka yes, Kuka no)."""

@@ -148,7 +148,7 @@ class Pick(Task):
             _check_choice("distractor", distractor, (None, *DISTRACTORS))
         if not mesh_scale > 0:
             raise ValueError(f"mesh_scale must be positive, got {mesh_scale}")
-        if held_reward not in (True, False):
+        if not isinstance(held_reward, bool):  # not 1 / 0: `--task-options held_reward=1` is a typo
             raise ValueError(f"held_reward must be true or false, got {held_reward!r}")
         self.distractor = distractor
         self.mesh_scale = float(mesh_scale)

@@ -1,0 +1,33 @@
+"""Atomic file writes: a crash mid-write leaves the old file whole, and a reader (another run, a
+concurrent cache builder) never sees a half-written one."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import tempfile
+from collections.abc import Callable
+from typing import BinaryIO
+
+
+def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> None:
+    """`write(f)` to a temporary file in `path`'s folder, synced, then renamed to `path`: a
+    crash mid-write leaves the old file whole, and a reader never sees a half-written one."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """`write_atomic` of UTF-8 text (newlines as given)."""
+    write_atomic(path, lambda f: f.write(text.encode()))

@@ -1,0 +1,28 @@
+"""mvp.files: the atomic writes of checkpoints, encoders, run logs, records and mesh caches."""
+
+from __future__ import annotations
+
+import pytest
+
+from mvp.files import write_atomic, write_text_atomic
+
+
+def test_a_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path) -> None:
+    path = tmp_path / "log.csv"
+    write_text_atomic(path, "a,b\r\n1,2\r\n")
+
+    def broken(f):
+        f.write(b"half")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_atomic(path, broken)
+    assert path.read_bytes() == b"a,b\r\n1,2\r\n"  # newlines as given (CSV rows end in \r\n)
+    assert [p.name for p in tmp_path.iterdir()] == ["log.csv"]
+
+
+def test_writes_make_the_folder_and_replace_the_file(tmp_path) -> None:
+    path = tmp_path / "new" / "record.json"
+    write_text_atomic(str(path), "{}\n")
+    write_atomic(path, lambda f: f.write(b'{"x": 1}\n'))
+    assert path.read_text() == '{"x": 1}\n'
