@@ -9,7 +9,10 @@ critic's (value weight included) and their joint norm, which `clip_grad_norm_(ma
 scales down to max_grad_norm. No optimiser step is taken. Prints medians over the minibatches,
 and how far the critic is from its targets: the RMS of (GAE return - rollout value) beside the
 mean target, against the value clip (with `clip_value_loss`, an update may move a value at most
-clip_coef from its rollout value before that sample's value gradient stops).
+clip_coef from its rollout value before that sample's value gradient stops). Also prints, from
+the checkpoint's Adam state, how much of the actor's step Adam's eps takes away: the step of a
+parameter is m / (sqrt(v) + eps), so a clip that shrinks the actor's gradients until sqrt(v) is
+near eps would slow the actor where a constant factor alone would not.
 """
 
 from __future__ import annotations
@@ -30,6 +33,24 @@ def _norm(params) -> float:
     return float(torch.linalg.vector_norm(torch.cat(grads))) if grads else 0.0
 
 
+def _eps_share(optimizer: torch.optim.Adam, params) -> tuple[float, float]:
+    """Median and 99th percentile over `params`' elements of eps / (sqrt(v_hat) + eps): the
+    fraction of each Adam step that eps removes (0: none)."""
+    group = optimizer.param_groups[0]
+    beta2, eps = group["betas"][1], group["eps"]
+    shares = []
+    for p in params:
+        state = optimizer.state.get(p)
+        if not state:
+            continue
+        v_hat = state["exp_avg_sq"] / (1 - beta2 ** float(state["step"]))
+        shares.append((eps / (v_hat.sqrt() + eps)).reshape(-1))
+    if not shares:
+        return 0.0, 0.0
+    flat = torch.cat(shares)
+    return float(flat.median()), float(torch.quantile(flat, 0.99))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir")
@@ -44,6 +65,11 @@ def main() -> None:
         keys = ("actor", "critic", "joint", "scale", "value_rmse", "target_mean")
         rows: dict[str, list[float]] = {k: [] for k in keys}
         print(f"{args.run_dir}: iteration {runner.iteration}, max_grad_norm {cfg.max_grad_norm}")
+        eps_med, eps_p99 = _eps_share(runner.ppo.optimizer, actor)
+        print(
+            f"share of the actor's Adam steps that eps removes: median {eps_med:.2%}, "
+            f"99th percentile {eps_p99:.2%}"
+        )
         for _ in range(args.iterations):
             runner.rollout()
             for batch in runner.storage.minibatches(cfg.num_minibatches, runner.ppo.generator):
