@@ -26,3 +26,7 @@ def test_writes_make_the_folder_and_replace_the_file(tmp_path) -> None:
     write_text_atomic(str(path), "{}\n")
     write_atomic(path, lambda f: f.write(b'{"x": 1}\n'))
     assert path.read_text() == '{"x": 1}\n'
+    # The mode of a plain open(), not mkstemp's 0600: records and caches are read by others.
+    plain = tmp_path / "plain"
+    plain.write_text("")
+    assert path.stat().st_mode == plain.stat().st_mode

@@ -9,14 +9,19 @@ import tempfile
 from collections.abc import Callable
 from typing import BinaryIO
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)  # read once, at import: os.umask can only be read by setting it
+
 
 def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> None:
     """`write(f)` to a temporary file in `path`'s folder, synced, then renamed to `path`: a
-    crash mid-write leaves the old file whole, and a reader never sees a half-written one."""
+    crash mid-write leaves the old file whole, and a reader never sees a half-written one. The
+    file gets the mode a plain open() would give it (mkstemp's own is 0600)."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
