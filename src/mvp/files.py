@@ -5,23 +5,20 @@ from __future__ import annotations
 
 import os
 import pathlib
-import tempfile
+import uuid
 from collections.abc import Callable
 from typing import BinaryIO
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)  # read once, at import: os.umask can only be read by setting it
 
 
 def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> None:
     """`write(f)` to a temporary file in `path`'s folder, synced, then renamed to `path`: a
     crash mid-write leaves the old file whole, and a reader never sees a half-written one. The
-    file gets the mode a plain open() would give it (mkstemp's own is 0600)."""
+    file gets the mode a plain open() would give it (0666 less the umask; mkstemp's is 0600)."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the OS applies the umask
     try:
-        os.chmod(tmp, 0o666 & ~_UMASK)
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()

@@ -78,7 +78,6 @@ def make_record(run_dir: str) -> dict[str, Any]:
 def write_record(run_dir: str, path: str) -> dict[str, Any]:
     """Writes `run_dir`'s record to `path` (atomically) and returns it."""
     record = make_record(run_dir)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     write_text_atomic(path, json.dumps(record, separators=(",", ":")) + "\n")
     return record
 
