@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mvp.rl.gae import compute_gae
-from mvp.rl.networks import SELU, ActorCritic, StateInput, mlp
+from mvp.rl.networks import SELU, ActorCritic, RunningNorm, StateInput, mlp
 from mvp.rl.ppo import cosine_lr, policy_loss, value_loss
 
 
@@ -117,3 +117,37 @@ def test_evaluate_matches_act() -> None:
     mean, _, _ = model.act(obs, deterministic=True)
     torch.testing.assert_close(mean, model.actor(obs["state"]))
     assert mlp(3, (4,), 2, 1.0)[0].out_features == 4
+
+
+def test_running_norm_merges_batches_like_one_batch_and_clips() -> None:
+    torch.manual_seed(0)
+    norm = RunningNorm(3)
+    x = torch.randn(40, 3) * torch.tensor([0.1, 2.0, 1e-3]) + torch.tensor([0.5, -1.0, 0.4])
+    torch.testing.assert_close(norm(x), x.clamp(-5, 5))  # the identity before any update
+    for part in (x[:7], x[7:8], x[8:]):  # unequal batches, one of a single row
+        norm.update(part)
+    assert norm.count.item() == 40
+    torch.testing.assert_close(norm.mean, x.double().mean(0))
+    torch.testing.assert_close(norm.var, x.double().var(0, unbiased=False))
+    y = norm(x)
+    torch.testing.assert_close(y.mean(0), torch.zeros(3), atol=1e-5, rtol=0)
+    var = norm.var.float()
+    expected_std = (var / (var + 1e-8)).sqrt()  # eps 1e-8 on the variance: 0.995 at std 1e-3
+    torch.testing.assert_close(y.std(0, unbiased=False), expected_std, atol=1e-4, rtol=0)
+    far = norm(torch.tensor([[0.5, -1.0, 0.5]]))  # 0.1 off in a feature of std 1e-3
+    assert far[0, 2].item() == 5.0 and y.dtype == x.dtype
+    norm.update(torch.empty(0, 3))  # an empty batch changes nothing
+    assert norm.count.item() == 40
+
+
+def test_state_input_normalises_only_when_asked_and_keeps_its_statistics() -> None:
+    obs = {"state": torch.tensor([[1.0, 2.0], [3.0, 6.0]])}
+    plain = StateInput(2)
+    plain.update_normalizer(obs)  # a no-op without a normaliser
+    assert torch.equal(plain(obs), obs["state"]) and not list(plain.state_dict())
+    normed = StateInput(2, normalize=True)
+    normed.update_normalizer(obs)
+    torch.testing.assert_close(normed(obs), torch.tensor([[-1.0, -1.0], [1.0, 1.0]]))
+    model = ActorCritic(StateInput(2, normalize=True), action_dim=1)
+    model.load_state_dict(ActorCritic(normed, action_dim=1).state_dict())  # saved and reloaded
+    torch.testing.assert_close(model.input.norm.mean, torch.tensor([2.0, 4.0], dtype=torch.float64))

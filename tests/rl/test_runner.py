@@ -57,10 +57,12 @@ def test_two_iterations_write_logs_and_checkpoint(tmp_path) -> None:
     assert ckpt["iteration"] == 2 and ckpt["task"] == "FrankaReach" and ckpt["kind"] == "ppo"
 
 
-def test_resume_reproduces_uninterrupted_run(tmp_path) -> None:
-    full = small(str(tmp_path / "full"), iterations=4)
+@pytest.mark.parametrize("normalize_obs", [False, True])
+def test_resume_reproduces_uninterrupted_run(tmp_path, normalize_obs) -> None:
+    ppo = PPOConfig(num_steps=16, epochs=2, num_minibatches=2, normalize_obs=normalize_obs)
+    full = small(str(tmp_path / "full"), iterations=4, ppo=ppo)
     train(full)
-    part = small(str(tmp_path / "part"), iterations=4, checkpoint_every=2)
+    part = small(str(tmp_path / "part"), iterations=4, checkpoint_every=2, ppo=ppo)
     runner = Runner(part)
     runner.train_iteration()
     runner.train_iteration()
@@ -293,6 +295,8 @@ def test_two_processes_keep_identical_parameters(tmp_path, torchrun) -> None:
         torch.testing.assert_close(p0[k], p1[k], rtol=0, atol=0)
     first = torch.load(tmp_path / "initial_0.pt", weights_only=True)
     assert any(not torch.equal(first[k], p0[k]) for k in p0)  # the updates did change them
+    # The state normaliser merged both ranks' rollouts: 3 iterations x 8 steps x 4 envs x 2.
+    assert p0["input.norm.count"].item() == 3 * 8 * 4 * 2
     logs = json.loads(pathlib.Path(tmp_path / "ranks.json").read_text())
     assert logs["world_size"] == 2
     assert not os.path.exists(tmp_path / "run" / "rank1")  # only rank 0 writes
@@ -388,6 +392,11 @@ def test_a_changed_encoder_file_is_refused_at_eval_and_resume(tmp_path) -> None:
 def test_minibatches_of_one_sample_are_refused(tmp_path) -> None:
     with pytest.raises(ValueError, match="fewer than 2 samples per minibatch"):
         Runner(small(str(tmp_path), num_envs=1, ppo=PPOConfig(num_steps=4, num_minibatches=4)))
+
+
+def test_normalize_obs_needs_state(tmp_path) -> None:
+    with pytest.raises(ValueError, match="needs --obs state"):
+        Runner(small(str(tmp_path), obs="pixels", encoder="x", ppo=PPOConfig(normalize_obs=True)))
 
 
 def test_pixels_without_encoder_is_an_error(tmp_path) -> None:

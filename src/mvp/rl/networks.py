@@ -66,17 +66,73 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, out_gain: float) -> nn
     return nn.Sequential(*layers)
 
 
+class RunningNorm(nn.Module):
+    """Standardises vectors by a running mean and variance (buffers: saved with the model).
+
+    The statistics change only through `update`, never in `forward`, so that the rollout and the
+    PPO epochs on it see one normalisation. Under torch.distributed every rank merges the
+    statistics of all ranks' batches, so the ranks stay identical. Before the first update it is
+    the identity (mean 0, variance 1).
+    """
+
+    def __init__(self, dim: int, clip: float = 5.0, eps: float = 1e-8):
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Merge the batch `x` (..., dim) into the statistics (Chan et al.'s parallel update)."""
+        import torch.distributed as dist
+
+        x = x.reshape(-1, self.mean.numel()).to(torch.float64)
+        sums = torch.cat([x.new_tensor([x.shape[0]]), x.sum(0), x.pow(2).sum(0)])
+        if dist.is_available() and dist.is_initialized():
+            dist.all_reduce(sums)
+        n, total, total_sq = sums[0], sums[1 : 1 + self.mean.numel()], sums[1 + self.mean.numel() :]
+        if n == 0:
+            return
+        batch_mean = total / n
+        batch_var = (total_sq / n - batch_mean.pow(2)).clamp_(min=0.0)
+        count = self.count + n
+        delta = batch_mean - self.mean
+        if self.count == 0:
+            self.mean.copy_(batch_mean)
+            self.var.copy_(batch_var)
+        else:
+            m2 = self.var * self.count + batch_var * n + delta.pow(2) * self.count * n / count
+            self.mean.add_(delta * n / count)
+            self.var.copy_(m2 / count)
+        self.count.copy_(count)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        mean = self.mean.to(x.dtype)
+        std = (self.var + self.eps).sqrt().to(x.dtype)
+        return ((x - mean) / std).clamp(-self.clip, self.clip)
+
+
 class StateInput(nn.Module):
-    """Oracle state as the feature vector (no trainable parameters)."""
+    """Oracle state as the feature vector (no trainable parameters), optionally standardised by
+    running statistics (`normalize`; not in the paper, whose PPO used the raw state)."""
 
     keys = ("state",)
 
-    def __init__(self, state_dim: int):
+    def __init__(self, state_dim: int, normalize: bool = False):
         super().__init__()
         self.out_dim = state_dim
+        self.norm = RunningNorm(state_dim) if normalize else None
+
+    @torch.no_grad()
+    def update_normalizer(self, obs: dict[str, torch.Tensor]) -> None:
+        """Merge a batch of observations into the running statistics (no-op without them)."""
+        if self.norm is not None:
+            self.norm.update(obs["state"])
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return obs["state"]
+        state = obs["state"]
+        return state if self.norm is None else self.norm(state)
 
 
 class ActorCritic(nn.Module):

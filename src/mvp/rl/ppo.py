@@ -45,6 +45,10 @@ class PPOConfig:
     """Initial action standard deviation (state independent)."""
     hidden: tuple[int, ...] = (256, 128, 64)
     """Hidden sizes of the actor and of the critic MLP."""
+    normalize_obs: bool = False
+    """Standardise the oracle state by running mean and variance over the rollouts (updated after
+    each iteration's update; clipped to +-5). Not in the paper, whose PPO used the raw state;
+    `--obs state` only (pixel features have their own trainable LayerNorm)."""
 
 
 def cosine_lr(base_lr: float, epoch: int, total_epochs: int) -> float:

@@ -124,7 +124,13 @@ def build_model(
         for flag, on in (("--unfreeze", cfg.unfreeze), ("--encoder-random", cfg.encoder_random)):
             if on:
                 raise ValueError(f"{flag} is about the pixel encoder: it needs --obs pixels")
-        return ActorCritic(StateInput(env.state_dim), env.action_dim, hidden, std).to(device), None
+        state_input = StateInput(env.state_dim, normalize=cfg.ppo.normalize_obs)
+        return ActorCritic(state_input, env.action_dim, hidden, std).to(device), None
+    if cfg.ppo.normalize_obs:
+        raise ValueError(
+            "--ppo.normalize-obs standardises the oracle state: it needs --obs state (the pixel "
+            "features go through their own trainable LayerNorm)"
+        )
     if not cfg.encoder:
         raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
     from mvp.encoders import EncoderPixelInput, PixelInput, load_encoder
@@ -490,6 +496,10 @@ class Runner:
         stats = self.rollout()
         t_update = time.perf_counter()
         losses = self.ppo.update(self.storage)
+        # After the update: the rollout and its epochs saw one normalisation (see RunningNorm).
+        update_normalizer = getattr(self.model.input, "update_normalizer", None)
+        if update_normalizer is not None:
+            update_normalizer(self.storage.obs)
         update_time = time.perf_counter() - t_update
         self.iteration += 1
         steps = self.storage.num_steps * self.cfg.num_envs * self.dist.world_size
