@@ -84,9 +84,10 @@ def main() -> None:
         g = goal - goal.mean(0)
         slope = (g * (obj - obj.mean(0))).sum(0) / (g * g).sum(0)
         dist = np.linalg.norm(goal - obj, axis=1).mean()
+        x_, y_, z_ = slope
         print(
-            "object on goal, lifted states: slope x %.2f y %.2f z %.2f; mean distance %.3f m"
-            % (*slope, dist)
+            f"object on goal, lifted states: slope x {x_:.2f} y {y_:.2f} z {z_:.2f}; "
+            f"mean distance {dist:.3f} m"
         )
 
 
