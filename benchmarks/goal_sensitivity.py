@@ -54,11 +54,12 @@ def main() -> None:
         obs = env.reset(seed=args.seed)
         with torch.no_grad():
             for _ in range(args.steps):
-                states.append(obs["state"].float().clone())
+                state = obs["state"].float()
+                states.append(state.clone())
                 lifted.append(torch.as_tensor(task.lifted(env.readings)))
                 objects.append(task.object_pos(env.readings).copy())
                 goals.append(task.goal.copy())
-                actions, _, _ = model.act({"state": obs["state"].float()}, deterministic=True)
+                actions, _, _ = model.act({"state": state}, deterministic=True)
                 obs, *_ = env.step(actions)
     finally:
         env.close()

@@ -11,6 +11,7 @@ import math
 from collections.abc import Sequence
 
 import torch
+import torch.distributed as dist
 from torch import nn
 from torch.distributions import Normal
 
@@ -85,26 +86,21 @@ class RunningNorm(nn.Module):
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
         """Merge the batch `x` (..., dim) into the statistics (Chan et al.'s parallel update)."""
-        import torch.distributed as dist
-
         x = x.reshape(-1, self.mean.numel()).to(torch.float64)
         sums = torch.cat([x.new_tensor([x.shape[0]]), x.sum(0), x.pow(2).sum(0)])
         if dist.is_available() and dist.is_initialized():
             dist.all_reduce(sums)
-        n, total, total_sq = sums[0], sums[1 : 1 + self.mean.numel()], sums[1 + self.mean.numel() :]
+        n, (total, total_sq) = sums[0], sums[1:].chunk(2)
         if n == 0:
             return
         batch_mean = total / n
         batch_var = (total_sq / n - batch_mean.pow(2)).clamp_(min=0.0)
+        # With count 0 this is the batch's own mean and variance (the prior weighs nothing).
         count = self.count + n
         delta = batch_mean - self.mean
-        if self.count == 0:
-            self.mean.copy_(batch_mean)
-            self.var.copy_(batch_var)
-        else:
-            m2 = self.var * self.count + batch_var * n + delta.pow(2) * self.count * n / count
-            self.mean.add_(delta * n / count)
-            self.var.copy_(m2 / count)
+        m2 = self.var * self.count + batch_var * n + delta.pow(2) * self.count * n / count
+        self.mean.add_(delta * n / count)
+        self.var.copy_(m2 / count)
         self.count.copy_(count)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
