@@ -20,7 +20,9 @@ cfg = TrainConfig(
     run_dir=os.path.join(out, "run"),
     progress=False,
     tensorboard=False,
-    ppo=PPOConfig(num_steps=8, epochs=2, num_minibatches=2, normalize_obs=True),
+    ppo=PPOConfig(
+        num_steps=8, epochs=2, num_minibatches=2, normalize_obs=True, normalize_value=True
+    ),
 )
 runner = Runner(cfg)
 torch.save(

@@ -9,7 +9,8 @@ import torch
 
 from mvp.rl.gae import compute_gae
 from mvp.rl.networks import SELU, ActorCritic, RunningNorm, StateInput, mlp
-from mvp.rl.ppo import cosine_lr, policy_loss, value_loss
+from mvp.rl.ppo import PPO, PPOConfig, cosine_lr, policy_loss, value_loss
+from mvp.rl.storage import RolloutStorage
 
 
 def test_gae_hand_computed() -> None:
@@ -151,3 +152,73 @@ def test_state_input_normalises_only_when_asked_and_keeps_its_statistics() -> No
     model = ActorCritic(StateInput(2, normalize=True), action_dim=1)
     model.load_state_dict(ActorCritic(normed, action_dim=1).state_dict())  # saved and reloaded
     torch.testing.assert_close(model.input.norm.mean, torch.tensor([2.0, 4.0], dtype=torch.float64))
+
+
+def test_running_norm_denormalize_inverts_it() -> None:
+    norm = RunningNorm(2, clip=math.inf)
+    norm.update(torch.tensor([[0.0, 10.0], [4.0, 30.0]]))
+    x = torch.tensor([[-3.0, 100.0], [2.0, 20.0]])
+    torch.testing.assert_close(norm.denormalize(norm(x)), x)
+    torch.testing.assert_close(norm(x), torch.tensor([[-2.5, 8.0], [0.0, 0.0]]))
+
+
+def _value_rollout(model: ActorCritic, steps: int = 4, envs: int = 8) -> RolloutStorage:
+    """A rollout of random states whose returns are 1000 + 100 * state[0]."""
+    storage = RolloutStorage(steps, envs, {"state": (3,)}, 2, torch.device("cpu"))
+    for _ in range(steps):
+        obs = {"state": torch.randn(envs, 3)}
+        with torch.no_grad():
+            actions, log_probs, values = model.act(obs)
+        zeros = torch.zeros(envs)
+        storage.add(obs, actions, log_probs, values, zeros, zeros.bool(), zeros.bool(), zeros)
+    storage.advantages = torch.randn(steps, envs)
+    storage.returns = 1000.0 + 100.0 * storage.obs["state"][..., 0]
+    return storage
+
+
+def test_value_normalisation_fits_the_critic_in_standardised_units() -> None:
+    torch.manual_seed(0)
+    model = ActorCritic(StateInput(3), action_dim=2, normalize_value=True)
+    assert model.value_norm is not None
+    storage = _value_rollout(model)
+    cfg = PPOConfig(epochs=1, num_minibatches=1, learning_rate=0.0, clip_value_loss=False)
+    stats = PPO(model, cfg, total_iterations=1).update(storage)
+    returns = storage.returns.reshape(-1).double()
+    assert model.value_norm.count.item() == 32  # merged before the update
+    torch.testing.assert_close(model.value_norm.mean, returns.mean().reshape(1))
+    obs = {"state": storage.obs["state"].reshape(32, 3)}
+    raw = model.critic(obs["state"]).squeeze(-1)  # the critic's own output
+    values = model.value(obs)  # in return units
+    std = returns.std(unbiased=False).float()
+    torch.testing.assert_close(values, raw * std + returns.mean().float(), rtol=1e-5, atol=1e-3)
+    torch.testing.assert_close(model.standardize_value(values), raw, rtol=1e-4, atol=1e-4)
+    standardized = (storage.returns.reshape(-1) - returns.mean().float()) / std
+    assert stats["value_loss"] == pytest.approx((raw - standardized).pow(2).mean().item(), rel=1e-4)
+    # Saved and reloaded with the model.
+    other = ActorCritic(StateInput(3), action_dim=2, normalize_value=True)
+    other.load_state_dict(model.state_dict())
+    torch.testing.assert_close(other.value(obs), values)
+    plain = ActorCritic(StateInput(3), action_dim=2)
+    assert plain.value_norm is None and "value_norm.mean" not in plain.state_dict()
+    torch.testing.assert_close(plain.standardize_value(values), values)
+
+
+@pytest.mark.parametrize("normalize_value", [False, True])
+def test_value_normalisation_lets_the_critic_reach_returns_in_the_thousands(
+    normalize_value,
+) -> None:
+    torch.manual_seed(0)
+    model = ActorCritic(StateInput(3), 2, hidden=(32, 32), normalize_value=normalize_value)
+    cfg = PPOConfig(epochs=5, num_minibatches=2, learning_rate=3e-3)
+    ppo = PPO(model, cfg, total_iterations=10)
+    for _ in range(10):
+        storage = _value_rollout(model, steps=8, envs=16)
+        ppo.update(storage)
+    storage = _value_rollout(model, steps=8, envs=16)
+    obs = {"state": storage.obs["state"].reshape(-1, 3)}
+    with torch.no_grad():
+        error = (model.value(obs) - storage.returns.reshape(-1)).pow(2).mean().sqrt().item()
+    if normalize_value:
+        assert error < 30.0  # of returns 1000 +- 100
+    else:  # the grad-norm clip and Adam's step bound how far the raw critic's output moves
+        assert error > 800.0

@@ -57,9 +57,16 @@ def test_two_iterations_write_logs_and_checkpoint(tmp_path) -> None:
     assert ckpt["iteration"] == 2 and ckpt["task"] == "FrankaReach" and ckpt["kind"] == "ppo"
 
 
-@pytest.mark.parametrize("normalize_obs", [False, True])
-def test_resume_reproduces_uninterrupted_run(tmp_path, normalize_obs) -> None:
-    ppo = PPOConfig(num_steps=16, epochs=2, num_minibatches=2, normalize_obs=normalize_obs)
+@pytest.mark.parametrize("normalize", [False, True])
+def test_resume_reproduces_uninterrupted_run(tmp_path, normalize) -> None:
+    # normalize: the running statistics of the state and of the returns travel in the checkpoint.
+    ppo = PPOConfig(
+        num_steps=16,
+        epochs=2,
+        num_minibatches=2,
+        normalize_obs=normalize,
+        normalize_value=normalize,
+    )
     full = small(str(tmp_path / "full"), iterations=4, ppo=ppo)
     train(full)
     part = small(str(tmp_path / "part"), iterations=4, checkpoint_every=2, ppo=ppo)
@@ -295,8 +302,10 @@ def test_two_processes_keep_identical_parameters(tmp_path, torchrun) -> None:
         torch.testing.assert_close(p0[k], p1[k], rtol=0, atol=0)
     first = torch.load(tmp_path / "initial_0.pt", weights_only=True)
     assert any(not torch.equal(first[k], p0[k]) for k in p0)  # the updates did change them
-    # The state normaliser merged both ranks' rollouts: 3 iterations x 8 steps x 4 envs x 2.
+    # The state and return normalisers merged both ranks' rollouts: 3 iterations x 8 steps x 4
+    # envs x 2 ranks.
     assert p0["input.norm.count"].item() == 3 * 8 * 4 * 2
+    assert p0["value_norm.count"].item() == 3 * 8 * 4 * 2
     logs = json.loads(pathlib.Path(tmp_path / "ranks.json").read_text())
     assert logs["world_size"] == 2
     assert not os.path.exists(tmp_path / "run" / "rank1")  # only rank 0 writes

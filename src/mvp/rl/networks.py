@@ -108,6 +108,10 @@ class RunningNorm(nn.Module):
         std = (self.var + self.eps).sqrt().to(x.dtype)
         return ((x - mean) / std).clamp(-self.clip, self.clip)
 
+    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        """The inverse of `forward` (without the clip)."""
+        return x * (self.var + self.eps).sqrt().to(x.dtype) + self.mean.to(x.dtype)
+
 
 class StateInput(nn.Module):
     """Oracle state as the feature vector (no trainable parameters), optionally standardised by
@@ -134,7 +138,10 @@ class StateInput(nn.Module):
 class ActorCritic(nn.Module):
     """Gaussian policy with a state-independent log-std, and a value function.
 
-    Actor and critic are separate MLPs; they share only the input module.
+    Actor and critic are separate MLPs; they share only the input module. With
+    `normalize_value` (not in the paper) the critic's output is in units of the returns' running
+    standard deviation about their running mean: `value`, `act` and `evaluate` return values in
+    return units, and PPO fits the critic in the standardised units (`standardize_value`).
     """
 
     def __init__(
@@ -143,12 +150,33 @@ class ActorCritic(nn.Module):
         action_dim: int,
         hidden: Sequence[int] = (256, 128, 64),
         init_std: float = 1.0,
+        normalize_value: bool = False,
     ):
         super().__init__()
         self.input = input_module
         self.actor = mlp(input_module.out_dim, hidden, action_dim, out_gain=0.01)
         self.critic = mlp(input_module.out_dim, hidden, 1, out_gain=1.0)
         self.log_std = nn.Parameter(torch.full((action_dim,), math.log(init_std)))
+        self.value_norm = RunningNorm(1, clip=math.inf) if normalize_value else None
+
+    def _critic(self, features: torch.Tensor) -> torch.Tensor:
+        value = self.critic(features)  # (B, 1)
+        if self.value_norm is not None:
+            value = self.value_norm.denormalize(value)
+        return value.squeeze(-1)
+
+    def standardize_value(self, values: torch.Tensor) -> torch.Tensor:
+        """Values or returns (B,) in the critic's own units (the identity without
+        `normalize_value`)."""
+        if self.value_norm is None:
+            return values
+        return self.value_norm(values.unsqueeze(-1)).squeeze(-1)
+
+    @torch.no_grad()
+    def update_value_normalizer(self, returns: torch.Tensor) -> None:
+        """Merge a rollout's returns into the running statistics (no-op without them)."""
+        if self.value_norm is not None:
+            self.value_norm.update(returns.reshape(-1, 1))
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
@@ -160,7 +188,7 @@ class ActorCritic(nn.Module):
         return Normal(mean, self.log_std.exp().expand_as(mean), validate_args=False)
 
     def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.critic(self.input(obs)).squeeze(-1)  # (B,)
+        return self._critic(self.input(obs))  # (B,)
 
     def act(
         self, obs: dict[str, torch.Tensor], deterministic: bool = False
@@ -169,7 +197,7 @@ class ActorCritic(nn.Module):
         features = self.input(obs)
         dist = self.distribution(features)
         actions = dist.mean if deterministic else dist.rsample()  # rsample: no NaN check on std
-        return actions, dist.log_prob(actions).sum(-1), self.critic(features).squeeze(-1)
+        return actions, dist.log_prob(actions).sum(-1), self._critic(features)
 
     def evaluate(
         self, obs: dict[str, torch.Tensor], actions: torch.Tensor
@@ -180,5 +208,5 @@ class ActorCritic(nn.Module):
         return (
             dist.log_prob(actions).sum(-1),
             dist.entropy().sum(-1),
-            self.critic(features).squeeze(-1),
+            self._critic(features),
         )

@@ -49,6 +49,10 @@ class PPOConfig:
     """Standardise the oracle state by running mean and variance over the rollouts (updated after
     each iteration's update; clipped to +-5). Not in the paper, whose PPO used the raw state;
     `--obs state` only (pixel features have their own trainable LayerNorm)."""
+    normalize_value: bool = False
+    """Fit the critic to returns standardised by their running mean and variance (updated with
+    each rollout's returns before its update); the logged value loss is then in those units. Not
+    in the paper, whose critic fit the raw returns."""
 
 
 def cosine_lr(base_lr: float, epoch: int, total_epochs: int) -> float:
@@ -138,10 +142,11 @@ class PPO:
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         log_probs, entropy, values = self.model.evaluate(batch["obs"], batch["actions"])
         pl = policy_loss(log_probs, batch["log_probs"], adv, cfg.clip_coef)
+        standardize = self.model.standardize_value
         vl = value_loss(
-            values,
-            batch["values"],
-            batch["returns"],
+            standardize(values),
+            standardize(batch["values"]),
+            standardize(batch["returns"]),
             cfg.clip_coef if cfg.clip_value_loss else None,
         )
         ent = entropy.mean()
@@ -158,6 +163,7 @@ class PPO:
             "clip_fraction": 0.0,
         }
         count = 0
+        self.model.update_value_normalizer(storage.returns)
         for _ in range(cfg.epochs):
             self._set_lr()
             for batch in storage.minibatches(cfg.num_minibatches, self.generator):

@@ -119,13 +119,13 @@ def build_model(
     With `unfreeze` the encoder is the model's first layer, trained with it, and the rollout
     stores images.
     """
-    hidden, std = cfg.ppo.hidden, cfg.ppo.init_std
+    hidden, std, norm_value = cfg.ppo.hidden, cfg.ppo.init_std, cfg.ppo.normalize_value
     if cfg.obs == "state":
         for flag, on in (("--unfreeze", cfg.unfreeze), ("--encoder-random", cfg.encoder_random)):
             if on:
                 raise ValueError(f"{flag} is about the pixel encoder: it needs --obs pixels")
         state_input = StateInput(env.state_dim, normalize=cfg.ppo.normalize_obs)
-        return ActorCritic(state_input, env.action_dim, hidden, std).to(device), None
+        return ActorCritic(state_input, env.action_dim, hidden, std, norm_value).to(device), None
     if cfg.ppo.normalize_obs:
         raise ValueError(
             "--ppo.normalize-obs standardises the oracle state: it needs --obs state (the pixel "
@@ -148,7 +148,7 @@ def build_model(
         pixel_input = EncoderPixelInput(encoder, env.proprio_dim)
     else:
         pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
-    return ActorCritic(pixel_input, env.action_dim, hidden, std).to(device), encoder
+    return ActorCritic(pixel_input, env.action_dim, hidden, std, norm_value).to(device), encoder
 
 
 def make_run_env(cfg: TrainConfig, num_envs: int, seed: int, device: Any = "cpu") -> PixMCEnv:
