@@ -72,6 +72,7 @@ def main() -> None:
         )
         for _ in range(args.iterations):
             runner.rollout()
+            model.update_value_normalizer(runner.storage.returns)  # as PPO.update does first
             for batch in runner.storage.minibatches(cfg.num_minibatches, runner.ppo.generator):
                 model.zero_grad(set_to_none=True)
                 runner.ppo.minibatch_loss(batch).total.backward()
@@ -97,7 +98,8 @@ def main() -> None:
     print(
         f"median critic error RMS(return - value): {med['value_rmse']:.4g}, mean target "
         f"{med['target_mean']:.4g}; value clip {'on' if cfg.clip_value_loss else 'off'} "
-        f"(clip_coef {cfg.clip_coef})"
+        f"(clip_coef {cfg.clip_coef}"
+        f"{' standard deviations of the returns' if cfg.normalize_value else ''})"
     )
 
 

@@ -181,12 +181,16 @@ def test_value_normalisation_fits_the_critic_in_standardised_units() -> None:
     model = ActorCritic(StateInput(3), action_dim=2, normalize_value=True)
     assert model.value_norm is not None
     storage = _value_rollout(model)
-    cfg = PPOConfig(epochs=1, num_minibatches=1, learning_rate=0.0, clip_value_loss=False)
+    cfg = PPOConfig(epochs=1, num_minibatches=1, learning_rate=0.0)  # value clip on
     stats = PPO(model, cfg, total_iterations=1).update(storage)
     returns = storage.returns.reshape(-1).double()
     assert model.value_norm.count.item() == 32  # merged before the update
     torch.testing.assert_close(model.value_norm.mean, returns.mean().reshape(1))
     obs = {"state": storage.obs["state"].reshape(32, 3)}
+    # The statistics moved from (0, 1) to (1000, 100), yet the critic's values in return units
+    # are the rollout's: its output layer was rescaled with them, so the clip around the
+    # rollout's values does not cut the loss (at learning rate 0, the clipped loss is the plain).
+    torch.testing.assert_close(model.value(obs), storage.values.reshape(-1), rtol=1e-5, atol=1e-4)
     raw = model.critic(obs["state"]).squeeze(-1)  # the critic's own output
     values = model.value(obs)  # in return units
     std = returns.std(unbiased=False).float()
@@ -210,15 +214,15 @@ def test_value_normalisation_lets_the_critic_reach_returns_in_the_thousands(
     torch.manual_seed(0)
     model = ActorCritic(StateInput(3), 2, hidden=(32, 32), normalize_value=normalize_value)
     cfg = PPOConfig(epochs=5, num_minibatches=2, learning_rate=3e-3)
-    ppo = PPO(model, cfg, total_iterations=10)
-    for _ in range(10):
+    ppo = PPO(model, cfg, total_iterations=40)
+    for _ in range(40):
         storage = _value_rollout(model, steps=8, envs=16)
         ppo.update(storage)
     storage = _value_rollout(model, steps=8, envs=16)
     obs = {"state": storage.obs["state"].reshape(-1, 3)}
     with torch.no_grad():
         error = (model.value(obs) - storage.returns.reshape(-1)).pow(2).mean().sqrt().item()
-    if normalize_value:
-        assert error < 30.0  # of returns 1000 +- 100
+    if normalize_value:  # the critic climbs at most clip_coef (0.1) standard deviations a step
+        assert error < 60.0  # of returns 1000 +- 100
     else:  # the grad-norm clip and Adam's step bound how far the raw critic's output moves
         assert error > 800.0

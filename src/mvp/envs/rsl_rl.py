@@ -83,7 +83,16 @@ class RslRlEnv(VecEnv):
 def rsl_rl_config(ppo: PPOConfig | None = None, obs_group: str = "state") -> dict[str, Any]:
     """An OnPolicyRunner config with the PixMC PPO settings (rsl_rl's own PPO implementation)."""
     ppo = ppo or PPOConfig()
-    model = {"class_name": "MLPModel", "hidden_dims": list(ppo.hidden), "activation": "selu"}
+    if ppo.normalize_value:
+        raise ValueError(
+            "normalize_value has no counterpart in rsl_rl's PPO; train with `mvp train` for it"
+        )
+    model = {
+        "class_name": "MLPModel",
+        "hidden_dims": list(ppo.hidden),
+        "activation": "selu",
+        "obs_normalization": ppo.normalize_obs,  # rsl_rl's own running normaliser
+    }
     return {
         "num_steps_per_env": ppo.num_steps,
         "save_interval": 50,

@@ -141,7 +141,9 @@ class ActorCritic(nn.Module):
     Actor and critic are separate MLPs; they share only the input module. With
     `normalize_value` (not in the paper) the critic's output is in units of the returns' running
     standard deviation about their running mean: `value`, `act` and `evaluate` return values in
-    return units, and PPO fits the critic in the standardised units (`standardize_value`).
+    return units, and PPO fits the critic in the standardised units (`standardize_value`); each
+    update of the statistics rescales the critic's output layer so that its values in return
+    units do not jump (PopArt).
     """
 
     def __init__(
@@ -174,9 +176,19 @@ class ActorCritic(nn.Module):
 
     @torch.no_grad()
     def update_value_normalizer(self, returns: torch.Tensor) -> None:
-        """Merge a rollout's returns into the running statistics (no-op without them)."""
-        if self.value_norm is not None:
-            self.value_norm.update(returns.reshape(-1, 1))
+        """Merge a rollout's returns into the running statistics (no-op without them), and
+        rescale the critic's output layer so that its values in return units stay what they
+        were (PopArt's "preserving outputs"): the rollout's values, and the value clip around
+        them, stay consistent with the critic's output under the new statistics."""
+        norm = self.value_norm
+        if norm is None:
+            return
+        old_mean, old_std = norm.mean.clone(), (norm.var + norm.eps).sqrt()
+        norm.update(returns.reshape(-1, 1))
+        new_mean, new_std = norm.mean, (norm.var + norm.eps).sqrt()
+        head = self.critic[-1]  # nn.Linear(64, 1)
+        head.weight.mul_((old_std / new_std).to(head.weight.dtype))
+        head.bias.copy_(((head.bias * old_std + old_mean - new_mean) / new_std).to(head.bias.dtype))
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
