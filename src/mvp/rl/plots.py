@@ -42,7 +42,10 @@ def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> list[str
         ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    ax.legend(loc="best", fontsize=8)
+    if len(labels) > 6:  # beside the axes, where it hides no curve
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)
+    else:
+        ax.legend(loc="best", fontsize=8)
     return labels
 
 
@@ -60,9 +63,11 @@ def plot_panels(
     labels = [
         _draw(ax, runs, key, title) for ax, (title, runs) in zip(axes[0], panels, strict=True)
     ]
+    if any(len(panel) > 6 for panel in labels):  # room for the legends beside the axes
+        fig.set_size_inches(fig.get_figwidth() + 3.0, fig.get_figheight())
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    fig.savefig(out)
+    fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return labels
 
