@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from mvp.envs.scripted import Command, MoveSolver
-from mvp.envs.tasks.pick import HELD_DIST
+from mvp.envs.tasks.pick import GOAL_HEIGHT, HELD_DIST
 from mvp.rl.runner import load_policy, model_obs
 
 MOVES = ("goal", "up", "side", "still")
@@ -74,7 +74,7 @@ def main() -> None:
                 tilt = np.degrees(np.arcsin(np.abs(axis[:, 2]) / np.linalg.norm(axis, axis=1)))
                 z_start = obj[:, 2].copy()
                 if goal is None:  # Pick: straight up to the goal height
-                    goal = np.c_[obj[:, :2], np.full(n, 0.8)]
+                    goal = np.c_[obj[:, :2], np.full(n, GOAL_HEIGHT)]
             if t > args.park_steps:
                 a = actions.numpy().copy()
                 for i in range(n):

@@ -103,14 +103,18 @@ class RunningNorm(nn.Module):
         self.var.copy_(m2 / count)
         self.count.copy_(count)
 
+    @property
+    def std(self) -> torch.Tensor:
+        """The standard deviation `forward` divides by (float64; eps on the variance)."""
+        return (self.var + self.eps).sqrt()
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         mean = self.mean.to(x.dtype)
-        std = (self.var + self.eps).sqrt().to(x.dtype)
-        return ((x - mean) / std).clamp(-self.clip, self.clip)
+        return ((x - mean) / self.std.to(x.dtype)).clamp(-self.clip, self.clip)
 
     def denormalize(self, x: torch.Tensor) -> torch.Tensor:
         """The inverse of `forward` (without the clip)."""
-        return x * (self.var + self.eps).sqrt().to(x.dtype) + self.mean.to(x.dtype)
+        return x * self.std.to(x.dtype) + self.mean.to(x.dtype)
 
 
 class StateInput(nn.Module):
@@ -183,9 +187,9 @@ class ActorCritic(nn.Module):
         norm = self.value_norm
         if norm is None:
             return
-        old_mean, old_std = norm.mean.clone(), (norm.var + norm.eps).sqrt()
+        old_mean, old_std = norm.mean.clone(), norm.std
         norm.update(returns.reshape(-1, 1))
-        new_mean, new_std = norm.mean, (norm.var + norm.eps).sqrt()
+        new_mean, new_std = norm.mean, norm.std
         head = self.critic[-1]  # nn.Linear(64, 1)
         head.weight.mul_((old_std / new_std).to(head.weight.dtype))
         head.bias.copy_(((head.bias * old_std + old_mean - new_mean) / new_std).to(head.bias.dtype))
