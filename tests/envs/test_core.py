@@ -199,6 +199,41 @@ def test_delta_target_rule(shared_env, task: str) -> None:
             np.testing.assert_allclose(d.ctrl[actuators], ctrl_scale * env.targets[i], atol=1e-9)
 
 
+@pytest.mark.parametrize("task", ["FrankaPick", "KukaPick"])
+def test_arm_target_lead_bounds_the_arm_only(make_env, task: str) -> None:
+    """Pressed on the table, the arm's targets run ahead of the stalled joints without a bound;
+    with `arm_target_lead` each arm target stays within it of the joint measured before the
+    step, and the gripper or hand keeps the plain rule."""
+    lead = 0.3
+    plain = make_env(task, num_envs=1, obs=("state",), arm_contact_force=1e12)
+    bounded = make_env(
+        task, num_envs=1, obs=("state",), arm_contact_force=1e12, arm_target_lead=lead
+    )
+    k, cols = bounded.robot.arm_actions, action_joint_cols(bounded)
+    lo, hi = joint_limits(bounded)
+    speed = np.array([a.speed_scale for a in bounded.robot.actions])
+    leads = {}
+    for env in (plain, bounded):
+        env.reset(seed=0)
+        worst = 0.0
+        for _ in range(90):
+            a = drive_into_table(env)
+            a[:, k:] = -1.0  # close the gripper / hand fully: its targets pass its joints
+            q_before, before = joint_state(env)[0][:, cols], env.targets.copy()
+            env.step(a)
+            expected_hand = np.clip(before + speed * DT * ACTION_SCALE * a, lo[cols], hi[cols])
+            np.testing.assert_allclose(env.targets[:, k:], expected_hand[:, k:], atol=1e-12)
+            worst = max(worst, float(np.abs(env.targets[:, :k] - q_before[:, :k]).max()))
+        leads[env is bounded] = worst
+    assert leads[False] > 2 * lead  # the stall winds the targets up
+    assert leads[True] <= lead + 1e-9
+
+
+def test_arm_target_lead_must_be_positive(make_env) -> None:
+    with pytest.raises(ValueError, match="arm_target_lead must be a positive"):
+        make_env("FrankaReach", num_envs=1, arm_target_lead=0.0)
+
+
 @pytest.mark.parametrize("task", ALL_TASKS)
 def test_actions_are_clipped_not_rejected(shared_env, task: str) -> None:
     """Out-of-range actions act as their clipped values, and the penalty uses the clipped values."""

@@ -13,7 +13,15 @@ import tyro
 from mvp.cli import main
 from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from mvp.rl.ppo import NonFiniteLossError, PPOConfig
-from mvp.rl.runner import Runner, TrainConfig, evaluate, load_policy, train, wilson_interval
+from mvp.rl.runner import (
+    Runner,
+    TrainConfig,
+    evaluate,
+    load_policy,
+    make_run_env,
+    train,
+    wilson_interval,
+)
 
 
 def small(run_dir: str, **kw) -> TrainConfig:
@@ -159,6 +167,18 @@ def test_cabinet_runs_log_and_evaluate_the_opened_criterion(tmp_path) -> None:
     assert list(result["criteria"]) == ["opened", "once"]
     assert json.loads((tmp_path / "eval.json").read_text())["criteria"] == result["criteria"]
     assert result["task_options"] == ["pull=true"]
+
+
+def test_arm_target_lead_reaches_the_env_and_stays_with_the_run(tmp_path) -> None:
+    train(small(str(tmp_path), iterations=1, arm_target_lead=0.3))
+    assert json.loads((tmp_path / "config.json").read_text())["arm_target_lead"] == 0.3
+    policy = load_policy(str(tmp_path), num_envs=1, seed=0)
+    policy.env.close()
+    assert policy.env.arm_target_lead == 0.3
+    assert tyro.cli(TrainConfig, args=["--arm-target-lead", "0.25"]).arm_target_lead == 0.25
+    plain = make_run_env(small(str(tmp_path)), 1, 0)  # the default: no bound
+    plain.close()
+    assert plain.arm_target_lead is None
 
 
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path, monkeypatch) -> None:

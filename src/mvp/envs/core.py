@@ -15,6 +15,16 @@ so that after the last substep the positions, velocities and their sensors descr
 Contact forces (the arm touch sensors) come from the constraint solve of the last substep, i.e.
 they lag the returned positions by one substep (1/240 s); a fresh solve would cost a quarter more
 physics time per step.
+
+Actions are the spec's delta joint-position targets, accumulated on the previous target and
+clipped to the joint limits. Nothing bounds how far a target may run ahead of its joint, and the
+policy does not observe its targets: a hand pressed against the table stalls the arm while its
+targets keep moving, up to the joint limits (a trained FrankaMove policy's largest arm lead had
+a median of 2.2 rad over its episodes, docs/results.md), and reversing then takes many steps that
+move nothing. `arm_target_lead` (off by default: not the benchmark's rule) keeps each arm
+joint's target within that many radians of the measured joint. In free motion at full action a
+target leads its joint by about 0.6 rad; the gripper and hand are never bounded (their lead over
+a grasped object is the grip force).
 """
 
 from __future__ import annotations
@@ -90,6 +100,8 @@ class PixMCEnv:
         visual: "fast" (decimated meshes, no shadows) or "full" (original meshes, shadows).
         num_workers: threads that step and render env slices; default: the usable cores.
         arm_contact_force: arm-link contact force (N) that terminates an episode.
+        arm_target_lead: if set, keep each arm joint's target within this many radians of the
+            joint's measured position (not the benchmark's rule; see the module docstring).
     """
 
     def __init__(
@@ -103,6 +115,7 @@ class PixMCEnv:
         visual: str = "fast",
         num_workers: int | None = None,
         arm_contact_force: float = ARM_CONTACT_FORCE,
+        arm_target_lead: float | None = None,
     ):
         self.task = make_task(task) if isinstance(task, str) else task
         unknown = [k for k in obs if k not in OBS_KEYS]
@@ -119,6 +132,12 @@ class PixMCEnv:
         self.image_size = image_size
         self.device = torch.device(device)
         self.arm_contact_force = arm_contact_force
+        if arm_target_lead is not None and not arm_target_lead > 0:
+            raise ValueError(
+                f"arm_target_lead must be a positive number of radians (or None), got "
+                f"{arm_target_lead}"
+            )
+        self.arm_target_lead = arm_target_lead
         robot = self.robot = self.task.robot
         if ONCE in self.task.criteria_names:
             raise ValueError(f"task criterion name {ONCE!r} is taken by the env's own criterion")
@@ -266,9 +285,12 @@ class PixMCEnv:
         """Advance every env by one 60 Hz step; see the module docstring for the contract."""
         a = self._check_actions(actions)
         self._initial_seed = None
-        self.targets = np.clip(
-            self.targets + self._target_step * a, self.target_lower, self.target_upper
-        )
+        targets = self.targets + self._target_step * a
+        if self.arm_target_lead is not None:
+            k, lead = self.robot.arm_actions, self.arm_target_lead
+            q = self.readings.q[:, self._action_joint[:k]]
+            targets[:, :k] = np.clip(targets[:, :k], q - lead, q + lead)
+        self.targets = np.clip(targets, self.target_lower, self.target_upper)
         self._write_ctrl(slice(None))
         self._pool.run(self._physics, self._chunks)
         r = self._read()

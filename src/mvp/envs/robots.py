@@ -74,6 +74,9 @@ class Robot:
     """The base faces -x, toward the table."""
     fingertips: tuple[str, ...] = field(default=())
     """Fingertip points in the order tasks use them (index, middle, ring, thumb for the Kuka)."""
+    arm_actions: int = 7
+    """The first `arm_actions` action dimensions drive the arm's joints; the rest the gripper or
+    hand."""
 
     @property
     def action_dim(self) -> int:

@@ -67,6 +67,9 @@ class TrainConfig:
     """Wrist-camera image side for `--obs pixels`."""
     visual: str = "fast"
     """Visual mode of the env (`fast` or `full`)."""
+    arm_target_lead: float = 0.0
+    """Keep each arm joint's target within this many radians of the measured joint (0: no bound,
+    the benchmark's rule; see mvp.envs.core)."""
     encoder: str = ""
     """Frozen encoder for `--obs pixels`: a registered name (`mvp encoders list`) or a checkpoint
     file (MVP .pth, MoCo-v3, our MAE .safetensors)."""
@@ -162,6 +165,7 @@ def make_run_env(cfg: TrainConfig, num_envs: int, seed: int, device: Any = "cpu"
         device=device,
         seed=seed,
         visual=cfg.visual,
+        arm_target_lead=cfg.arm_target_lead or None,
     )
 
 
