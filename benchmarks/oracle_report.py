@@ -94,6 +94,9 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
         if cfg.get("learning_rate"):  # overrides the task preset
             cmd += f" --learning-rate {cfg['learning_rate']:g}"
             label += f" lr {cfg['learning_rate']:g}"
+        if cfg.get("arm_target_lead"):  # the env option; 0 or absent: the benchmark's rule
+            cmd += f" --arm-target-lead {cfg['arm_target_lead']:g}"
+            label += f" arm_target_lead={cfg['arm_target_lead']:g}"
         for text, flag in _ppo_overrides(cfg.get("ppo", {})):
             cmd += f" {flag}"
             label += f" {text}"
