@@ -28,15 +28,15 @@ WOUND = 0.1
 def table_contacts(env) -> np.ndarray:
     """(N,) whether any contact pairs the table (a world geom) with a non-arm robot body."""
     m = env.model
-    robot = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in env.robot.arm_bodies}
-    root = env.model.body_rootid
+    arm = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in env.robot.arm_bodies}
+    root = m.body_rootid
     base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, env.robot.base_body)
     hit = np.zeros(env.num_envs, bool)
     for i, d in enumerate(env.datas):
         for c in d.contact[: d.ncon]:
             b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
             for world, other in ((b1, b2), (b2, b1)):
-                if world == 0 and root[other] == root[base] and other not in robot:
+                if world == 0 and root[other] == root[base] and other not in arm:
                     hit[i] = True
     return hit
 
