@@ -52,7 +52,6 @@ def main() -> None:
     if args.lead:
         env.arm_target_lead = args.lead
     n, k = args.envs, env.robot.arm_actions
-    cols = env._action_joint[:k]
     lo, hi = env.target_lower[:k], env.target_upper[:k]
     obs = env.reset(seed=args.seed)
     live = np.ones(n, bool)  # still in its first episode
@@ -62,7 +61,7 @@ def main() -> None:
             actions, _, _ = model.act(model_obs(obs, encoder), deterministic=True)
             obs, _, _, _, info = env.step(actions)
             done = info["done"].numpy()
-            q = env.readings.q[:, cols]
+            q = env.target_q[:, :k]
             t = env.targets[:, :k]
             low, high = np.isclose(t, lo) & (q - lo > WOUND), np.isclose(t, hi) & (hi - q > WOUND)
             at_limit = low | high

@@ -229,6 +229,17 @@ def test_arm_target_lead_bounds_the_arm_only(make_env, task: str) -> None:
     assert leads[True] <= lead + 1e-9
 
 
+@pytest.mark.parametrize("task", ["FrankaPick", "KukaPick"])
+def test_target_q_is_the_measured_joint_of_each_target(make_env, task: str) -> None:
+    env = make_env(task, num_envs=2, obs=("state",))
+    env.reset(seed=3)
+    cols = action_joint_cols(env)
+    np.testing.assert_allclose(env.target_q, env.targets, atol=1e-12)  # target = q at reset
+    env.step(np.ones((2, env.action_dim), np.float32))
+    np.testing.assert_allclose(env.target_q, joint_state(env)[0][:, cols], atol=1e-12)
+    assert np.abs(env.target_q - env.targets).max() > 0.01  # the joints lag their targets
+
+
 def test_arm_target_lead_must_be_positive(make_env) -> None:
     with pytest.raises(ValueError, match="arm_target_lead must be a positive"):
         make_env("FrankaReach", num_envs=1, arm_target_lead=0.0)

@@ -227,6 +227,12 @@ class PixMCEnv:
         return {k: v.reached for k, v in self._criteria.items()}
 
     @property
+    def target_q(self) -> np.ndarray:
+        """(num_envs, action_dim): the measured position of the joint each action's target drives
+        (for a coupled action, its first joint), in the same columns as `targets`."""
+        return self.readings.q[:, self._action_joint]
+
+    @property
     def episode_length(self) -> int:
         return self.task.episode_length
 
@@ -288,7 +294,7 @@ class PixMCEnv:
         targets = self.targets + self._target_step * a
         if self.arm_target_lead is not None:
             k, lead = self.robot.arm_actions, self.arm_target_lead
-            q = self.readings.q[:, self._action_joint[:k]]
+            q = self.target_q[:, :k]
             targets[:, :k] = np.clip(targets[:, :k], q - lead, q + lead)
         self.targets = np.clip(targets, self.target_lower, self.target_upper)
         self._write_ctrl(slice(None))
