@@ -4,10 +4,11 @@
 
 Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
 summary.json, eval.json) and prints a markdown table, one row per run. A run with task options
-(e.g. `--task-options pull=true`) is named with them, and so are a learning rate other than the
-preset's and PPO settings other than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval
-column adds a task's other criteria (e.g. Cabinet `opened`); a run without summary.json (still
-running, or stopped before its budget) is marked unfinished. Writes docs/figures/oracle_<Task>.png
+(e.g. `--task-options pull=true`) is named with them, and so are a learning rate or an iteration
+budget other than the preset's, the env's `--arm-target-lead`, and PPO settings other than the
+paper's (e.g. `--ppo.no-clip-value-loss`); the eval column adds a task's other criteria (e.g.
+Cabinet `opened`); a run without summary.json (still running, or stopped before its budget) is
+marked unfinished. Writes docs/figures/oracle_<Task>.png
 with the curves of every run of the task.
 
 With `--records DIR`, each run folder's record (`mvp.rl.records`: config, summary, eval and
@@ -94,6 +95,9 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
         if cfg.get("learning_rate"):  # overrides the task preset
             cmd += f" --learning-rate {cfg['learning_rate']:g}"
             label += f" lr {cfg['learning_rate']:g}"
+        if cfg.get("iterations"):  # overrides the task preset's budget
+            cmd += f" --iterations {cfg['iterations']}"
+            label += f" iterations={cfg['iterations']}"
         if cfg.get("arm_target_lead"):  # the env option; 0 or absent: the benchmark's rule
             cmd += f" --arm-target-lead {cfg['arm_target_lead']:g}"
             label += f" arm_target_lead={cfg['arm_target_lead']:g}"

@@ -42,6 +42,7 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
         "FrankaMove",
         evaluated=False,
         learning_rate=1e-3,
+        iterations=4000,
         arm_target_lead=0.3,
         task_options=["held_reward=true"],
         ppo={"clip_value_loss": False, "hidden": [64, 64]},
@@ -52,12 +53,13 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     assert table[2].startswith("| FrankaMove | 2 | 16,384 | 0.500 | 0.500 (0.43–0.57, n=200); ")
     assert "held 0.250 (0.20–0.31) | 1.0 min | `mvp train --task FrankaMove --obs state" in table[2]
     assert table[3].startswith(
-        "| FrankaMove held_reward=true lr 0.001 arm_target_lead=0.3 clip_value_loss=False "
+        "| FrankaMove held_reward=true lr 0.001 iterations=4000 arm_target_lead=0.3 clip_value_loss=False "
         "hidden=64,64 "
         "| 2 (unfinished) |"
     )
     assert table[3].endswith(
-        "--task-options held_reward=true --learning-rate 0.001 --arm-target-lead 0.3 "
+        "--task-options held_reward=true --learning-rate 0.001 --iterations 4000 "
+        "--arm-target-lead 0.3 "
         "--ppo.no-clip-value-loss --ppo.hidden 64 64` |"
     )
     assert (figs / "oracle_FrankaMove.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
