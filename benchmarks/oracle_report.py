@@ -3,13 +3,14 @@
     python benchmarks/oracle_report.py RUNS_DIR docs/figures [--records docs/runs]
 
 Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
-summary.json, eval.json) and prints a markdown table, one row per run. A run with task options
-(e.g. `--task-options pull=true`) is named with them, and so are a learning rate or an iteration
-budget other than the preset's, the env's `--arm-target-lead`, and PPO settings other than the
-paper's (e.g. `--ppo.no-clip-value-loss`); the eval column adds a task's other criteria (e.g.
-Cabinet `opened`); a run without summary.json (still running, or stopped before its budget) is
-marked unfinished. Writes docs/figures/oracle_<Task>.png
-with the curves of every run of the task.
+summary.json, eval.json, eval-sampled.json) and prints a markdown table, one row per run. A run
+with task options (e.g. `--task-options pull=true`) is named with them, and so are a learning
+rate or an iteration budget other than the preset's, the env's `--arm-target-lead`, and PPO
+settings other than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval column adds a task's
+other criteria (e.g. Cabinet `opened`) and, where `mvp eval --sample` ran, the success with
+sampled actions; a run without summary.json (still running, or stopped before its budget) is
+marked unfinished. Writes docs/figures/oracle_<Task>.png with the curves of every run of the
+task.
 
 With `--records DIR`, each run folder's record (`mvp.rl.records`: config, summary, eval and
 curves, a few hundred kB) is written to DIR/<run>.json, and the records already in DIR whose run
@@ -87,6 +88,10 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
             ev = f"{e['success_rate']:.3f} ({lo:.2f}–{hi:.2f}, n={e['episodes']})"
             for k, c in e.get("criteria", {}).items():  # e.g. Cabinet `opened`
                 ev += f"; {k} {c['rate']:.3f} ({c['ci95'][0]:.2f}–{c['ci95'][1]:.2f})"
+        sampled = record.get("eval_sampled")  # `mvp eval --sample`
+        if sampled:
+            lo, hi = sampled["success_ci95"]
+            ev += f"; sampled actions {sampled['success_rate']:.3f} ({lo:.2f}–{hi:.2f})"
         done = "" if record["summary"] is not None else " (unfinished)"
         cmd = f"mvp train --task {task} --obs state --seed {cfg['seed']}"
         label = f"{task} {options}".strip()

@@ -31,6 +31,8 @@ def _run(root, name: str, task: str, evaluated: bool, **config) -> None:
         result = {"success_rate": 0.5, "success_ci95": [0.43, 0.57], "episodes": 200}
         result["criteria"] = {"held": {"rate": 0.25, "ci95": [0.2, 0.31]}}
         (run / "eval.json").write_text(json.dumps(result))
+        sampled = {"success_rate": 0.75, "success_ci95": [0.69, 0.8], "episodes": 200}
+        (run / "eval-sampled.json").write_text(json.dumps(sampled))
 
 
 def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_path, capsys) -> None:
@@ -51,10 +53,13 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     table = capsys.readouterr().out.splitlines()
     assert len(table) == 4
     assert table[2].startswith("| FrankaMove | 2 | 16,384 | 0.500 | 0.500 (0.43–0.57, n=200); ")
-    assert "held 0.250 (0.20–0.31) | 1.0 min | `mvp train --task FrankaMove --obs state" in table[2]
+    assert (
+        "held 0.250 (0.20–0.31); sampled actions 0.750 (0.69–0.80) | 1.0 min "
+        "| `mvp train --task FrankaMove --obs state" in table[2]
+    )
     assert table[3].startswith(
-        "| FrankaMove held_reward=true lr 0.001 iterations=4000 arm_target_lead=0.3 clip_value_loss=False "
-        "hidden=64,64 "
+        "| FrankaMove held_reward=true lr 0.001 iterations=4000 arm_target_lead=0.3 "
+        "clip_value_loss=False hidden=64,64 "
         "| 2 (unfinished) |"
     )
     assert table[3].endswith(

@@ -57,7 +57,7 @@ def test_a_record_keeps_the_curves_and_reads_like_the_run_folder(tmp_path) -> No
 def test_a_running_run_has_no_summary_and_no_eval(tmp_path) -> None:
     run, _ = _run(tmp_path, finished=False)
     record = make_record(str(run))
-    assert record["summary"] is None and record["eval"] is None
+    assert record["summary"] is None and record["eval"] is None and record["eval_sampled"] is None
 
 
 def test_bad_records_and_folders_are_refused_clearly(tmp_path) -> None:

@@ -270,6 +270,25 @@ def test_eval_writes_result_and_video(tmp_path) -> None:
     assert result["criteria"]["once"]["rate"] >= result["success_rate"]
 
 
+def test_eval_sample_draws_actions_seeded_and_keeps_eval_json(tmp_path) -> None:
+    train(small(str(tmp_path), iterations=1))
+    mean = evaluate(str(tmp_path), episodes=4, num_envs=4, video_episodes=0)
+    eval_json = (tmp_path / "eval.json").read_text()
+    torch.manual_seed(7)
+    before = torch.get_rng_state()
+    runs = [
+        evaluate(str(tmp_path), episodes=4, num_envs=4, video_episodes=0, sample=True, seed=s)
+        for s in (5, 5, 6)
+    ]
+    assert torch.equal(torch.get_rng_state(), before)  # the caller's generator is left alone
+    assert (tmp_path / "eval.json").read_text() == eval_json  # the benchmark's result stays
+    assert json.loads((tmp_path / "eval-sampled.json").read_text()) == runs[2]
+    assert mean["actions"] == "mean" and runs[0]["actions"] == "sampled"
+    assert runs[0] == runs[1]  # seeded: the same draws
+    assert runs[0]["mean_return"] != runs[2]["mean_return"]
+    assert runs[0]["mean_return"] != mean["mean_return"]
+
+
 def test_wilson_interval() -> None:
     lo, hi = wilson_interval(50, 100)
     assert lo == pytest.approx(0.404, abs=1e-3) and hi == pytest.approx(0.596, abs=1e-3)

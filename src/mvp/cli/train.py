@@ -24,7 +24,7 @@ def main_train(cfg: TrainConfig) -> None:
 
 @dataclass
 class EvalConfig:
-    """Evaluate a training run with deterministic (mean) actions."""
+    """Evaluate a training run with deterministic (mean) actions (`--sample`: sampled ones)."""
 
     run: str
     """Run folder (holds checkpoint.pt and config.json)."""
@@ -36,18 +36,24 @@ class EvalConfig:
     """Seed of the evaluation episodes (different from training by default)."""
     video_episodes: int = 3
     """Episodes of env 0 recorded into eval.mp4 (wrist and third-person views)."""
+    sample: bool = False
+    """Draw actions from the policy's Gaussian as in training, not its mean; writes
+    eval-sampled.json/.mp4 and leaves the benchmark's deterministic eval.json alone."""
 
 
 def main_eval(cfg: EvalConfig) -> None:
     try:
-        result = evaluate(cfg.run, cfg.episodes, cfg.num_envs, cfg.seed, cfg.video_episodes)
+        result = evaluate(
+            cfg.run, cfg.episodes, cfg.num_envs, cfg.seed, cfg.video_episodes, sample=cfg.sample
+        )
     except CheckpointError as err:
         print(f"mvp eval: {err}", file=sys.stderr)
         raise SystemExit(1) from err
     lo, hi = result["success_ci95"]
     options = "".join(f" {o}" for o in result["task_options"])
     print(
-        f"{result['task']}{options}: success {result['success_rate']:.3f} "
+        f"{result['task']}{options} ({result['actions']} actions): "
+        f"success {result['success_rate']:.3f} "
         f"(95% CI {lo:.3f}-{hi:.3f}) over {result['episodes']} episodes, "
         f"mean return {result['mean_return']:.2f}"
     )

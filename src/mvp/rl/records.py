@@ -1,8 +1,8 @@
 """Run records: one small JSON file per run with what its results need — the resolved config,
-summary, evaluation and per-iteration curves (success, criteria, return, length, reward terms,
-entropy, value loss, KL, iteration time) — so tables and figures can be remade once the run
-folder (checkpoints, TensorBoard logs) is gone. `read_metrics` reads a record as it reads a
-run folder."""
+summary, evaluations (deterministic, and sampled where `mvp eval --sample` ran) and per-iteration
+curves (success, criteria, return, length, reward terms, entropy, value loss, KL, iteration
+time) — so tables and figures can be remade once the run folder (checkpoints, TensorBoard logs)
+is gone. `read_metrics` reads a record as it reads a run folder."""
 
 from __future__ import annotations
 
@@ -71,6 +71,8 @@ def make_record(run_dir: str) -> dict[str, Any]:
         "config": config,
         "summary": _json_or_none(os.path.join(run_dir, "summary.json")),
         "eval": _json_or_none(os.path.join(run_dir, "eval.json")),
+        # `mvp eval --sample`: the same evaluation with sampled actions (absent in older records)
+        "eval_sampled": _json_or_none(os.path.join(run_dir, "eval-sampled.json")),
         "metrics": {k: [_short(r.get(k)) for r in rows] for k in keys},
     }
 

@@ -643,8 +643,28 @@ def evaluate(
     seed: int = 12345,
     video_episodes: int = 3,
     video_size: int = 256,
+    sample: bool = False,
 ) -> dict[str, Any]:
-    """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4."""
+    """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4.
+
+    `sample=True` draws the actions from the policy's Gaussian instead, as in training (torch's
+    generator seeded with `seed`), and writes eval-sampled.json / .mp4: a diagnostic beside the
+    benchmark's deterministic result, which it leaves in place. The caller's torch generator is
+    left as it was."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        return _evaluate(run_dir, episodes, num_envs, seed, video_episodes, video_size, sample)
+
+
+def _evaluate(
+    run_dir: str,
+    episodes: int,
+    num_envs: int,
+    seed: int,
+    video_episodes: int,
+    video_size: int,
+    sample: bool,
+) -> dict[str, Any]:
     ckpt, cfg, env, model, encoder = load_policy(run_dir, num_envs, seed)
     try:
         obs = env.reset(seed=seed)
@@ -665,7 +685,7 @@ def evaluate(
                         1,
                     )
                 )
-            actions, _, _ = model.act(model_obs(obs, encoder), deterministic=True)
+            actions, _, _ = model.act(model_obs(obs, encoder), deterministic=not sample)
             obs, _, _, _, info = env.step(actions)
             done = info["done"]
             if bool(done[0]):
@@ -681,6 +701,7 @@ def evaluate(
     result = {
         "task": cfg.task,
         "task_options": list(cfg.task_options),
+        "actions": "sampled" if sample else "mean",
         "episodes": n,
         "success_rate": k / n,
         "success_ci95": [lo, hi],
@@ -692,10 +713,10 @@ def evaluate(
         "iteration": ckpt["iteration"],
         "env_steps": ckpt["env_steps"],
     }
-    with open(os.path.join(run_dir, "eval.json"), "w") as f:
-        json.dump(result, f, indent=2)
+    stem = os.path.join(run_dir, "eval-sampled" if sample else "eval")
+    write_text_atomic(stem + ".json", json.dumps(result, indent=2) + "\n")
     if frames:
         import imageio.v3 as iio
 
-        iio.imwrite(os.path.join(run_dir, "eval.mp4"), np.stack(frames), fps=30, codec="libx264")
+        iio.imwrite(stem + ".mp4", np.stack(frames), fps=30, codec="libx264")
     return result
