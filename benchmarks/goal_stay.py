@@ -39,8 +39,9 @@ def main() -> None:
     torch.manual_seed(args.seed)
     ckpt, cfg, env, model, encoder = load_policy(args.run_dir, args.envs, args.seed)
     task, n, steps = env.task, args.envs, env.episode_length
-    if not hasattr(task, "nearest_finger"):
-        raise SystemExit(f"goal_stay.py reads Pick and Move runs; {cfg.task} is neither")
+    if "held" not in task.criteria_names:
+        env.close()
+        raise SystemExit(f"{args.run_dir} is a {cfg.task} run, not a Pick or Move task")
     near = task.success_dist[env.robot.name]
     dist, finger = np.full((steps, n), np.nan), np.full((steps, n), np.nan)
     obs, live = env.reset(seed=args.seed), np.ones(n, bool)  # live: still in its first episode
@@ -48,10 +49,11 @@ def main() -> None:
         for t in range(steps):
             actions, _, _ = model.act(model_obs(obs, encoder), deterministic=not args.sample)
             obs, _, _, _, info = env.step(actions)
-            ok = live & ~info["done"].numpy()  # a done env's readings are its next episode's
+            done = info["done"].numpy()
+            ok = live & ~done  # a done env's readings are its next episode's
             dist[t, ok] = task.goal_distance(env.readings)[ok]
             finger[t, ok] = task.nearest_finger(env.readings)[ok]
-            live &= ~info["done"].numpy()
+            live &= ~done
             if not live.any():
                 break
     env.close()

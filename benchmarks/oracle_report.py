@@ -70,6 +70,11 @@ def _ppo_overrides(ppo: dict) -> list[tuple[str, str]]:
     return out
 
 
+def _rate(rate: float, ci95: list[float], extra: str = "") -> str:
+    """`0.500 (0.43–0.57<extra>)`: a success rate and its 95 % interval, as the table prints it."""
+    return f"{rate:.3f} ({ci95[0]:.2f}–{ci95[1]:.2f}{extra})"
+
+
 def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
     print(
         "| task | iterations | env steps | train success (last window) | eval success (95 % CI) "
@@ -84,14 +89,12 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
         wall = sum(r["iteration_time"] for r in rows)
         ev = "–"
         if e:
-            lo, hi = e["success_ci95"]
-            ev = f"{e['success_rate']:.3f} ({lo:.2f}–{hi:.2f}, n={e['episodes']})"
+            ev = _rate(e["success_rate"], e["success_ci95"], f", n={e['episodes']}")
             for k, c in e.get("criteria", {}).items():  # e.g. Cabinet `opened`
-                ev += f"; {k} {c['rate']:.3f} ({c['ci95'][0]:.2f}–{c['ci95'][1]:.2f})"
+                ev += f"; {k} {_rate(c['rate'], c['ci95'])}"
         sampled = record.get("eval_sampled")  # `mvp eval --sample`
         if sampled:
-            lo, hi = sampled["success_ci95"]
-            ev += f"; sampled actions {sampled['success_rate']:.3f} ({lo:.2f}–{hi:.2f})"
+            ev += f"; sampled actions {_rate(sampled['success_rate'], sampled['success_ci95'])}"
         done = "" if record["summary"] is not None else " (unfinished)"
         cmd = f"mvp train --task {task} --obs state --seed {cfg['seed']}"
         label = f"{task} {options}".strip()
