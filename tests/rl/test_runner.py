@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -179,6 +180,51 @@ def test_arm_target_lead_reaches_the_env_and_stays_with_the_run(tmp_path) -> Non
     plain = make_run_env(small(str(tmp_path)), 1, 0)  # the default: no bound
     plain.close()
     assert plain.arm_target_lead is None
+
+
+def test_init_from_starts_a_new_run_from_another_runs_networks(tmp_path) -> None:
+    ppo = PPOConfig(num_steps=16, epochs=2, num_minibatches=2, normalize_obs=True)
+    train(small(str(tmp_path / "first"), ppo=ppo))
+    first = load_checkpoint(tmp_path / "first" / "checkpoint.pt", "ppo")
+    cfg = small(str(tmp_path / "next"), ppo=ppo, init_from=str(tmp_path / "first"))
+    runner = Runner(dataclasses.replace(cfg, learning_rate=1e-4, iterations=3))
+    state = runner.model.state_dict()
+    assert all(torch.equal(state[k], v) for k, v in first["model"].items())  # normaliser too
+    adam = runner.ppo.optimizer.state_dict()["state"]
+    assert all(
+        torch.equal(adam[i]["exp_avg_sq"], first["optimizer"]["state"][i]["exp_avg_sq"])
+        for i in adam
+    )
+    assert runner.iteration == 0 and runner.env_steps == 0  # a new run: own budget and schedule
+    row = runner.train_iteration()
+    assert row["iteration"] == 1 and row["learning_rate"] < 1e-4
+    runner.close()
+    source = {"run": str(tmp_path / "first"), "iteration": 2, "env_steps": 256, "task_options": []}
+    assert runner.init_source == source
+    # Resuming the new run keeps what it started from and does not load the source again.
+    part = small(str(tmp_path / "part"), ppo=ppo, init_from=str(tmp_path / "first"))
+    runner = Runner(dataclasses.replace(part, iterations=2))
+    runner.train_iteration()
+    runner.save()
+    runner.close()
+    summary = train(TrainConfig(resume=str(tmp_path / "part"), progress=False))
+    assert summary["iterations"] == 2 and summary["init_from"] == source
+    config = json.loads((tmp_path / "part" / "config.json").read_text())
+    assert config["init_from"] == str(tmp_path / "first")
+    assert tyro.cli(TrainConfig, args=["--init-from", "R"]).init_from == "R"
+
+
+def test_init_from_refuses_another_task_a_missing_run_and_its_own_folder(tmp_path) -> None:
+    train(small(str(tmp_path / "kuka"), task="KukaReach", iterations=1))
+    with pytest.raises(CheckpointError, match="--init-from .*kuka: checkpoint is for KukaReach"):
+        Runner(small(str(tmp_path / "franka"), init_from=str(tmp_path / "kuka")))
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        Runner(small(str(tmp_path / "franka"), init_from=str(tmp_path / "missing")))
+    with pytest.raises(ValueError, match="this run's own folder"):
+        Runner(small(str(tmp_path / "kuka"), task="KukaReach", init_from=str(tmp_path / "kuka")))
+    wider = small(str(tmp_path / "wide"), task="KukaReach", ppo=PPOConfig(hidden=(32,)))
+    with pytest.raises(CheckpointError, match="does not fit this model"):
+        Runner(dataclasses.replace(wider, init_from=str(tmp_path / "kuka")))
 
 
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path, monkeypatch) -> None:

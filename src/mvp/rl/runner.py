@@ -57,6 +57,11 @@ class TrainConfig:
     """Run folder; default runs/<task>-<obs>-s<seed>-<time>."""
     resume: str = ""
     """A run folder to continue from its last checkpoint (its config is reused)."""
+    init_from: str = ""
+    """A run folder whose last checkpoint starts this new run: its networks (with their
+    normalisers) and Adam's moments, for training on with a new budget or learning rate. The
+    iteration count, the learning-rate schedule, the envs and the logs start afresh; the task and
+    observation must match. Not --resume, which continues the same run."""
     checkpoint_every: int = 25
     """Iterations between checkpoints (one is always written at the end)."""
     tensorboard: bool = True
@@ -371,8 +376,12 @@ class Runner:
         self.iteration = 0
         self.env_steps = 0
         self.train_time_s = 0.0  # training wall-clock over all sessions of a resumed run
+        self.init_source: dict[str, Any] | None = None
         if checkpoint is not None:
             self._restore(checkpoint)
+            self.init_source = checkpoint.get("init_from")
+        elif cfg.init_from:
+            self._init_from(cfg.init_from)
         if self.dist.is_main:
             os.makedirs(cfg.run_dir, exist_ok=True)
             with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
@@ -402,13 +411,15 @@ class Runner:
             "env": self.env.get_state(),
             "episodes": {k: list(v) for k, v in self.episodes.items()},
             "train_time_s": self.train_time_s,
+            "init_from": self.init_source,
         }
 
     def save(self) -> None:
         if self.dist.is_main:
             save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload(), "ppo")
 
-    def _restore(self, ckpt: dict[str, Any]) -> None:
+    def _load_networks(self, ckpt: dict[str, Any]) -> None:
+        """The checkpoint's model and Adam state, after checking they belong to this run's setup."""
         if ckpt["task"] != self.cfg.task or ckpt["obs"] != self.cfg.obs:
             raise CheckpointError(
                 f"checkpoint is for {ckpt['task']} ({ckpt['obs']}), "
@@ -420,6 +431,28 @@ class Runner:
         except RuntimeError as err:
             raise CheckpointError(f"checkpoint does not fit this model: {err}") from err
         self.ppo.optimizer.load_state_dict(ckpt["optimizer"])
+
+    def _init_from(self, run_dir: str) -> None:
+        """Start this run from another run's networks and Adam moments (see `init_from`)."""
+        if os.path.realpath(run_dir) == os.path.realpath(self.cfg.run_dir):
+            raise ValueError(
+                f"--init-from {run_dir} is this run's own folder; give the new run another "
+                "--run-dir (or continue that run with --resume)"
+            )
+        ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT), "ppo")
+        try:
+            self._load_networks(ckpt)
+        except CheckpointError as err:
+            raise CheckpointError(f"--init-from {run_dir}: {err}") from err
+        self.init_source = {
+            "run": run_dir,
+            "iteration": ckpt["iteration"],
+            "env_steps": ckpt["env_steps"],
+            "task_options": list(ckpt["config"].get("task_options", ())),
+        }
+
+    def _restore(self, ckpt: dict[str, Any]) -> None:
+        self._load_networks(ckpt)
         self.iteration, self.env_steps, self.ppo.epoch = (
             ckpt["iteration"],
             ckpt["env_steps"],
@@ -575,6 +608,7 @@ class Runner:
             **{f"final_criterion/{k}": row.get(f"criterion/{k}") for k in self.env.criteria_names},
             "wall_clock_s": self.train_time_s,
             "world_size": self.dist.world_size,
+            "init_from": self.init_source,
         }
         if self.dist.is_main:
             with open(os.path.join(cfg.run_dir, "summary.json"), "w") as f:
