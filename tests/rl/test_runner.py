@@ -195,9 +195,10 @@ def test_init_from_starts_a_new_run_from_another_runs_networks(tmp_path) -> None
         torch.equal(adam[i]["exp_avg_sq"], first["optimizer"]["state"][i]["exp_avg_sq"])
         for i in adam
     )
-    assert runner.iteration == 0 and runner.env_steps == 0  # a new run: own budget and schedule
+    assert runner.iteration == 0  # a new run: its own budget and schedule ...
     row = runner.train_iteration()
     assert row["iteration"] == 1 and row["learning_rate"] < 1e-4
+    assert row["env_steps"] == 256 + 16 * 8  # ... on top of the source's experience
     runner.close()
     source = {"run": str(tmp_path / "first"), "iteration": 2, "env_steps": 256, "task_options": []}
     assert runner.init_source == source
@@ -209,6 +210,7 @@ def test_init_from_starts_a_new_run_from_another_runs_networks(tmp_path) -> None
     runner.close()
     summary = train(TrainConfig(resume=str(tmp_path / "part"), progress=False))
     assert summary["iterations"] == 2 and summary["init_from"] == source
+    assert summary["env_steps"] == 256 + 2 * 16 * 8
     config = json.loads((tmp_path / "part" / "config.json").read_text())
     assert config["init_from"] == str(tmp_path / "first")
     assert tyro.cli(TrainConfig, args=["--init-from", "R"]).init_from == "R"

@@ -61,7 +61,8 @@ class TrainConfig:
     """A run folder whose last checkpoint starts this new run: its networks (with their
     normalisers) and Adam's moments, for training on with a new budget or learning rate. The
     iteration count, the learning-rate schedule, the envs and the logs start afresh; the task and
-    observation must match. Not --resume, which continues the same run."""
+    observation must match; env steps count on from the source's (the policy's experience), so the
+    curves continue its. Not --resume, which continues the same run."""
     checkpoint_every: int = 25
     """Iterations between checkpoints (one is always written at the end)."""
     tensorboard: bool = True
@@ -450,6 +451,8 @@ class Runner:
             "env_steps": ckpt["env_steps"],
             "task_options": list(ckpt["config"].get("task_options", ())),
         }
+        # The policy's experience: curves over env steps continue where the source's ended.
+        self.env_steps = ckpt["env_steps"]
 
     def _restore(self, ckpt: dict[str, Any]) -> None:
         self._load_networks(ckpt)
