@@ -5,8 +5,9 @@
 Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
 summary.json, eval.json, eval-sampled.json) and prints a markdown table, one row per run. A run
 with task options (e.g. `--task-options pull=true`) is named with them, and so are a learning
-rate or an iteration budget other than the preset's, the env's `--arm-target-lead`, and PPO
-settings other than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval column adds a task's
+rate or an iteration budget other than the preset's, the env's `--arm-target-lead`, the run it
+started from (`--init-from`; its env steps count on from that run's), and PPO settings other
+than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval column adds a task's
 other criteria (e.g. Cabinet `opened`) and, where `mvp eval --sample` ran, the success with
 sampled actions; a run without summary.json (still running, or stopped before its budget) is
 marked unfinished. Writes docs/figures/oracle_<Task>.png with the curves of every run of the
@@ -109,6 +110,10 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
         if cfg.get("arm_target_lead"):  # the env option; 0 or absent: the benchmark's rule
             cmd += f" --arm-target-lead {cfg['arm_target_lead']:g}"
             label += f" arm_target_lead={cfg['arm_target_lead']:g}"
+        if cfg.get("init_from"):  # a new run from another run's networks
+            source = os.path.basename(os.path.normpath(cfg["init_from"]))
+            cmd += f" --init-from runs/{source}"
+            label += f" from {source}"
         for text, flag in _ppo_overrides(cfg.get("ppo", {})):
             cmd += f" {flag}"
             label += f" {text}"

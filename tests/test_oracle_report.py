@@ -46,6 +46,7 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
         learning_rate=1e-3,
         iterations=4000,
         arm_target_lead=0.3,
+        init_from="/somewhere/runs/FrankaMove-state-s0/",
         task_options=["held_reward=true"],
         ppo={"clip_value_loss": False, "hidden": [64, 64]},
     )
@@ -59,12 +60,12 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     )
     assert table[3].startswith(
         "| FrankaMove held_reward=true lr 0.001 iterations=4000 arm_target_lead=0.3 "
-        "clip_value_loss=False hidden=64,64 "
+        "from FrankaMove-state-s0 clip_value_loss=False hidden=64,64 "
         "| 2 (unfinished) |"
     )
     assert table[3].endswith(
         "--task-options held_reward=true --learning-rate 0.001 --iterations 4000 "
-        "--arm-target-lead 0.3 "
+        "--arm-target-lead 0.3 --init-from runs/FrankaMove-state-s0 "
         "--ppo.no-clip-value-loss --ppo.hidden 64 64` |"
     )
     assert (figs / "oracle_FrankaMove.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
