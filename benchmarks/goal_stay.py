@@ -3,9 +3,14 @@ The policy acts for one episode per env (deterministically unless `--sample`); p
 object come within the success distance of the goal, and after it first does, for what share of
 the remaining steps it stays within, the longest stay (the success needs 10 steps in a row), the
 median distance and whether the object is still in the hand (a finger point within the `held`
-distance of its centre). For the envs that never come within: their closest approach.
+distance of its centre). For the envs that never come within: their closest approach. For every
+env whose episode lasts, whether policy and arm have come to a stop over its last `--tail` steps:
+every arm joint's target stays within `STILL_TARGET` rad (a target pinned at a joint limit
+counts as still, whatever the action pushing it) and the object within `STILL_MOVE` m on every
+axis; with deterministic actions such a stop is a fixed point of policy and arm, and its
+distance to the goal is where the policy settles.
 
-    python benchmarks/goal_stay.py RUN_DIR [--envs 32] [--seed 5] [--sample]
+    python benchmarks/goal_stay.py RUN_DIR [--envs 32] [--seed 5] [--sample] [--tail 100]
 """
 
 from __future__ import annotations
@@ -18,6 +23,9 @@ import torch
 from mvp.envs.core import SUCCESS_STEPS
 from mvp.envs.tasks.pick import HELD_DIST
 from mvp.rl.runner import load_policy, model_obs
+
+STILL_TARGET = 0.01  # rad: each arm target's range over the tail
+STILL_MOVE = 0.005  # m: the object's path over the tail fits in a box this wide on every axis
 
 
 def longest_run(flags: np.ndarray) -> int:
@@ -35,6 +43,7 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=32)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--sample", action="store_true", help="sampled actions, not the mean")
+    ap.add_argument("--tail", type=int, default=100, help="last steps checked for a stop")
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     ckpt, cfg, env, model, encoder = load_policy(args.run_dir, args.envs, args.seed)
@@ -44,6 +53,8 @@ def main() -> None:
         raise SystemExit(f"{args.run_dir} is a {cfg.task} run, not a Pick or Move task")
     near = task.success_dist[env.robot.name]
     dist, finger = np.full((steps, n), np.nan), np.full((steps, n), np.nan)
+    k = env.robot.arm_actions
+    arm, pos = np.full((steps, n, k), np.nan), np.full((steps, n, 3), np.nan)
     obs, live = env.reset(seed=args.seed), np.ones(n, bool)  # live: still in its first episode
     with torch.no_grad():
         for t in range(steps):
@@ -53,6 +64,8 @@ def main() -> None:
             ok = live & ~done  # a done env's readings are its next episode's
             dist[t, ok] = task.goal_distance(env.readings)[ok]
             finger[t, ok] = task.nearest_finger(env.readings)[ok]
+            arm[t, ok] = env.targets[ok, :k]
+            pos[t, ok] = task.object_pos(env.readings)[ok]
             live &= ~done
             if not live.any():
                 break
@@ -78,6 +91,21 @@ def main() -> None:
         f"stays of at least {SUCCESS_STEPS} steps: {sum(s >= SUCCESS_STEPS for s in stays)} of "
         f"{len(stays)}; never within: {n - reached.sum()}, closest approach (m) "
         f"{np.round(np.sort(np.nanmin(dist, 0)[~reached]), 3).tolist()}"
+    )
+    end = steps - 1  # the last step's readings are the next episode's (time-out reset)
+    tail = slice(end - args.tail, end)
+    lasted = ~np.isnan(dist[tail]).any(0)  # in its first episode to the end
+    still = [
+        i
+        for i in np.flatnonzero(lasted)
+        if np.ptp(arm[tail, i], axis=0).max() < STILL_TARGET
+        and np.ptp(pos[tail, i], axis=0).max() < STILL_MOVE
+    ]
+    print(
+        f"stopped over the last {args.tail} steps (arm targets within {STILL_TARGET} rad, "
+        f"object within {STILL_MOVE} m): {len(still)} of the {lasted.sum()} episodes that last; "
+        f"their object's distance to the goal (m) "
+        f"{np.round(np.sort(dist[end - 1, still]), 3).tolist()}"
     )
 
 
