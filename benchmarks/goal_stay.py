@@ -51,6 +51,9 @@ def main() -> None:
     if "held" not in task.criteria_names:
         env.close()
         raise SystemExit(f"{args.run_dir} is a {cfg.task} run, not a Pick or Move task")
+    if not 0 < args.tail < steps - 1:
+        env.close()
+        ap.error(f"--tail must be between 1 and {steps - 2} (the episode has {steps} steps)")
     near = task.success_dist[env.robot.name]
     dist, finger = np.full((steps, n), np.nan), np.full((steps, n), np.nan)
     k = env.robot.arm_actions
