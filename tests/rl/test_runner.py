@@ -216,14 +216,21 @@ def test_init_from_starts_a_new_run_from_another_runs_networks(tmp_path) -> None
     assert tyro.cli(TrainConfig, args=["--init-from", "R"]).init_from == "R"
 
 
-def test_init_from_refuses_another_task_a_missing_run_and_its_own_folder(tmp_path) -> None:
+def test_init_from_refuses_another_task_a_missing_run_and_its_own_folder(
+    tmp_path, monkeypatch
+) -> None:
+    from mvp.rl import runner as runner_module
+
     train(small(str(tmp_path / "kuka"), task="KukaReach", iterations=1))
     with pytest.raises(CheckpointError, match="--init-from .*kuka: checkpoint is for KukaReach"):
         Runner(small(str(tmp_path / "franka"), init_from=str(tmp_path / "kuka")))
-    with pytest.raises(CheckpointError, match="no checkpoint"):
-        Runner(small(str(tmp_path / "franka"), init_from=str(tmp_path / "missing")))
-    with pytest.raises(ValueError, match="this run's own folder"):
-        Runner(small(str(tmp_path / "kuka"), task="KukaReach", init_from=str(tmp_path / "kuka")))
+    with monkeypatch.context() as m:  # these two are refused before any env is built
+        m.setattr(runner_module, "make_run_env", lambda *a, **k: pytest.fail("env built"))
+        with pytest.raises(CheckpointError, match="no checkpoint"):
+            Runner(small(str(tmp_path / "franka"), init_from=str(tmp_path / "missing")))
+        with pytest.raises(ValueError, match="this run's own folder"):
+            kuka = str(tmp_path / "kuka")
+            Runner(small(kuka, task="KukaReach", init_from=kuka))
     wider = small(str(tmp_path / "wide"), task="KukaReach", ppo=PPOConfig(hidden=(32,)))
     with pytest.raises(CheckpointError, match="does not fit this model"):
         Runner(dataclasses.replace(wider, init_from=str(tmp_path / "kuka")))

@@ -338,6 +338,9 @@ class Runner:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             cfg.run_dir = os.path.join("runs", f"{cfg.task}-{cfg.obs}-s{cfg.seed}-{stamp}")
         self.cfg = cfg
+        # --init-from's checkpoint, read before any env is built (as --resume's is): a missing or
+        # unreadable file, or the run's own folder, fails at once.
+        source = self._read_init_source(cfg) if checkpoint is None and cfg.init_from else None
 
         if cfg.obs == "pixels":
             # Import timm (and through it triton) before the env starts its render threads: a
@@ -381,8 +384,8 @@ class Runner:
         if checkpoint is not None:
             self._restore(checkpoint)
             self.init_source = checkpoint.get("init_from")
-        elif cfg.init_from:
-            self._init_from(cfg.init_from)
+        elif source is not None:
+            self._init_from(cfg.init_from, source)
         if self.dist.is_main:
             os.makedirs(cfg.run_dir, exist_ok=True)
             with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
@@ -433,14 +436,19 @@ class Runner:
             raise CheckpointError(f"checkpoint does not fit this model: {err}") from err
         self.ppo.optimizer.load_state_dict(ckpt["optimizer"])
 
-    def _init_from(self, run_dir: str) -> None:
-        """Start this run from another run's networks and Adam moments (see `init_from`)."""
-        if os.path.realpath(run_dir) == os.path.realpath(self.cfg.run_dir):
+    @staticmethod
+    def _read_init_source(cfg: TrainConfig) -> dict[str, Any]:
+        """The checkpoint of `cfg.init_from`, which must be another run's folder."""
+        if os.path.realpath(cfg.init_from) == os.path.realpath(cfg.run_dir):
             raise ValueError(
-                f"--init-from {run_dir} is this run's own folder; give the new run another "
+                f"--init-from {cfg.init_from} is this run's own folder; give the new run another "
                 "--run-dir (or continue that run with --resume)"
             )
-        ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT), "ppo")
+        return load_checkpoint(os.path.join(cfg.init_from, CHECKPOINT), "ppo")
+
+    def _init_from(self, run_dir: str, ckpt: dict[str, Any]) -> None:
+        """Start this run from another run's checkpoint `ckpt`: its networks and Adam moments
+        (see `init_from`)."""
         try:
             self._load_networks(ckpt)
         except CheckpointError as err:
