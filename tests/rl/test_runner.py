@@ -231,9 +231,14 @@ def test_init_from_refuses_another_task_a_missing_run_and_its_own_folder(
         with pytest.raises(ValueError, match="this run's own folder"):
             kuka = str(tmp_path / "kuka")
             Runner(small(kuka, task="KukaReach", init_from=kuka))
+    # This one is found after the env is built: the env is closed on the way out.
+    closed = []
+    close = runner_module.PixMCEnv.close
+    monkeypatch.setattr(runner_module.PixMCEnv, "close", lambda env: closed.append(close(env)))
     wider = small(str(tmp_path / "wide"), task="KukaReach", ppo=PPOConfig(hidden=(32,)))
     with pytest.raises(CheckpointError, match="does not fit this model"):
         Runner(dataclasses.replace(wider, init_from=str(tmp_path / "kuka")))
+    assert len(closed) == 1
 
 
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path, monkeypatch) -> None:

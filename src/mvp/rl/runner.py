@@ -358,6 +358,16 @@ class Runner:
                 "normalised); raise --num-envs or --ppo.num-steps, or lower --ppo.num-minibatches"
             )
         self.env = make_run_env(cfg, cfg.num_envs, cfg.seed + 10007 * self.dist.rank, self.device)
+        try:
+            self._setup(cfg, checkpoint, source)
+        except BaseException:
+            self.env.close()  # a refused checkpoint or model must not leave the env's threads
+            raise
+
+    def _setup(
+        self, cfg: TrainConfig, checkpoint: dict[str, Any] | None, source: dict[str, Any] | None
+    ) -> None:
+        """All of __init__ after the env: model, PPO, storage, restored state, config.json."""
         self.model, self.encoder = build_model(cfg, self.env, self.device)
         self.encoder_identity = encoder_identity(self.encoder)
         broadcast_parameters(self.model)
