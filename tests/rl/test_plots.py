@@ -51,3 +51,54 @@ def test_success_plot_draws_the_criteria_every_row_logs(tmp_path) -> None:
     labels = plot_success(runs, str(out), title="KukaPick")
     assert labels == ["held run", "held run: held", "held run: opened", "old run", "resumed"]
     assert plot_panels([("t", runs[:1])], str(out), key="criterion/held") == [["held run"]]
+
+
+def test_the_legend_names_each_run_once_and_each_criterion_style_once(tmp_path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mvp.rl.plots import _draw
+
+    runs = []
+    for name in ("a", "b"):
+        path = tmp_path / name
+        path.mkdir()
+        rows = [
+            {"env_steps": i, "success_rate": 0.1, "criterion/held": 0.1, "criterion/once": 0.2}
+            for i in range(3)
+        ]
+        (path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        runs.append((name, str(path)))
+    fig, ax = plt.subplots()
+    labels = _draw(ax, runs, "success_rate", "t")
+    assert labels == ["a", "a: held", "a: once", "b", "b: held", "b: once"]
+    legend = ax.get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["a", "b", "held", "once"]
+    styles = [h.get_linestyle() for h in legend.legend_handles]
+    assert styles[0] == styles[1] == "-" and len(set(styles[2:])) == 2 and "-" not in styles[2:]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert lines["a: held"].get_linestyle() == lines["b: held"].get_linestyle() == styles[2]
+    assert lines["a: once"].get_color() == lines["a"].get_color() != lines["b"].get_color()
+    plt.close(fig)
+
+
+def test_more_than_ten_runs_get_twenty_distinct_colours(tmp_path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mvp.rl.plots import _draw
+
+    runs = []
+    for i in range(12):
+        path = tmp_path / f"r{i}"
+        path.mkdir()
+        (path / "metrics.jsonl").write_text(json.dumps({"env_steps": 1, "success_rate": 0.5}))
+        runs.append((f"r{i}", str(path)))
+    fig, ax = plt.subplots()
+    _draw(ax, runs, "success_rate", "t")
+    assert len({line.get_color() for line in ax.get_lines()}) == 12
+    plt.close(fig)

@@ -1,7 +1,8 @@
 """Success-rate curves over env steps from runs' metrics.jsonl, one line per run (or the mean and
 range over seeds when runs share a label); a run is its folder or its record file
-(`mvp.rl.records`). A success-rate plot also draws, dashed in the run's
-colour, each task criterion the runs log (`criterion/<name>`, e.g. Pick's `held`)."""
+(`mvp.rl.records`). A success-rate plot also draws, in the run's colour, each task criterion the
+runs log (`criterion/<name>`, e.g. Pick's `held`), one line style per criterion; the legend
+names each run once and each criterion's style once."""
 
 from __future__ import annotations
 
@@ -13,12 +14,19 @@ import numpy as np
 
 from mvp.rl.records import read_metrics
 
+_CRITERION_STYLES = ("--", ":", "-.")
+
 
 def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> list[str]:
+    import matplotlib
+    from matplotlib.lines import Line2D
+
     groups: dict[str, list[list[dict]]] = collections.defaultdict(list)
     for label, run_dir in runs:
         groups[label].append(read_metrics(run_dir))
     labels = []
+    handles: list = []  # the legend: one solid line per run, then one grey line per criterion
+    styles: dict[str, str] = {}
     for label, group in groups.items():
         n = min(len(rows) for rows in group)
         steps = np.array([r["env_steps"] for r in group[0][:n]]) / 1e6
@@ -27,25 +35,37 @@ def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> list[str
         if key == "success_rate":  # criteria every row of every run of the group logs
             logged = set.intersection(*(set(r) for rows in group for r in rows[:n]))
             for k in sorted(k for k in logged if k.startswith("criterion/")):
-                keys.append((k, f"{name}: {k.split('/', 1)[1]}", "--"))
-        colour = None
+                criterion = k.split("/", 1)[1]
+                style = styles.setdefault(
+                    criterion, _CRITERION_STYLES[len(styles) % len(_CRITERION_STYLES)]
+                )
+                keys.append((k, f"{name}: {criterion}", style))
+        # Past the default cycle's 10 colours, tab20's 20 keep the runs apart (its dark shades
+        # first, then its light ones).
+        i = len(handles) % 20
+        colour = matplotlib.colormaps["tab20"](2 * i % 20 + i // 10) if len(groups) > 10 else None
         for k, text, style in keys:
             values = np.array([[r[k] for r in rows[:n]] for rows in group])
             (line,) = ax.plot(steps, values.mean(0), style, color=colour, label=text)
+            if k == key:  # the run's own curve
+                handles.append(line)
             colour = line.get_color()
             if len(group) > 1:
                 ax.fill_between(steps, values.min(0), values.max(0), color=colour, alpha=0.2)
             labels.append(text)
+    handles += [Line2D([], [], color="grey", linestyle=st, label=c) for c, st in styles.items()]
     ax.set_xlabel("env steps (M)")
     ax.set_ylabel(key.replace("_", " "))
     if key == "success_rate":
         ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    if len(labels) > 6:  # beside the axes, where it hides no curve
-        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)
+    if len(handles) > 6:  # beside the axes, where it hides no curve
+        ax.legend(
+            handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False
+        )
     else:
-        ax.legend(loc="best", fontsize=8)
+        ax.legend(handles=handles, loc="best", fontsize=8)
     return labels
 
 
@@ -63,7 +83,7 @@ def plot_panels(
     labels = [
         _draw(ax, runs, key, title) for ax, (title, runs) in zip(axes[0], panels, strict=True)
     ]
-    if any(len(panel) > 6 for panel in labels):  # room for the legends beside the axes
+    if any(len(ax.get_legend().legend_handles) > 6 for ax in axes[0]):  # room beside the axes
         fig.set_size_inches(fig.get_figwidth() + 3.0, fig.get_figheight())
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
