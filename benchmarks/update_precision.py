@@ -81,7 +81,12 @@ def main() -> None:
     for name, e in errors.items():
         print(f"bf16 ratio error, {name}: max |r - 1| = {e:.3f}")
     write_result(
-        {"update_s": times, "bf16_ratio_error": errors, "machine": machine(), "repeats": args.repeats},
+        {
+            "update_s": times,
+            "bf16_ratio_error": errors,
+            "machine": machine(),
+            "repeats": args.repeats,
+        },
         args.out,
     )
 

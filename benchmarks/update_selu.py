@@ -11,11 +11,11 @@ import time
 
 import torch
 from torch import nn
+from update_precision import synthetic_storage  # benchmarks/, this script's folder
 
 from mvp.bench.common import machine, write_result
 from mvp.rl.networks import SELU, ActorCritic, StateInput
 from mvp.rl.ppo import PPO, PPOConfig
-from mvp.rl.storage import RolloutStorage
 
 
 def build(activation: type[nn.Module]) -> PPO:
@@ -33,11 +33,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default="out/bench_update_selu.json")
     args = parser.parse_args()
-    storage = RolloutStorage(32, 256, {"state": (40,)}, 9, torch.device("cpu"))
-    for buf in (storage.obs["state"], storage.actions, storage.log_probs, storage.values):
-        buf.normal_()
-    storage.advantages.normal_()
-    storage.returns.normal_()
+    storage = synthetic_storage()
     runs = {"torch nn.SELU": build(nn.SELU), "mvp SELU": build(SELU)}
     times: dict[str, list[float]] = {name: [] for name in runs}
     for ppo in runs.values():
