@@ -186,6 +186,9 @@ def test_init_from_starts_a_new_run_from_another_runs_networks(tmp_path) -> None
     ppo = PPOConfig(num_steps=16, epochs=2, num_minibatches=2, normalize_obs=True)
     train(small(str(tmp_path / "first"), ppo=ppo))
     first = load_checkpoint(tmp_path / "first" / "checkpoint.pt", "ppo")
+    # Episodes of a few hundred steps do not end in 2 x 16 steps: give the source a window.
+    first["episodes"] = {"success": [1.0, 0.0, 1.0, 1.0], "return": [5.0] * 4, "length": [9] * 4}
+    save_checkpoint(tmp_path / "first" / "checkpoint.pt", first, "ppo")
     cfg = small(str(tmp_path / "next"), ppo=ppo, init_from=str(tmp_path / "first"))
     runner = Runner(dataclasses.replace(cfg, learning_rate=1e-4, iterations=3))
     state = runner.model.state_dict()
@@ -198,6 +201,7 @@ def test_init_from_starts_a_new_run_from_another_runs_networks(tmp_path) -> None
     assert runner.iteration == 0  # a new run: its own budget and schedule ...
     row = runner.train_iteration()
     assert row["iteration"] == 1 and row["learning_rate"] < 1e-4
+    assert row["success_rate"] == 0.75 and row["episode_return"] == 5.0  # the source's window
     assert row["env_steps"] == 256 + 16 * 8  # ... on top of the source's experience
     runner.close()
     source = {"run": str(tmp_path / "first"), "iteration": 2, "env_steps": 256, "task_options": []}

@@ -62,7 +62,9 @@ class TrainConfig:
     normalisers) and Adam's moments, for training on with a new budget or learning rate. The
     iteration count, the learning-rate schedule, the envs and the logs start afresh; the task and
     observation must match; env steps count on from the source's (the policy's experience), so the
-    curves continue its. Not --resume, which continues the same run."""
+    curves continue its, and the logged success, return and criteria start from the source's last
+    episode windows (the same policy's episodes) until this run's own episodes replace them. Not
+    --resume, which continues the same run."""
     checkpoint_every: int = 25
     """Iterations between checkpoints (one is always written at the end)."""
     tensorboard: bool = True
@@ -469,8 +471,13 @@ class Runner:
             "env_steps": ckpt["env_steps"],
             "task_options": list(ckpt["config"].get("task_options", ())),
         }
-        # The policy's experience: curves over env steps continue where the source's ended.
+        # The policy's experience: curves over env steps continue where the source's ended, and
+        # until this run's first episodes end (a whole episode length) its windows report the
+        # source's last episodes, of the same policy, not the 0 of an empty window.
         self.env_steps = ckpt["env_steps"]
+        for k, v in ckpt["episodes"].items():
+            if k in self.episodes:
+                self.episodes[k].extend(v)
 
     def _restore(self, ckpt: dict[str, Any]) -> None:
         self._load_networks(ckpt)
