@@ -324,7 +324,8 @@ def test_unknown_task(tmp_path) -> None:
 def test_eval_writes_result_and_video(tmp_path) -> None:
     train(small(str(tmp_path), iterations=1))
     result = evaluate(str(tmp_path), episodes=4, num_envs=4, video_episodes=1, video_size=64)
-    assert result["episodes"] >= 4 and 0.0 <= result["success_rate"] <= 1.0
+    assert result["episodes"] == 4 and result["episodes_per_env"] == 1  # each env's first
+    assert 0.0 <= result["success_rate"] <= 1.0
     lo, hi = result["success_ci95"]
     assert lo <= result["success_rate"] <= hi
     assert (tmp_path / "eval.mp4").stat().st_size > 0

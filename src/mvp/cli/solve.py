@@ -14,9 +14,9 @@ class SolveConfig:
     task: str = "FrankaPick"
     """Registered task name (see `mvp tasks`)."""
     episodes: int = 16
-    """Finished episodes to measure (the first one of each env slot, then the next ones)."""
+    """Finished episodes to measure: each env's first ceil(episodes / num_envs)."""
     num_envs: int = 8
-    """Envs stepped together."""
+    """Envs stepped together (at most `episodes`)."""
     seed: int = 0
     """Reset seed: the same seed gives the same episodes."""
     object: str | None = None
@@ -28,25 +28,24 @@ class SolveConfig:
 def main(cfg: SolveConfig) -> dict[str, float]:
     import numpy as np
 
-    from mvp.envs import PixMCEnv, make_task
+    from mvp.envs import EpisodeQuota, PixMCEnv, make_task
     from mvp.envs.scripted import make_solver
 
     options = {k: v for k, v in (("object", cfg.object), ("distractor", cfg.distractor)) if v}
     start = time.perf_counter()
-    with PixMCEnv(
-        make_task(cfg.task, **options), cfg.num_envs, obs=("state",), seed=cfg.seed
-    ) as env:
+    num_envs = max(1, min(cfg.num_envs, cfg.episodes))
+    quota = EpisodeQuota(num_envs, cfg.episodes)
+    with PixMCEnv(make_task(cfg.task, **options), num_envs, obs=("state",), seed=cfg.seed) as env:
         solver = make_solver(env)
         env.reset(seed=cfg.seed)
         success, returns, lengths, terminated = [], [], [], 0
-        while len(success) < cfg.episodes:
+        while not quota.complete:
             _, _, term, _, info = env.step(solver.act())
-            for i in np.flatnonzero(info["done"].numpy()):
-                if len(success) < cfg.episodes:
-                    success.append(float(info["success"][i]))
-                    returns.append(float(info["episode_return"][i]))
-                    lengths.append(int(info["episode_length"][i]))
-                    terminated += bool(term[i])
+            for i in np.flatnonzero(quota.count(info["done"]).numpy()):
+                success.append(float(info["success"][i]))
+                returns.append(float(info["episode_return"][i]))
+                lengths.append(int(info["episode_length"][i]))
+                terminated += bool(term[i])
     result = {
         "success_rate": float(np.mean(success)),
         "episodes": len(success),

@@ -18,7 +18,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 import torch
 
-from mvp.envs import PixMCEnv
+from mvp.envs import EpisodeQuota, PixMCEnv
 from mvp.envs.tasks import make_task, parse_task_options
 from mvp.files import write_text_atomic
 from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, to_numpy
@@ -707,7 +707,11 @@ def evaluate(
     video_size: int = 256,
     sample: bool = False,
 ) -> dict[str, Any]:
-    """Deterministic (mean) actions until `episodes` episodes ended; writes eval.json, eval.mp4.
+    """Deterministic (mean) actions over at least `episodes` episodes; writes eval.json, eval.mp4.
+
+    Every env counts its first ceil(episodes / num_envs) episodes (num_envs is cut to `episodes`
+    if larger), so that long and short episodes count alike: the first `episodes` episodes to end
+    would over-represent the short ones, which end early by a termination and are mostly failures.
 
     `sample=True` draws the actions from the policy's Gaussian instead, as in training (torch's
     generator seeded with `seed`), and writes eval-sampled.json / .mp4: a diagnostic beside the
@@ -727,6 +731,8 @@ def _evaluate(
     video_size: int,
     sample: bool,
 ) -> dict[str, Any]:
+    num_envs = max(1, min(num_envs, episodes))
+    quota = EpisodeQuota(num_envs, episodes)
     ckpt, cfg, env, model, encoder = load_policy(run_dir, num_envs, seed)
     try:
         obs = env.reset(seed=seed)
@@ -735,7 +741,7 @@ def _evaluate(
         returns: list[float] = []
         frames: list[np.ndarray] = []
         video_done = 0
-        while len(successes) < episodes:
+        while not quota.complete:
             if video_done < video_episodes:
                 third_w = (video_size * 4 // 3) // 16 * 16
                 frames.append(
@@ -749,13 +755,14 @@ def _evaluate(
                 )
             actions, _, _ = model.act(model_obs(obs, encoder), deterministic=not sample)
             obs, _, _, _, info = env.step(actions)
-            done = info["done"]
+            done = info["done"].cpu()
             if bool(done[0]):
                 video_done += 1
-            successes.extend(info["success"][done].tolist())
+            counted = quota.count(done)
+            successes.extend(info["success"].cpu()[counted].tolist())
             for k, v in info["criteria"].items():
-                criteria[k].extend(v[done].tolist())
-            returns.extend(info["episode_return"][done].tolist())
+                criteria[k].extend(v.cpu()[counted].tolist())
+            returns.extend(info["episode_return"].cpu()[counted].tolist())
     finally:
         env.close()
     n, k = len(successes), int(sum(successes))
@@ -765,6 +772,7 @@ def _evaluate(
         "task_options": list(cfg.task_options),
         "actions": "sampled" if sample else "mean",
         "episodes": n,
+        "episodes_per_env": quota.per_env,
         "success_rate": k / n,
         "success_ci95": [lo, hi],
         "mean_return": float(np.mean(returns)),

@@ -1,0 +1,25 @@
+from __future__ import annotations
+
+import pytest
+import torch
+
+from mvp.envs import EpisodeQuota
+
+
+def test_each_env_counts_its_first_episodes_however_short() -> None:
+    quota = EpisodeQuota(num_envs=2, episodes=4)
+    assert quota.per_env == 2
+    counted = torch.zeros(2, dtype=torch.long)
+    steps = 0
+    while not quota.complete:
+        steps += 1
+        # Env 0's episodes end every step (short, like terminated failures), env 1's every 3rd.
+        counted += quota.count(torch.tensor([True, steps % 3 == 0]))
+    assert steps == 6 and counted.tolist() == [2, 2]  # not env 0's first 4 alone
+    assert quota.ended.tolist() == [6, 2]
+
+
+def test_the_quota_rounds_up_and_refuses_nothing_to_count() -> None:
+    assert EpisodeQuota(num_envs=50, episodes=201).per_env == 5
+    with pytest.raises(ValueError, match="at least one env and one episode"):
+        EpisodeQuota(num_envs=4, episodes=0)
