@@ -9,7 +9,7 @@ import torch
 
 from mvp.rl.gae import compute_gae
 from mvp.rl.networks import SELU, ActorCritic, RunningNorm, StateInput, mlp
-from mvp.rl.ppo import PPO, PPOConfig, cosine_lr, policy_loss, value_loss
+from mvp.rl.ppo import PPO, NonFiniteLossError, PPOConfig, cosine_lr, policy_loss, value_loss
 from mvp.rl.storage import RolloutStorage
 
 
@@ -226,3 +226,15 @@ def test_value_normalisation_lets_the_critic_reach_returns_in_the_thousands(
         assert error < 60.0  # of returns 1000 +- 100
     else:  # the grad-norm clip and Adam's step bound how far the raw critic's output moves
         assert error > 800.0
+
+
+def test_an_infinite_gradient_of_a_finite_loss_stops_before_the_step() -> None:
+    torch.manual_seed(0)
+    model = ActorCritic(StateInput(3), action_dim=2)
+    storage = _value_rollout(model)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    model.critic[0].weight.register_hook(lambda grad: grad * float("inf"))
+    ppo = PPO(model, PPOConfig(epochs=1, num_minibatches=1), total_iterations=1)
+    with pytest.raises(NonFiniteLossError, match="non-finite gradient norm .* was finite"):
+        ppo.update(storage)
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in before.items())

@@ -177,7 +177,17 @@ class PPO:
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 self._all_reduce_gradients()
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
+                norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
+                if not torch.isfinite(norm):
+                    # A finite loss can still overflow its gradient; clipping an infinite norm
+                    # would scale the gradient by 0 (inf * 0 = NaN) and the step would write
+                    # NaNs into the networks, which a later checkpoint would then keep.
+                    raise NonFiniteLossError(
+                        f"non-finite gradient norm (the loss, {loss.item()}, was finite) at "
+                        f"epoch {self.epoch}; stopping before the step, so the networks and the "
+                        "last checkpoint are intact. Lower the learning rate or check the "
+                        "rewards and observations for extreme values."
+                    )
                 self.optimizer.step()
                 with torch.no_grad():
                     log_ratio = log_probs - batch["log_probs"]
