@@ -25,6 +25,7 @@ cfg = TrainConfig(
     ),
 )
 runner = Runner(cfg)
+torch.save(torch.get_rng_state(), os.path.join(out, f"rng_{rank}.pt"))  # its exploration noise
 torch.save(
     {k: v.clone() for k, v in runner.model.state_dict().items()},
     os.path.join(out, f"initial_{rank}.pt"),

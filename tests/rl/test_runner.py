@@ -406,6 +406,9 @@ def test_two_processes_keep_identical_parameters(tmp_path, torchrun) -> None:
         torch.testing.assert_close(p0[k], p1[k], rtol=0, atol=0)
     first = torch.load(tmp_path / "initial_0.pt", weights_only=True)
     assert any(not torch.equal(first[k], p0[k]) for k in p0)  # the updates did change them
+    # Each rank draws its own exploration noise.
+    rng = [torch.load(tmp_path / f"rng_{r}.pt", weights_only=True) for r in (0, 1)]
+    assert not torch.equal(rng[0], rng[1])
     # The state and return normalisers merged both ranks' rollouts: 3 iterations x 8 steps x 4
     # envs x 2 ranks.
     assert p0["input.norm.count"].item() == 3 * 8 * 4 * 2

@@ -373,6 +373,10 @@ class Runner:
         self.model, self.encoder = build_model(cfg, self.env, self.device)
         self.encoder_identity = encoder_identity(self.encoder)
         broadcast_parameters(self.model)
+        if self.dist.rank > 0:
+            # Every rank built the same networks from one seed; from here on each draws its own
+            # exploration noise (rank 0 keeps the single-process sequence).
+            torch.manual_seed(cfg.seed + 10007 * self.dist.rank)
         self.ppo = PPO(self.model, cfg.ppo, cfg.total_iterations, seed=cfg.seed + self.dist.rank)
         self.obs = self.env.reset(seed=cfg.seed + 10007 * self.dist.rank)
         example = self._model_obs(self.obs)
@@ -420,6 +424,10 @@ class Runner:
             "ppo_epoch": self.ppo.epoch,
             "rng": {
                 "torch": torch.get_rng_state(),
+                # On a GPU the action noise comes from the device's generator.
+                "cuda": torch.cuda.get_rng_state(self.device)
+                if self.device.type == "cuda"
+                else None,
                 "ppo": self.ppo.generator.get_state(),
                 "numpy": np.random.get_state()[1],
                 "python": list(random.getstate()[1]),
@@ -488,6 +496,8 @@ class Runner:
         )
         self.train_time_s = float(ckpt.get("train_time_s", 0.0))
         torch.set_rng_state(ckpt["rng"]["torch"])
+        if self.device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
+            torch.cuda.set_rng_state(ckpt["rng"]["cuda"], self.device)
         self.ppo.generator.set_state(ckpt["rng"]["ppo"])
         np.random.set_state(("MT19937", ckpt["rng"]["numpy"].numpy(), 624, 0, 0.0))
         random.setstate((3, tuple(ckpt["rng"]["python"]), None))
