@@ -418,6 +418,19 @@ def test_two_processes_keep_identical_parameters(tmp_path, torchrun) -> None:
     assert not os.path.exists(tmp_path / "run" / "rank1")  # only rank 0 writes
 
 
+def test_two_processes_resume_exactly(tmp_path, torchrun) -> None:
+    worker = os.path.join(os.path.dirname(__file__), "ddp_resume_worker.py")
+    torchrun(worker, str(tmp_path), timeout=180)
+    params = torch.load(tmp_path / "params.pt", weights_only=True)
+    # Rank 1's rollout feeds the shared update: without its own envs and generators restored,
+    # the resumed parameters would differ from the uninterrupted run's.
+    for k, v in params["full"].items():
+        torch.testing.assert_close(params["resumed"][k], v, rtol=0, atol=0)
+    ckpt = load_checkpoint(tmp_path / "part" / "checkpoint.pt", "ppo")
+    assert len(ckpt["ranks"]) == 2 and ckpt["ranks"][0]["rng"]["ppo"].equal(ckpt["rng"]["ppo"])
+    assert not ckpt["ranks"][0]["rng"]["torch"].equal(ckpt["ranks"][1]["rng"]["torch"])
+
+
 def test_two_iteration_pixel_run_with_frozen_encoder(tmp_path) -> None:
     cfg = small(
         str(tmp_path), obs="pixels", encoder="vit_tiny_patch16.random", image_size=32, num_envs=4

@@ -411,8 +411,29 @@ class Runner:
         return model_obs(obs, self.encoder)
 
     # -- checkpoints ---------------------------------------------------------------------------
-    def _payload(self) -> dict[str, Any]:
+    def _rank_state(self) -> dict[str, Any]:
+        """What each rank holds of its own: its generators, its envs, its episode windows."""
+        numpy_state = np.random.get_state()
         return {
+            "rng": {
+                "torch": torch.get_rng_state(),
+                # On a GPU the action noise comes from the device's generator.
+                "cuda": torch.cuda.get_rng_state(self.device)
+                if self.device.type == "cuda"
+                else None,
+                "ppo": self.ppo.generator.get_state(),
+                "numpy": numpy_state[1],
+                "numpy_position": [int(numpy_state[2]), int(numpy_state[3]), float(numpy_state[4])],
+                "python": list(random.getstate()[1]),
+            },
+            "env": self.env.get_state(),
+            "episodes": {k: list(v) for k, v in self.episodes.items()},
+        }
+
+    def _payload(self, ranks: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+        """The checkpoint: shared state, rank 0's own state at the top level (what a single
+        process resumes from), and under `ranks` every rank's, when there are several."""
+        payload = {
             "task": self.cfg.task,
             "obs": self.cfg.obs,
             "config": dataclasses.asdict(self.cfg),
@@ -422,25 +443,25 @@ class Runner:
             "iteration": self.iteration,
             "env_steps": self.env_steps,
             "ppo_epoch": self.ppo.epoch,
-            "rng": {
-                "torch": torch.get_rng_state(),
-                # On a GPU the action noise comes from the device's generator.
-                "cuda": torch.cuda.get_rng_state(self.device)
-                if self.device.type == "cuda"
-                else None,
-                "ppo": self.ppo.generator.get_state(),
-                "numpy": np.random.get_state()[1],
-                "python": list(random.getstate()[1]),
-            },
-            "env": self.env.get_state(),
-            "episodes": {k: list(v) for k, v in self.episodes.items()},
+            **(ranks[0] if ranks else self._rank_state()),
             "train_time_s": self.train_time_s,
             "init_from": self.init_source,
         }
+        if ranks and len(ranks) > 1:
+            payload["ranks"] = ranks
+        return payload
 
     def save(self) -> None:
+        """Write the checkpoint (rank 0). Under torchrun every rank calls it: each sends its own
+        generators, envs and episode windows, so that a resume on as many ranks is exact."""
+        ranks = None
+        if self.dist.world_size > 1:
+            ranks = [None] * self.dist.world_size
+            torch.distributed.all_gather_object(ranks, self._rank_state())
         if self.dist.is_main:
-            save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload(), "ppo")
+            save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload(ranks), "ppo")
+        if ranks is not None:
+            torch.distributed.barrier()  # no rank goes on before the file is whole
 
     def _load_networks(self, ckpt: dict[str, Any]) -> None:
         """The checkpoint's model and Adam state, after checking they belong to this run's setup."""
@@ -495,16 +516,38 @@ class Runner:
             ckpt["ppo_epoch"],
         )
         self.train_time_s = float(ckpt.get("train_time_s", 0.0))
-        torch.set_rng_state(ckpt["rng"]["torch"])
-        if self.device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
-            torch.cuda.set_rng_state(ckpt["rng"]["cuda"], self.device)
-        self.ppo.generator.set_state(ckpt["rng"]["ppo"])
-        np.random.set_state(("MT19937", ckpt["rng"]["numpy"].numpy(), 624, 0, 0.0))
-        random.setstate((3, tuple(ckpt["rng"]["python"]), None))
-        for k, v in ckpt["episodes"].items():
+        own = self._own_state(ckpt)
+        if own is None:
+            return  # envs from reset, generators as seeded for this rank
+        rng = own["rng"]
+        torch.set_rng_state(rng["torch"])
+        if self.device.type == "cuda" and rng.get("cuda") is not None:
+            torch.cuda.set_rng_state(rng["cuda"], self.device)
+        self.ppo.generator.set_state(rng["ppo"])
+        position = rng.get("numpy_position", (624, 0, 0.0))  # older checkpoints: not saved
+        np.random.set_state(("MT19937", rng["numpy"].numpy(), *position))
+        random.setstate((3, tuple(rng["python"]), None))
+        for k, v in own["episodes"].items():
             self.episodes[k].extend(v)
-        if self.dist.world_size == 1:
-            self.obs = self.env.set_state(to_numpy(ckpt["env"]))
+        self.obs = self.env.set_state(to_numpy(own["env"]))
+
+    def _own_state(self, ckpt: dict[str, Any]) -> dict[str, Any] | None:
+        """This rank's generators, envs and episodes in `ckpt`; None where it has none (a
+        checkpoint of another number of ranks, or of one rank from before ranks were saved)."""
+        world = self.dist.world_size
+        ranks = ckpt.get("ranks")
+        if world == 1 and not ranks:
+            return ckpt
+        if ranks and len(ranks) == world:
+            return ranks[self.dist.rank]
+        if self.dist.is_main:
+            print(
+                f"note: the checkpoint was written by {len(ranks) if ranks else 1} process(es) "
+                f"and this run has {world}: the envs restart from reset and the random "
+                "generators from this run's seeds, so the resumed run is not an exact "
+                "continuation (networks, optimiser and schedule are)."
+            )
+        return None
 
     # -- training ------------------------------------------------------------------------------
     @torch.no_grad()
