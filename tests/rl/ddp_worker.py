@@ -8,6 +8,7 @@ import sys
 
 import torch
 
+from mvp.rl.distributed import all_mean_dict
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.runner import Runner, TrainConfig
 
@@ -32,7 +33,8 @@ torch.save(
 )
 summary = runner.train()
 torch.save(runner.model.state_dict(), os.path.join(out, f"params_{rank}.pt"))
+means = all_mean_dict({"a": float(rank), "b": 2.0 * rank + 1}, torch.device("cpu"))
 if rank == 0:
     with open(os.path.join(out, "ranks.json"), "w") as f:
-        json.dump(summary, f)
+        json.dump({**summary, "means": means}, f)
 runner.close()

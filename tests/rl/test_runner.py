@@ -415,6 +415,7 @@ def test_two_processes_keep_identical_parameters(tmp_path, torchrun) -> None:
     assert p0["value_norm.count"].item() == 3 * 8 * 4 * 2
     logs = json.loads(pathlib.Path(tmp_path / "ranks.json").read_text())
     assert logs["world_size"] == 2
+    assert logs["means"] == {"a": 0.5, "b": 2.0}  # what the logged rows average over ranks
     assert not os.path.exists(tmp_path / "run" / "rank1")  # only rank 0 writes
 
 

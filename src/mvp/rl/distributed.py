@@ -48,3 +48,13 @@ def all_mean(value: float, device: torch.device) -> float:
     t = torch.tensor([value], dtype=torch.float64, device=device)
     dist.all_reduce(t)
     return float(t.item()) / dist.get_world_size()
+
+
+def all_mean_dict(values: dict[str, float], device: torch.device) -> dict[str, float]:
+    """Means over ranks of several scalars, in one all-reduce (for logging); same keys, order."""
+    if not (dist.is_available() and dist.is_initialized()) or not values:
+        return dict(values)
+    t = torch.tensor(list(values.values()), dtype=torch.float64, device=device)
+    dist.all_reduce(t)
+    t /= dist.get_world_size()
+    return dict(zip(values, t.tolist(), strict=True))

@@ -22,7 +22,12 @@ from mvp.envs import EpisodeQuota, PixMCEnv
 from mvp.envs.tasks import make_task, parse_task_options
 from mvp.files import write_text_atomic
 from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, to_numpy
-from mvp.rl.distributed import Dist, all_mean, broadcast_parameters, init_distributed
+from mvp.rl.distributed import (
+    Dist,
+    all_mean_dict,
+    broadcast_parameters,
+    init_distributed,
+)
 from mvp.rl.gae import compute_gae
 from mvp.rl.networks import ActorCritic, StateInput
 from mvp.rl.ppo import PPO, NonFiniteLossError, PPOConfig
@@ -624,18 +629,21 @@ class Runner:
         self.env_steps += steps
         elapsed = time.perf_counter() - start
         ep = self.episodes
+        episodes = {
+            "success_rate": _mean(ep["success"]),
+            "episode_return": _mean(ep["return"]),
+            "episode_length": _mean(ep["length"]),
+            **{f"criterion/{k}": _mean(ep[k]) for k in self.env.criteria_names},
+        }
+        # Under torchrun: means over the ranks of what each measured on its own envs and
+        # minibatches, in one all-reduce (the timings are rank 0's).
+        mean = all_mean_dict({**episodes, **losses, **stats}, self.device)
         row = {
             "iteration": self.iteration,
             "env_steps": self.env_steps,
-            "success_rate": all_mean(_mean(ep["success"]), self.device),
-            "episode_return": _mean(ep["return"]),
-            "episode_length": _mean(ep["length"]),
-            **{
-                f"criterion/{k}": all_mean(_mean(ep[k]), self.device)
-                for k in self.env.criteria_names
-            },
-            **losses,
-            **stats,
+            **{k: mean[k] for k in episodes},
+            **{k: mean[k] for k in losses},
+            **{k: v if k == "rollout_time" else mean[k] for k, v in stats.items()},
             "update_time": update_time,
             "iteration_time": elapsed,
             "env_steps_per_s": steps / elapsed,
