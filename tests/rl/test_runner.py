@@ -419,7 +419,7 @@ def test_two_processes_keep_identical_parameters(tmp_path, torchrun) -> None:
     assert not os.path.exists(tmp_path / "run" / "rank1")  # only rank 0 writes
 
 
-def test_two_processes_resume_exactly(tmp_path, torchrun) -> None:
+def test_two_processes_resume_exactly(tmp_path, torchrun, capsys) -> None:
     worker = os.path.join(os.path.dirname(__file__), "ddp_resume_worker.py")
     torchrun(worker, str(tmp_path), timeout=180)
     params = torch.load(tmp_path / "params.pt", weights_only=True)
@@ -430,6 +430,9 @@ def test_two_processes_resume_exactly(tmp_path, torchrun) -> None:
     ckpt = load_checkpoint(tmp_path / "part" / "checkpoint.pt", "ppo")
     assert len(ckpt["ranks"]) == 2 and ckpt["ranks"][0]["rng"]["ppo"].equal(ckpt["rng"]["ppo"])
     assert not ckpt["ranks"][0]["rng"]["torch"].equal(ckpt["ranks"][1]["rng"]["torch"])
+    # On another number of processes the resume says it is not an exact continuation.
+    Runner(TrainConfig(resume=str(tmp_path / "part"), progress=False)).close()
+    assert "written by 2 process(es) and this run has 1" in capsys.readouterr().out
 
 
 def test_two_iteration_pixel_run_with_frozen_encoder(tmp_path) -> None:
