@@ -22,7 +22,7 @@ from mvp.rl.storage import RolloutStorage
 
 def synthetic_storage() -> RolloutStorage:
     storage = RolloutStorage(32, 256, {"state": (40,)}, 9, torch.device("cpu"))
-    for buf in (storage.obs["state"], storage.actions, storage.values):
+    for buf in (storage.obs["state"], storage.actions, storage.log_probs, storage.values):
         buf.normal_()
     storage.advantages.normal_()
     storage.returns.normal_()

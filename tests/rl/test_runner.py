@@ -432,7 +432,7 @@ def test_two_processes_resume_exactly(tmp_path, torchrun, capsys) -> None:
     assert not ckpt["ranks"][0]["rng"]["torch"].equal(ckpt["ranks"][1]["rng"]["torch"])
     # On another number of processes the resume says it is not an exact continuation.
     Runner(TrainConfig(resume=str(tmp_path / "part"), progress=False)).close()
-    assert "written by 2 process(es) and this run has 1" in capsys.readouterr().out
+    assert "generators of 2 process(es) and this run has 1" in capsys.readouterr().out
 
 
 def test_two_iteration_pixel_run_with_frozen_encoder(tmp_path) -> None:

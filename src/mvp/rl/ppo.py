@@ -184,9 +184,9 @@ class PPO:
                     # NaNs into the networks, which a later checkpoint would then keep.
                     raise NonFiniteLossError(
                         f"non-finite gradient norm (the loss, {loss.item()}, was finite) at "
-                        f"epoch {self.epoch}; stopping before the step, so the networks and the "
-                        "last checkpoint are intact. Lower the learning rate or check the "
-                        "rewards and observations for extreme values."
+                        f"epoch {self.epoch}; stopping before this step writes NaNs into the "
+                        "networks, so the last checkpoint is intact. Lower the learning rate or "
+                        "check the rewards and observations for extreme values."
                     )
                 self.optimizer.step()
                 with torch.no_grad():

@@ -523,7 +523,12 @@ class Runner:
         self.train_time_s = float(ckpt.get("train_time_s", 0.0))
         own = self._own_state(ckpt)
         if own is None:
-            return  # envs from reset, generators as seeded for this rank
+            # Envs from reset, generators as seeded for this rank; rank 0's episode windows,
+            # so that the logged rates do not drop to 0 until new episodes end.
+            for k, v in ckpt["episodes"].items():
+                if k in self.episodes:
+                    self.episodes[k].extend(v)
+            return
         rng = own["rng"]
         torch.set_rng_state(rng["torch"])
         if self.device.type == "cuda" and rng.get("cuda") is not None:
@@ -547,8 +552,9 @@ class Runner:
             return ranks[self.dist.rank]
         if self.dist.is_main:
             print(
-                f"note: the checkpoint was written by {len(ranks) if ranks else 1} process(es) "
-                f"and this run has {world}: the envs restart from reset and the random "
+                f"note: the checkpoint holds the envs and generators of "
+                f"{len(ranks) if ranks else 1} process(es) and this run has {world}: the envs "
+                "restart from reset and the random "
                 "generators from this run's seeds, so the resumed run is not an exact "
                 "continuation (networks, optimiser and schedule are)."
             )
