@@ -21,5 +21,7 @@ def test_each_env_counts_its_first_episodes_however_short() -> None:
 
 def test_the_quota_rounds_up_and_refuses_nothing_to_count() -> None:
     assert EpisodeQuota(num_envs=50, episodes=201).per_env == 5
+    few = EpisodeQuota(num_envs=8, episodes=5)  # more envs than episodes: 5 envs, one each
+    assert few.num_envs == 5 and few.per_env == 1 and few.ended.shape == (5,)
     with pytest.raises(ValueError, match="at least one env and one episode"):
         EpisodeQuota(num_envs=4, episodes=0)

@@ -33,9 +33,9 @@ def main(cfg: SolveConfig) -> dict[str, float]:
 
     options = {k: v for k, v in (("object", cfg.object), ("distractor", cfg.distractor)) if v}
     start = time.perf_counter()
-    num_envs = max(1, min(cfg.num_envs, cfg.episodes))
-    quota = EpisodeQuota(num_envs, cfg.episodes)
-    with PixMCEnv(make_task(cfg.task, **options), num_envs, obs=("state",), seed=cfg.seed) as env:
+    quota = EpisodeQuota(max(1, cfg.num_envs), cfg.episodes)
+    task = make_task(cfg.task, **options)
+    with PixMCEnv(task, quota.num_envs, obs=("state",), seed=cfg.seed) as env:
         solver = make_solver(env)
         env.reset(seed=cfg.seed)
         success, returns, lengths, terminated = [], [], [], 0

@@ -12,13 +12,15 @@ import torch
 
 
 class EpisodeQuota:
-    """Each of `num_envs` envs counts its first ceil(episodes / num_envs) finished episodes."""
+    """Each env counts its first ceil(episodes / num_envs) finished episodes. `num_envs` is cut
+    to `episodes` (an env more would only add episodes); step `self.num_envs` envs."""
 
     def __init__(self, num_envs: int, episodes: int):
         if num_envs < 1 or episodes < 1:
             raise ValueError(f"need at least one env and one episode, got {num_envs}, {episodes}")
-        self.per_env = math.ceil(episodes / num_envs)
-        self.ended = torch.zeros(num_envs, dtype=torch.long)
+        self.num_envs = min(num_envs, episodes)
+        self.per_env = math.ceil(episodes / self.num_envs)
+        self.ended = torch.zeros(self.num_envs, dtype=torch.long)
 
     def count(self, done: torch.Tensor) -> torch.Tensor:
         """The envs whose episode, ended this step (`done`, bool per env), is counted."""

@@ -41,15 +41,6 @@ def broadcast_parameters(module: torch.nn.Module) -> None:
             dist.broadcast(p.data, src=0)
 
 
-def all_mean(value: float, device: torch.device) -> float:
-    """Mean of a scalar over ranks (for logging)."""
-    if not (dist.is_available() and dist.is_initialized()):
-        return value
-    t = torch.tensor([value], dtype=torch.float64, device=device)
-    dist.all_reduce(t)
-    return float(t.item()) / dist.get_world_size()
-
-
 def all_mean_dict(values: dict[str, float], device: torch.device) -> dict[str, float]:
     """Means over ranks of several scalars, in one all-reduce (for logging); same keys, order."""
     if not (dist.is_available() and dist.is_initialized()) or not values:

@@ -452,7 +452,7 @@ class Runner:
             "train_time_s": self.train_time_s,
             "init_from": self.init_source,
         }
-        if ranks and len(ranks) > 1:
+        if ranks:  # only gathered when there are several
             payload["ranks"] = ranks
         return payload
 
@@ -509,7 +509,11 @@ class Runner:
         # until this run's first episodes end (a whole episode length) its windows report the
         # source's last episodes, of the same policy, not the 0 of an empty window.
         self.env_steps = ckpt["env_steps"]
-        for k, v in ckpt["episodes"].items():
+        self._extend_episodes(ckpt["episodes"])
+
+    def _extend_episodes(self, episodes: dict[str, list[float]]) -> None:
+        """Append a checkpoint's episode windows to this run's (the keys this task logs)."""
+        for k, v in episodes.items():
             if k in self.episodes:
                 self.episodes[k].extend(v)
 
@@ -525,9 +529,7 @@ class Runner:
         if own is None:
             # Envs from reset, generators as seeded for this rank; rank 0's episode windows,
             # so that the logged rates do not drop to 0 until new episodes end.
-            for k, v in ckpt["episodes"].items():
-                if k in self.episodes:
-                    self.episodes[k].extend(v)
+            self._extend_episodes(ckpt["episodes"])
             return
         rng = own["rng"]
         torch.set_rng_state(rng["torch"])
@@ -537,8 +539,7 @@ class Runner:
         position = rng.get("numpy_position", (624, 0, 0.0))  # older checkpoints: not saved
         np.random.set_state(("MT19937", rng["numpy"].numpy(), *position))
         random.setstate((3, tuple(rng["python"]), None))
-        for k, v in own["episodes"].items():
-            self.episodes[k].extend(v)
+        self._extend_episodes(own["episodes"])
         self.obs = self.env.set_state(to_numpy(own["env"]))
 
     def _own_state(self, ckpt: dict[str, Any]) -> dict[str, Any] | None:
@@ -642,14 +643,13 @@ class Runner:
             **{f"criterion/{k}": _mean(ep[k]) for k in self.env.criteria_names},
         }
         # Under torchrun: means over the ranks of what each measured on its own envs and
-        # minibatches, in one all-reduce (the timings are rank 0's).
-        mean = all_mean_dict({**episodes, **losses, **stats}, self.device)
+        # minibatches (reward terms included), in one all-reduce; the timings are rank 0's.
+        rollout_time = stats.pop("rollout_time")
         row = {
             "iteration": self.iteration,
             "env_steps": self.env_steps,
-            **{k: mean[k] for k in episodes},
-            **{k: mean[k] for k in losses},
-            **{k: v if k == "rollout_time" else mean[k] for k, v in stats.items()},
+            **all_mean_dict({**episodes, **losses, **stats}, self.device),
+            "rollout_time": rollout_time,
             "update_time": update_time,
             "iteration_time": elapsed,
             "env_steps_per_s": steps / elapsed,
@@ -798,9 +798,8 @@ def _evaluate(
     video_size: int,
     sample: bool,
 ) -> dict[str, Any]:
-    num_envs = max(1, min(num_envs, episodes))
-    quota = EpisodeQuota(num_envs, episodes)
-    ckpt, cfg, env, model, encoder = load_policy(run_dir, num_envs, seed)
+    quota = EpisodeQuota(max(1, num_envs), episodes)
+    ckpt, cfg, env, model, encoder = load_policy(run_dir, quota.num_envs, seed)
     try:
         obs = env.reset(seed=seed)
         successes: list[float] = []
