@@ -25,3 +25,15 @@ def test_the_quota_rounds_up_and_refuses_nothing_to_count() -> None:
     assert few.num_envs == 5 and few.per_env == 1 and few.ended.shape == (5,)
     with pytest.raises(ValueError, match="at least one env and one episode"):
         EpisodeQuota(num_envs=4, episodes=0)
+    with pytest.raises(ValueError, match="--num-envs"):
+        EpisodeQuota(num_envs=0, episodes=4)
+
+
+def test_evaluations_refuse_zero_envs_instead_of_running_one(tmp_path) -> None:
+    from mvp.cli.solve import SolveConfig, main as solve
+    from mvp.rl.runner import evaluate
+
+    with pytest.raises(ValueError, match="num_envs=0"):
+        solve(SolveConfig(task="FrankaReach", episodes=2, num_envs=0))
+    with pytest.raises(ValueError, match="num_envs=0"):
+        evaluate(str(tmp_path), episodes=2, num_envs=0, video_episodes=0)

@@ -33,7 +33,7 @@ def main(cfg: SolveConfig) -> dict[str, float]:
 
     options = {k: v for k, v in (("object", cfg.object), ("distractor", cfg.distractor)) if v}
     start = time.perf_counter()
-    quota = EpisodeQuota(max(1, cfg.num_envs), cfg.episodes)
+    quota = EpisodeQuota(cfg.num_envs, cfg.episodes)
     task = make_task(cfg.task, **options)
     with PixMCEnv(task, quota.num_envs, obs=("state",), seed=cfg.seed) as env:
         solver = make_solver(env)

@@ -17,7 +17,10 @@ class EpisodeQuota:
 
     def __init__(self, num_envs: int, episodes: int):
         if num_envs < 1 or episodes < 1:
-            raise ValueError(f"need at least one env and one episode, got {num_envs}, {episodes}")
+            raise ValueError(
+                f"an evaluation needs at least one env and one episode, got num_envs={num_envs}, "
+                f"episodes={episodes}; pass --num-envs and --episodes of 1 or more"
+            )
         self.num_envs = min(num_envs, episodes)
         self.per_env = math.ceil(episodes / self.num_envs)
         self.ended = torch.zeros(self.num_envs, dtype=torch.long)

@@ -798,7 +798,7 @@ def _evaluate(
     video_size: int,
     sample: bool,
 ) -> dict[str, Any]:
-    quota = EpisodeQuota(max(1, num_envs), episodes)
+    quota = EpisodeQuota(num_envs, episodes)
     ckpt, cfg, env, model, encoder = load_policy(run_dir, quota.num_envs, seed)
     try:
         obs = env.reset(seed=seed)
