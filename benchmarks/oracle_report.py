@@ -111,9 +111,9 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
             cmd += f" --arm-target-lead {cfg['arm_target_lead']:g}"
             label += f" arm_target_lead={cfg['arm_target_lead']:g}"
         if cfg.get("init_from"):  # a new run from another run's networks
-            source = os.path.basename(os.path.normpath(cfg["init_from"]))
-            cmd += f" --init-from runs/{source}"
-            label += f" from {source}"
+            parent = os.path.basename(os.path.normpath(cfg["init_from"]))
+            cmd += f" --init-from runs/{parent}"
+            label += f" from {parent}"
         for text, flag in _ppo_overrides(cfg.get("ppo", {})):
             cmd += f" {flag}"
             label += f" {text}"
