@@ -30,13 +30,13 @@ from mvp.rl.ppo import PPOConfig
 from mvp.rl.records import load_record, make_record, record_rows, write_record
 
 
-def _runs(runs_dir: str, records_dir: str | None) -> dict[str, tuple[str, dict]]:
-    """name -> (source for the plots: run folder or record file, record), sorted by name."""
-    runs: dict[str, tuple[str, dict]] = {}
+def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
+    """name -> record (of the run folder where it is there, else the record file), by name."""
+    runs: dict[str, dict] = {}
     if records_dir:
         for path in glob.glob(os.path.join(records_dir, "*-state-s*.json")):
             record = load_record(path)
-            runs[record["run"]] = (path, record)
+            runs[record["run"]] = record
     for run in glob.glob(os.path.join(runs_dir, "*-state-s*")):
         if not os.path.isfile(os.path.join(run, "metrics.jsonl")):
             continue
@@ -45,7 +45,7 @@ def _runs(runs_dir: str, records_dir: str | None) -> dict[str, tuple[str, dict]]
             record = write_record(run, os.path.join(records_dir, f"{name}.json"))
         else:
             record = make_record(run)
-        runs[name] = (run, record)
+        runs[name] = record
     return dict(sorted(runs.items()))
 
 
@@ -82,11 +82,11 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
         "| wall-clock | command |"
     )
     print("|---|---|---|---|---|---|---|")
-    by_task: dict[str, list[tuple[str, str]]] = {}
-    for name, (source, record) in _runs(runs_dir, records_dir).items():
+    by_task: dict[str, list[tuple[str, list[dict]]]] = {}
+    for name, record in _runs(runs_dir, records_dir).items():
         rows, cfg, e = record_rows(record), record["config"], record["eval"]
         task, options = cfg["task"], " ".join(cfg.get("task_options", []))
-        by_task.setdefault(task, []).append((name, source))
+        by_task.setdefault(task, []).append((name, rows))
         wall = sum(r["iteration_time"] for r in rows)
         ev = "–"
         if e:

@@ -51,6 +51,9 @@ def test_success_plot_draws_the_criteria_every_row_logs(tmp_path) -> None:
     labels = plot_success(runs, str(out), title="KukaPick")
     assert labels == ["held run", "held run: held", "held run: opened", "old run", "resumed"]
     assert plot_panels([("t", runs[:1])], str(out), key="criterion/held") == [["held run"]]
+    # Rows already read draw as their folder does.
+    read = [(label, read_metrics(path)) for label, path in runs]
+    assert plot_success(read, str(out), title="KukaPick") == labels
 
 
 def test_the_legend_names_each_run_once_and_each_criterion_style_once(tmp_path) -> None:

@@ -13,9 +13,10 @@ import torch
 from torch import nn
 
 from mvp.encoders.frozen import FrozenEncoder
+from mvp.rl.networks import InputModule
 
 
-class PixelInput(nn.Module):
+class PixelInput(InputModule):
     """features (B, D) → LayerNorm → Linear(D, 128); proprio (B, P) → Linear(P, 128); concat."""
 
     keys = ("features", "proprio")
@@ -48,7 +49,7 @@ class PixelInput(nn.Module):
         return torch.cat([features, proprio], dim=-1)  # (B, 256)
 
 
-class EncoderPixelInput(nn.Module):
+class EncoderPixelInput(InputModule):
     """pixels (B, 3, H, W) uint8 → the encoder, trained end to end → PixelInput's layers.
 
     The paper's `--unfreeze` ablation: the rollout stores images instead of features and every

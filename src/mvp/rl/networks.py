@@ -117,7 +117,21 @@ class RunningNorm(nn.Module):
         return x * self.std.to(x.dtype) + self.mean.to(x.dtype)
 
 
-class StateInput(nn.Module):
+class InputModule(nn.Module):
+    """What the actor-critic needs of its input module: `keys` (the observations it reads),
+    `out_dim` (the width of the feature vector `forward(obs)` returns, (B, out_dim)) and
+    `update_normalizer`, which the runner calls with each rollout's observations after its update
+    (a no-op unless the module keeps running statistics)."""
+
+    keys: tuple[str, ...] = ()
+    out_dim: int
+
+    @torch.no_grad()
+    def update_normalizer(self, obs: dict[str, torch.Tensor]) -> None:
+        """Merge a batch of observations into the running statistics (no-op without them)."""
+
+
+class StateInput(InputModule):
     """Oracle state as the feature vector (no trainable parameters), optionally standardised by
     running statistics (`normalize`; not in the paper, whose PPO used the raw state)."""
 
@@ -130,7 +144,6 @@ class StateInput(nn.Module):
 
     @torch.no_grad()
     def update_normalizer(self, obs: dict[str, torch.Tensor]) -> None:
-        """Merge a batch of observations into the running statistics (no-op without them)."""
         if self.norm is not None:
             self.norm.update(obs["state"])
 
@@ -152,7 +165,7 @@ class ActorCritic(nn.Module):
 
     def __init__(
         self,
-        input_module: nn.Module,
+        input_module: InputModule,
         action_dim: int,
         hidden: Sequence[int] = (256, 128, 64),
         init_std: float = 1.0,

@@ -1,8 +1,8 @@
 """Success-rate curves over env steps from runs' metrics.jsonl, one line per run (or the mean and
-range over seeds when runs share a label); a run is its folder or its record file
-(`mvp.rl.records`). A success-rate plot also draws, in the run's colour, each task criterion the
-runs log (`criterion/<name>`, e.g. Pick's `held`), one line style per criterion; the legend
-names each run once and each criterion's style once."""
+range over seeds when runs share a label); a run is its folder, its record file
+(`mvp.rl.records`) or its rows already read. A success-rate plot also draws, in the run's
+colour, each task criterion the runs log (`criterion/<name>`, e.g. Pick's `held`), one line
+style per criterion; the legend names each run once and each criterion's style once."""
 
 from __future__ import annotations
 
@@ -14,16 +14,19 @@ import numpy as np
 
 from mvp.rl.records import read_metrics
 
+# A run to draw: its folder or record file, or its per-iteration rows already read.
+Run = str | Sequence[dict]
+
 _CRITERION_STYLES = ("--", ":", "-.")
 
 
-def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> list[str]:
+def _draw(ax, runs: Sequence[tuple[str, Run]], key: str, title: str) -> list[str]:
     import matplotlib
     from matplotlib.lines import Line2D
 
     groups: dict[str, list[list[dict]]] = collections.defaultdict(list)
-    for label, run_dir in runs:
-        groups[label].append(read_metrics(run_dir))
+    for label, run in runs:
+        groups[label].append(read_metrics(run) if isinstance(run, str) else list(run))
     labels = []
     handles: list = []  # the legend: one solid line per run, then one grey line per criterion
     styles: dict[str, str] = {}
@@ -70,7 +73,7 @@ def _draw(ax, runs: Sequence[tuple[str, str]], key: str, title: str) -> list[str
 
 
 def plot_panels(
-    panels: Sequence[tuple[str, Sequence[tuple[str, str]]]], out: str, key: str = "success_rate"
+    panels: Sequence[tuple[str, Sequence[tuple[str, Run]]]], out: str, key: str = "success_rate"
 ) -> list[list[str]]:
     """One panel per (title, runs) side by side; in each, runs sharing a label are drawn as
     their mean and min-max band over env steps. Returns each panel's curve labels."""
@@ -93,8 +96,8 @@ def plot_panels(
 
 
 def plot_success(
-    runs: Sequence[tuple[str, str]], out: str, title: str = "", key: str = "success_rate"
+    runs: Sequence[tuple[str, Run]], out: str, title: str = "", key: str = "success_rate"
 ) -> list[str]:
-    """`runs`: (label, run_dir) pairs; runs sharing a label are drawn as mean and min-max band.
-    Returns the curve labels."""
+    """`runs`: (label, run) pairs, a run its folder, record file or rows; runs sharing a label
+    are drawn as mean and min-max band. Returns the curve labels."""
     return plot_panels([(title, runs)], out, key)[0]

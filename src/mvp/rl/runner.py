@@ -627,9 +627,7 @@ class Runner:
         t_update = time.perf_counter()
         losses = self.ppo.update(self.storage)
         # After the update: the rollout and its epochs saw one normalisation (see RunningNorm).
-        update_normalizer = getattr(self.model.input, "update_normalizer", None)
-        if update_normalizer is not None:
-            update_normalizer(self.storage.obs)
+        self.model.input.update_normalizer(self.storage.obs)
         update_time = time.perf_counter() - t_update
         self.iteration += 1
         steps = self.storage.num_steps * self.cfg.num_envs * self.dist.world_size
