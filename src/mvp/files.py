@@ -1,13 +1,14 @@
 """Atomic file writes: a crash mid-write leaves the old file whole, and a reader (another run, a
-concurrent cache builder) never sees a half-written one."""
+concurrent cache builder) never sees a half-written one. And torch's safe load, quiet."""
 
 from __future__ import annotations
 
 import os
 import pathlib
 import uuid
+import warnings
 from collections.abc import Callable
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 
 def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> None:
@@ -33,3 +34,14 @@ def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     """`write_atomic` of UTF-8 text (newlines as given)."""
     write_atomic(path, lambda f: f.write(text.encode()))
+
+
+def torch_load_weights_only(path: str | os.PathLike, **kwargs: Any) -> Any:
+    """`torch.load(path, weights_only=True, **kwargs)` without torch's warning about a pickle
+    protocol it did not write (it asks the reader to file an issue with torch): a file that has
+    one is foreign or corrupt, and the caller's own error, raised on what torch raises, says so."""
+    import torch
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+        return torch.load(path, weights_only=True, **kwargs)

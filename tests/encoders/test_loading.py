@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import warnings
 
 import pytest
 import safetensors.torch
@@ -261,12 +262,16 @@ def test_not_a_vit(tmp_path):
         load_vit(tmp_path / "list.pth")
 
 
-@pytest.mark.parametrize("kind", ["garbage", "truncated_zip", "truncated_safetensors", "empty"])
+@pytest.mark.parametrize(
+    "kind", ["garbage", "pickle_garbage", "truncated_zip", "truncated_safetensors", "empty"]
+)
 def test_corrupt_files(tmp_path, mvp_file, kind):
     path, vit = mvp_file()
     bad = tmp_path / ("bad.safetensors" if "safetensors" in kind else "bad.pth")
     if kind == "garbage":
         bad.write_bytes(b"this is not a checkpoint at all" * 10)
+    elif kind == "pickle_garbage":  # a pickle's opening byte, then junk (torch: IndexError)
+        bad.write_bytes(b"\x80garbage")
     elif kind == "truncated_zip":
         bad.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     elif kind == "truncated_safetensors":
@@ -275,8 +280,11 @@ def test_corrupt_files(tmp_path, mvp_file, kind):
         bad.write_bytes(data[: len(data) - 100])
     else:
         bad.write_bytes(b"")
-    with pytest.raises(EncoderWeightsError, match=r"corrupt or truncated\?"):
-        load_vit(bad, num_heads=HEADS)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(EncoderWeightsError, match=r"corrupt or truncated\?"):
+            load_vit(bad, num_heads=HEADS)
+    assert not [w for w in caught if "pickle protocol" in str(w.message)]
 
 
 def test_missing_file_names_the_file_and_how_to_point_at_it(monkeypatch, tmp_path):

@@ -6,6 +6,7 @@ import dataclasses
 import json
 import os
 import pathlib
+import warnings
 
 import pytest
 import torch
@@ -278,8 +279,11 @@ def test_crash_mid_write_keeps_last_checkpoint(tmp_path, monkeypatch) -> None:
 def test_bad_checkpoints(tmp_path) -> None:
     (tmp_path / "corrupt").mkdir()
     (tmp_path / "corrupt" / "checkpoint.pt").write_bytes(b"\x80garbage")
-    with pytest.raises(CheckpointError, match="not a readable"):
-        load_checkpoint(tmp_path / "corrupt" / "checkpoint.pt", "ppo")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(CheckpointError, match="not a readable"):
+            load_checkpoint(tmp_path / "corrupt" / "checkpoint.pt", "ppo")
+    assert [str(w.message) for w in caught] == []  # our error only, not torch's protocol note
     with pytest.raises(CheckpointError, match="no checkpoint"):
         load_checkpoint(tmp_path / "missing.pt", "ppo")
     # A checkpoint of another task cannot be resumed into this one.

@@ -65,6 +65,7 @@ from mvp.encoders.weights import (
     spec_for_file_name,
     weights_dirs,
 )
+from mvp.files import torch_load_weights_only
 
 log = logging.getLogger(__name__)
 
@@ -159,7 +160,7 @@ def _unsafe_globals(path: str, err: Exception) -> list[str]:
 def _torch_load(path: str, kind: str, trust: bool) -> Any:
     try:
         with torch.serialization.safe_globals(_SAFE_GLOBALS):
-            return torch.load(path, map_location="cpu", weights_only=True, mmap=kind == "torch-zip")
+            return torch_load_weights_only(path, map_location="cpu", mmap=kind == "torch-zip")
     except pickle.UnpicklingError as err:
         if "Unsupported global" not in str(err):
             raise EncoderWeightsError(f"{path}: cannot unpickle it (corrupt?): {err}") from err
@@ -173,8 +174,10 @@ def _torch_load(path: str, kind: str, trust: bool) -> Any:
                 "--trust\nand use that file instead (a registered name also finds it in "
                 f"${WEIGHTS_DIR_ENV})."
             ) from None
-    except (RuntimeError, EOFError, ValueError, OSError) as err:
-        raise EncoderWeightsError(f"{path}: cannot read it (corrupt or truncated?): {err}") from err
+    except Exception as err:  # torch raises many types on a corrupt file (IndexError for some)
+        raise EncoderWeightsError(
+            f"{path}: cannot read it (corrupt or truncated?): {type(err).__name__}: {err}"
+        ) from err
     # Reached only with trust=True (`mvp encoders convert --trust`), on a file the user vouched for.
     return torch.load(path, map_location="cpu", weights_only=False)
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from mvp.files import write_atomic
+from mvp.files import torch_load_weights_only, write_atomic
 
 
 class CheckpointError(RuntimeError):
@@ -68,7 +68,7 @@ def load_checkpoint(path: str | os.PathLike, kind: str) -> dict[str, Any]:
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        payload = torch_load_weights_only(path, map_location="cpu")
     except Exception as err:  # torch raises several types for truncated or foreign files
         raise CheckpointError(
             f"{path} is not a readable mvp checkpoint ({type(err).__name__}: {err}); it may be "
