@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import pathlib
 
 from mvp.rl.plots import plot_panels, plot_success
 from mvp.rl.records import read_metrics
@@ -54,6 +55,7 @@ def test_success_plot_draws_the_criteria_every_row_logs(tmp_path) -> None:
     # Rows already read draw as their folder does.
     read = [(label, read_metrics(path)) for label, path in runs]
     assert plot_success(read, str(out), title="KukaPick") == labels
+    assert plot_success([(a, pathlib.Path(b)) for a, b in runs], str(out)) == labels
 
 
 def test_the_legend_names_each_run_once_and_each_criterion_style_once(tmp_path) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 from mvp.rl.records import read_metrics
 
 # A run to draw: its folder or record file, or its per-iteration rows already read.
-Run = str | Sequence[dict]
+Run = str | os.PathLike | Sequence[dict]
 
 _CRITERION_STYLES = ("--", ":", "-.")
 
@@ -26,7 +26,8 @@ def _draw(ax, runs: Sequence[tuple[str, Run]], key: str, title: str) -> list[str
 
     groups: dict[str, list[list[dict]]] = collections.defaultdict(list)
     for label, run in runs:
-        groups[label].append(read_metrics(run) if isinstance(run, str) else list(run))
+        path = isinstance(run, str | os.PathLike)
+        groups[label].append(read_metrics(os.fspath(run)) if path else list(run))
     labels = []
     handles: list = []  # the legend: one solid line per run, then one grey line per criterion
     styles: dict[str, str] = {}
