@@ -123,7 +123,7 @@ class InputModule(nn.Module):
     `update_normalizer`, which the runner calls with each rollout's observations after its update
     (a no-op unless the module keeps running statistics)."""
 
-    keys: tuple[str, ...] = ()
+    keys: tuple[str, ...]  # no default: a module that forgets it fails, not reads nothing
     out_dim: int
 
     @torch.no_grad()

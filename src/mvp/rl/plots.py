@@ -26,8 +26,8 @@ def _draw(ax, runs: Sequence[tuple[str, Run]], key: str, title: str) -> list[str
 
     groups: dict[str, list[list[dict]]] = collections.defaultdict(list)
     for label, run in runs:
-        path = isinstance(run, str | os.PathLike)
-        groups[label].append(read_metrics(os.fspath(run)) if path else list(run))
+        is_path = isinstance(run, str | os.PathLike)
+        groups[label].append(read_metrics(os.fspath(run)) if is_path else list(run))
     labels = []
     handles: list = []  # the legend: one solid line per run, then one grey line per criterion
     styles: dict[str, str] = {}
