@@ -1,17 +1,19 @@
 """Success curves and the results table of oracle-state runs, for docs/results.md.
 
-    python benchmarks/oracle_report.py RUNS_DIR docs/figures [--records docs/runs]
+    python benchmarks/oracle_report.py RUNS_DIR docs/figures [--records docs/runs] [--version 1]
 
 Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
 summary.json, eval.json, eval-sampled.json) and prints a markdown table, one row per run. A run
 with task options (e.g. `--task-options pull=true`) is named with them, and so are a learning
-rate or an iteration budget other than the preset's, the env's `--arm-target-lead`, the run it
+rate or an iteration budget other than the preset's, the run it
 started from (`--init-from`; its env steps count on from that run's), and PPO settings other
 than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval column adds a task's
 other criteria (e.g. Cabinet `opened`) and, where `mvp eval --sample` ran, the success with
 sampled actions; a run without summary.json (still running, or stopped before its budget) is
-marked unfinished. Writes docs/figures/oracle_<Task>.png with the curves of every run of the
-task.
+marked unfinished. Writes docs/figures/oracle_<Task>-v<version>.png with the curves of every
+run of the task. Only runs of one task version are reported (`--version`, default the
+benchmark's; runs from before versions were stored are version 0): a table or figure never mixes
+the rules of two versions.
 
 With `--records DIR`, each run folder's record (`mvp.rl.records`: config, summary, eval and
 curves, a few hundred kB) is written to DIR/<run>.json, and the records already in DIR whose run
@@ -25,9 +27,11 @@ import dataclasses
 import glob
 import os
 
+from mvp.envs.tasks import VERSION
 from mvp.rl.plots import plot_success
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.records import load_record, make_record, record_rows, write_record
+from mvp.rl.runner import migrate_config
 
 
 def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
@@ -76,16 +80,21 @@ def _rate(rate: float, ci95: list[float], extra: str = "") -> str:
     return f"{rate:.3f} ({ci95[0]:.2f}–{ci95[1]:.2f}{extra})"
 
 
-def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
+def main(
+    runs_dir: str, fig_dir: str, records_dir: str | None = None, version: int = VERSION
+) -> None:
     print(
-        "| task | iterations | env steps | train success (last window) | eval success (95 % CI) "
-        "| wall-clock | command |"
+        "| task | version | iterations | env steps | train success (last window) "
+        "| eval success (95 % CI) | wall-clock | command |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     by_task: dict[str, list[tuple[str, list[dict]]]] = {}
     for name, record in _runs(runs_dir, records_dir).items():
-        rows, cfg, e = record_rows(record), record["config"], record["eval"]
-        task, options = cfg["task"], " ".join(cfg.get("task_options", []))
+        cfg = migrate_config(record["config"])
+        if cfg["task_version"] != version:
+            continue
+        rows, e = record_rows(record), record["eval"]
+        task, options = cfg["task"], " ".join(cfg["task_options"])
         by_task.setdefault(task, []).append((name, rows))
         wall = sum(r["iteration_time"] for r in rows)
         ev = "–"
@@ -97,7 +106,7 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
         if sampled:
             ev += f"; sampled actions {_rate(sampled['success_rate'], sampled['success_ci95'])}"
         done = "" if record["summary"] is not None else " (unfinished)"
-        cmd = f"mvp train --task {task} --obs state --seed {cfg['seed']}"
+        cmd = f"mvp train --task {task} --task-version {version} --obs state --seed {cfg['seed']}"
         label = f"{task} {options}".strip()
         if options:
             cmd += f" --task-options {options}"
@@ -107,9 +116,6 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
         if cfg.get("iterations"):  # overrides the task preset's budget
             cmd += f" --iterations {cfg['iterations']}"
             label += f" iterations={cfg['iterations']}"
-        if cfg.get("arm_target_lead"):  # the env option; 0 or absent: the benchmark's rule
-            cmd += f" --arm-target-lead {cfg['arm_target_lead']:g}"
-            label += f" arm_target_lead={cfg['arm_target_lead']:g}"
         if cfg.get("init_from"):  # a new run from another run's networks
             parent = os.path.basename(os.path.normpath(cfg["init_from"]))
             cmd += f" --init-from runs/{parent}"
@@ -118,11 +124,12 @@ def main(runs_dir: str, fig_dir: str, records_dir: str | None = None) -> None:
             cmd += f" {flag}"
             label += f" {text}"
         print(
-            f"| {label} | {rows[-1]['iteration']}{done} | {rows[-1]['env_steps']:,} | "
+            f"| {label} | v{version} | {rows[-1]['iteration']}{done} | {rows[-1]['env_steps']:,} | "
             f"{rows[-1]['success_rate']:.3f} | {ev} | {wall / 60:.1f} min | `{cmd}` |"
         )
     for task, runs in by_task.items():
-        plot_success(runs, os.path.join(fig_dir, f"oracle_{task}.png"), title=f"{task} (state)")
+        path = os.path.join(fig_dir, f"oracle_{task}-v{version}.png")
+        plot_success(runs, path, title=f"{task}-v{version} (state)")
 
 
 if __name__ == "__main__":
@@ -130,5 +137,6 @@ if __name__ == "__main__":
     parser.add_argument("runs_dir", help="folder of run folders <Task>[-<variant>]-state-s<seed>")
     parser.add_argument("fig_dir", help="where oracle_<Task>.png go")
     parser.add_argument("--records", help="folder of run records to write and to read")
+    parser.add_argument("--version", type=int, default=VERSION, help="task version to report")
     args = parser.parse_args()
-    main(args.runs_dir, args.fig_dir, args.records)
+    main(args.runs_dir, args.fig_dir, args.records, args.version)

@@ -8,7 +8,7 @@ policy does not observe them (mvp.envs.core); in free motion at full action the 
 
     python benchmarks/target_lead.py RUN_DIR [--envs 16] [--seed 11] [--lead M]
 
-`--lead M` runs the policy with the env's `arm_target_lead` set to M (0: the run's own setting).
+`--lead M` runs the policy with the task's `arm_target_bound` set to M (0: the run's own rule).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def main() -> None:
     args = ap.parse_args()
     ckpt, cfg, env, model, encoder = load_policy(args.run_dir, args.envs, args.seed)
     if args.lead:
-        env.arm_target_lead = args.lead
+        env.task.arm_target_bound = args.lead
     n, k = args.envs, env.robot.arm_actions
     lo, hi = env.target_lower[:k], env.target_upper[:k]
     obs = env.reset(seed=args.seed)
@@ -72,10 +72,10 @@ def main() -> None:
             success[live & done] = info["success"].numpy()[live & done]
             live &= ~done
     leads, wound, touch = np.concatenate(leads), np.concatenate(wound), np.concatenate(touch)
-    bound = env.arm_target_lead
+    bound = env.task.arm_target_bound
     print(
         f"{cfg.task}, {args.run_dir} (iteration {ckpt['iteration']}), {n} envs, one episode "
-        f"each, arm_target_lead {bound}: success {success.mean():.3f}; {len(leads)} steps"
+        f"each, arm_target_bound {bound}: success {success.mean():.3f}; {len(leads)} steps"
     )
     print("joint  lead median  lead p90  lead max  target wound up at a limit (share of steps)")
     for j in range(k):

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-import mvp.envs  # noqa: F401  (registers mvp/<Task>-v0)
+import mvp.envs  # noqa: F401  (registers mvp/<Task>-v0, -v1)
 from mvp.cli import main
 from mvp.envs import TASKS
 
 
 @pytest.mark.parametrize("task", list(TASKS))
 def test_make_vec_spaces_and_step(task: str) -> None:
-    envs = gym.make_vec(f"mvp/{task}-v0", num_envs=2, obs=("pixels", "proprio"), image_size=32)
+    envs = gym.make_vec(f"mvp/{task}-v1", num_envs=2, obs=("pixels", "proprio"), image_size=32)
     try:
         assert envs.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
         obs, _ = envs.reset(seed=0)
@@ -31,7 +31,7 @@ def test_make_vec_spaces_and_step(task: str) -> None:
 
 
 def test_gym_final_obs_on_truncation() -> None:
-    envs = gym.make_vec("mvp/FrankaReach-v0", num_envs=1, obs=("state",))
+    envs = gym.make_vec("mvp/FrankaReach-v1", num_envs=1, obs=("state",))
     try:
         envs.reset(seed=0)
         zeros = np.zeros((1, envs.single_action_space.shape[0]), np.float32)
@@ -46,11 +46,27 @@ def test_gym_final_obs_on_truncation() -> None:
         envs.close()
 
 
+@pytest.mark.parametrize("version", [0, 1])
+def test_gym_ids_carry_the_rule_version(version: int) -> None:
+    envs = gym.make_vec(
+        f"mvp/KukaCabinet-v{version}", num_envs=1, obs=("state",), task_options={"pull": None}
+    )
+    try:
+        task = envs.unwrapped.env.task
+        assert task.id == f"KukaCabinet-v{version}"
+        assert task.pull == (version == 1)
+        assert task.arm_target_bound == (0.3 if version == 1 else None)
+    finally:
+        envs.close()
+
+
 def test_cli_tasks_lists_registry(capsys: pytest.CaptureFixture[str]) -> None:
     main(["tasks"])
     out = capsys.readouterr().out
     for name in TASKS:
-        assert name in out
+        assert f"{name}-v1 " in out
+    main(["tasks", "--version", "0"])
+    assert "FrankaMove-v0 " in capsys.readouterr().out
 
 
 def test_cli_unknown_command(capsys: pytest.CaptureFixture[str]) -> None:

@@ -50,31 +50,43 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
         task_options=["held_reward=true"],
         ppo={"clip_value_loss": False, "hidden": [64, 64]},
     )
-    oracle_report.main(str(runs), str(figs), str(records))
+    _run(runs, "FrankaMove-v1-state-s0", "FrankaMove", evaluated=True, task_version=1)
+    # Runs from before versions were stored (the first two) are v0: reported without the v1 run.
+    oracle_report.main(str(runs), str(figs), str(records), version=0)
     table = capsys.readouterr().out.splitlines()
     assert len(table) == 4
-    assert table[2].startswith("| FrankaMove | 2 | 16,384 | 0.500 | 0.500 (0.43–0.57, n=200); ")
+    assert table[2].startswith(
+        "| FrankaMove | v0 | 2 | 16,384 | 0.500 | 0.500 (0.43–0.57, n=200); "
+    )
     assert (
         "held 0.250 (0.20–0.31); sampled actions 0.750 (0.69–0.80) | 1.0 min "
-        "| `mvp train --task FrankaMove --obs state" in table[2]
+        "| `mvp train --task FrankaMove --task-version 0 --obs state" in table[2]
     )
     assert table[3].startswith(
-        "| FrankaMove held_reward=true lr 0.001 iterations=4000 arm_target_lead=0.3 "
+        "| FrankaMove held_reward=true arm_target_bound=0.3 lr 0.001 iterations=4000 "
         "from FrankaMove-state-s0 clip_value_loss=False hidden=64,64 "
-        "| 2 (unfinished) |"
+        "| v0 | 2 (unfinished) |"
     )
     assert table[3].endswith(
-        "--task-options held_reward=true --learning-rate 0.001 --iterations 4000 "
-        "--arm-target-lead 0.3 --init-from runs/FrankaMove-state-s0 "
+        "--task-options held_reward=true arm_target_bound=0.3 --learning-rate 0.001 "
+        "--iterations 4000 --init-from runs/FrankaMove-state-s0 "
         "--ppo.no-clip-value-loss --ppo.hidden 64 64` |"
     )
-    assert (figs / "oracle_FrankaMove.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert sorted(os.listdir(records)) == ["FrankaMove-state-s0.json", "FrankaMove-x-state-s0.json"]
+    assert (figs / "oracle_FrankaMove-v0.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(os.listdir(records)) == [
+        "FrankaMove-state-s0.json",
+        "FrankaMove-v1-state-s0.json",
+        "FrankaMove-x-state-s0.json",
+    ]
+    oracle_report.main(str(runs), str(figs), str(records))  # the benchmark's version: v1 alone
+    (v1_row,) = capsys.readouterr().out.splitlines()[2:]
+    assert v1_row.startswith("| FrankaMove | v1 | 2 |") and "--task-version 1 " in v1_row
+    assert (figs / "oracle_FrankaMove-v1.png").exists()
 
     # The run folders are gone: the records alone give the same table.
     empty = tmp_path / "empty"
     empty.mkdir()
-    os.remove(figs / "oracle_FrankaMove.png")
-    oracle_report.main(str(empty), str(figs), str(records))
+    os.remove(figs / "oracle_FrankaMove-v0.png")
+    oracle_report.main(str(empty), str(figs), str(records), version=0)
     assert capsys.readouterr().out.splitlines() == table
-    assert (figs / "oracle_FrankaMove.png").exists()
+    assert (figs / "oracle_FrankaMove-v0.png").exists()

@@ -51,13 +51,17 @@ def franka_expected(lf, rf, h, open_) -> dict[str, np.ndarray]:
     }
 
 
-def kuka_expected(tips: dict[str, np.ndarray], h, open_) -> dict[str, np.ndarray]:
+def kuka_expected(tips: dict[str, np.ndarray], h, open_, pull: bool) -> dict[str, np.ndarray]:
+    """The spec's Kuka reward, v0's (`pull=False`) or v1's (with the pull term)."""
     d = {k: np.maximum(np.linalg.norm(h - p, axis=-1), 0.008) for k, p in tips.items()}
     terms = {f"{k}_distance": 0.04 / (0.04 + d[k]) for k in ("index", "middle", "ring")}
     terms["thumb_distance"] = 0.08 / (0.04 + d["thumb"])
     terms["opened_bonus"] = 2.0 * np.where(open_ > 0.01, 0.5, 0.0)
     terms["open"] = 6.0 * open_
     terms["goal_bonus"] = 2.0 * np.where(0.4 - open_ <= 0.1, 0.5, 0.0)
+    if pull:
+        holds = (d["index"] <= 0.04) & (d["thumb"] <= 0.04)
+        terms["pull"] = 3.0 * holds * 2 * open_
     return terms
 
 
@@ -90,7 +94,8 @@ def test_franka_terms_success_features_at_constructed_states() -> None:
 
 
 def test_kuka_terms_success_features_at_constructed_states() -> None:
-    task = make_task("KukaCabinet")
+    """Version 0's Kuka reward (v1's adds the pull term: the next test)."""
+    task = make_task("KukaCabinet", version=0)
     task.num_envs = 4
     h = np.tile([0.6, 0.0, 0.8], (4, 1))
     near = {k: h + [0.0, 0.01 * j, -0.02] for j, k in enumerate(TIPS)}
@@ -101,7 +106,7 @@ def test_kuka_terms_success_features_at_constructed_states() -> None:
     open_ = np.array([0.33, 0.31, 0.4, 0.4])
     r = readings(task, {**tips, "palm": palm}, h, open_)
     terms = task.reward_terms(r)
-    expected = kuka_expected(tips, h, open_)
+    expected = kuka_expected(tips, h, open_, pull=False)
     assert set(terms) == set(expected)
     for name, value in expected.items():
         np.testing.assert_allclose(terms[name], value, rtol=1e-12, err_msg=name)
@@ -117,23 +122,30 @@ def test_kuka_terms_success_features_at_constructed_states() -> None:
     )
 
 
-def test_pull_option_adds_or_drops_the_pull_term() -> None:
-    """`pull=True` gives the Kuka a pull term on the success's hand condition; `pull=False` drops
-    the Franka's; the other terms are the spec's."""
-    task = make_task("KukaCabinet", pull=True)
-    assert task.pull and not make_task("KukaCabinet").pull and make_task("FrankaCabinet").pull
+@pytest.mark.parametrize("options", [{}, {"pull": True}, {"version": 0, "pull": True}])
+def test_v1_kuka_pull_term_pays_only_while_index_and_thumb_hold_the_handle(options) -> None:
+    """Version 1 (or `pull=True` under either version) gives the Kuka a pull term on the
+    success's hand condition; the other terms are v0's; `pull=False` drops the Franka's."""
+    task = make_task("KukaCabinet", **options)
+    assert (
+        task.pull and make_task("FrankaCabinet").pull and make_task("FrankaCabinet", version=0).pull
+    )
+    assert not make_task("KukaCabinet", version=0).pull
+    assert not make_task("KukaCabinet", pull=False).pull
     task.num_envs = 3
     h = np.tile([0.6, 0.0, 0.8], (3, 1))
     tips = {k: h + [0.0, 0.01 * j, -0.02] for j, k in enumerate(TIPS)}
     tips["thumb"][1] += [0.0, 0.0, -0.05]  # env 1: the thumb 5 cm further down: not holding
-    open_ = np.array([0.2, 0.2, 0.0])
+    tips["index"][2] += [0.0, 0.0, 0.07]  # env 2: the index 5 cm above the handle: no hold
+    open_ = np.array([0.2, 0.2, 0.3])
     r = readings(task, {**tips, "palm": h + [0.1, 0.0, 0.02]}, h, open_)
     terms = task.reward_terms(r)
-    expected = kuka_expected(tips, h, open_)
-    assert set(terms) == {*expected, "pull"}
+    expected = kuka_expected(tips, h, open_, pull=True)
+    assert set(terms) == set(expected)
     for name, value in expected.items():
         np.testing.assert_allclose(terms[name], value, rtol=1e-12, err_msg=name)
     np.testing.assert_allclose(terms["pull"], [3.0 * 2 * 0.2, 0.0, 0.0])
+    np.testing.assert_array_equal(task.success(r), [False, False, False])  # under 0.32 / no hold
 
     franka = make_task("FrankaCabinet", pull=False)
     franka.num_envs = 1
@@ -210,7 +222,7 @@ def test_reward_in_env_with_the_drawer_opened(shared_env, task: str) -> None:
     if env.robot.name == "franka":
         expected = franka_expected(r.points["lf"], r.points["rf"], h, open_)
     else:
-        expected = kuka_expected({k: r.points[k] for k in TIPS}, h, open_)
+        expected = kuka_expected({k: r.points[k] for k in TIPS}, h, open_, env.task.pull)
     expected["action_penalty"] = np.zeros(2)
     assert set(info["reward_terms"]) == set(expected)
     for name, value in expected.items():

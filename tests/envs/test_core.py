@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from mvp.envs import OBS_KEYS, TASKS, PixMCEnv, UnknownTaskError, make_task
+from mvp.envs.tasks.base import ARM_TARGET_BOUND
 
 ALL_TASKS = list(TASKS)
 TABLE_TASKS = [name for name in TASKS if make_task(name).table]
@@ -175,7 +176,8 @@ def test_proprio_tracks_joints_after_steps(shared_env, task: str) -> None:
 # -- control ------------------------------------------------------------------------------------
 @pytest.mark.parametrize("task", ALL_TASKS)
 def test_delta_target_rule(shared_env, task: str) -> None:
-    """target = clip(target + speed_scale * dt * 7.5 * clip(a, -1, 1), lower, upper)."""
+    """target = clip(target + speed_scale * dt * 7.5 * clip(a, -1, 1), lower, upper), the arm's
+    first kept within v1's bound of its joint as measured before the step."""
     env = shared_env(task, num_envs=2, obs=("state",))
     env.reset(seed=2)
     lo, hi = joint_limits(env)
@@ -187,12 +189,15 @@ def test_delta_target_rule(shared_env, task: str) -> None:
         for a in env.robot.actions
     ]
     rng = np.random.default_rng(2)
+    k, bound = env.robot.arm_actions, env.task.arm_target_bound  # v1's bound on the arm
     for _ in range(3):
-        before = env.targets.copy()
+        before, q = env.targets.copy(), env.target_q.copy()
         a = rng.uniform(-2, 2, (env.num_envs, env.action_dim))  # half of them beyond the limits
         env.step(a)
         step = speed * DT * ACTION_SCALE * np.clip(a, -1, 1)
-        expected = np.clip(before + step, lo[cols], hi[cols])
+        expected = before + step
+        expected[:, :k] = np.clip(expected[:, :k], q[:, :k] - bound, q[:, :k] + bound)
+        expected = np.clip(expected, lo[cols], hi[cols])
         np.testing.assert_allclose(env.targets, expected, atol=1e-12)
         assert np.abs(env.targets - before).max() <= 0.125 + 1e-12
         for i, d in enumerate(env.datas):
@@ -200,15 +205,15 @@ def test_delta_target_rule(shared_env, task: str) -> None:
 
 
 @pytest.mark.parametrize("task", ["FrankaPick", "KukaPick"])
-def test_arm_target_lead_bounds_the_arm_only(make_env, task: str) -> None:
-    """Pressed on the table, the arm's targets run ahead of the stalled joints without a bound;
-    with `arm_target_lead` each arm target stays within it of the joint measured before the
-    step, and the gripper or hand keeps the plain rule."""
-    lead = 0.3
-    plain = make_env(task, num_envs=1, obs=("state",), arm_contact_force=1e12)
-    bounded = make_env(
-        task, num_envs=1, obs=("state",), arm_contact_force=1e12, arm_target_lead=lead
-    )
+@pytest.mark.parametrize("unbounded", [{"version": 0}, {"arm_target_bound": 0}])
+def test_v1_bounds_the_arm_targets_only(make_env, task: str, unbounded: dict) -> None:
+    """Pressed on the table, the stalled arm's targets run ahead of its joints under v0's rule
+    (or v1 with the bound off); under v1 each arm target stops ARM_TARGET_BOUND ahead of the
+    joint measured before the step, and the gripper or hand keeps the plain rule."""
+    lead = ARM_TARGET_BOUND
+    plain = make_env(make_task(task, **unbounded), num_envs=1, arm_contact_force=1e12)
+    bounded = make_env(task, num_envs=1, obs=("state",), arm_contact_force=1e12)
+    assert bounded.task.arm_target_bound == lead and plain.task.arm_target_bound is None
     k, cols = bounded.robot.arm_actions, action_joint_cols(bounded)
     lo, hi = joint_limits(bounded)
     speed = np.array([a.speed_scale for a in bounded.robot.actions])
@@ -226,7 +231,7 @@ def test_arm_target_lead_bounds_the_arm_only(make_env, task: str) -> None:
             worst = max(worst, float(np.abs(env.targets[:, :k] - q_before[:, :k]).max()))
         leads[env is bounded] = worst
     assert leads[False] > 2 * lead  # the stall winds the targets up
-    assert leads[True] <= lead + 1e-9
+    assert lead - 0.02 <= leads[True] <= lead + 1e-9  # stopped at the bound, not short of it
 
 
 @pytest.mark.parametrize("task", ["FrankaPick", "KukaPick"])
@@ -240,9 +245,10 @@ def test_target_q_is_the_measured_joint_of_each_target(make_env, task: str) -> N
     assert np.abs(env.target_q - env.targets).max() > 0.01  # the joints lag their targets
 
 
-def test_arm_target_lead_must_be_positive(make_env) -> None:
-    with pytest.raises(ValueError, match="arm_target_lead must be a positive"):
-        make_env("FrankaReach", num_envs=1, arm_target_lead=0.0)
+@pytest.mark.parametrize("bad", [-0.1, True, "far"])
+def test_arm_target_bound_must_be_a_non_negative_number(bad: object) -> None:
+    with pytest.raises(ValueError, match="arm_target_bound must be a number of radians >= 0"):
+        make_task("FrankaReach", arm_target_bound=bad)
 
 
 @pytest.mark.parametrize("task", ALL_TASKS)

@@ -40,8 +40,9 @@ def readings(task: Pick, points: dict[str, np.ndarray], obj: np.ndarray) -> Read
     )
 
 
-def expected_terms(robot: str, points, obj, z0, goal=None) -> dict[str, np.ndarray]:
-    """The spec's Pick / Move reward, written out independently of the task code."""
+def expected_terms(robot: str, points, obj, z0, goal=None, gate=False) -> dict[str, np.ndarray]:
+    """The spec's Pick / Move reward, written out independently of the task code; `gate`: v1's
+    held gate (the lift and goal terms only with a finger point within 8 cm of the object)."""
     if robot == "franka":
         weights, d_min = {"lf": 0.08, "rf": 0.08}, 0.02
     else:
@@ -52,9 +53,13 @@ def expected_terms(robot: str, points, obj, z0, goal=None) -> dict[str, np.ndarr
         terms[f"{k}_distance"] = w / (0.04 + d)
     og_d = np.abs(0.8 - obj[:, 2]) if goal is None else np.linalg.norm(goal - obj, axis=-1)
     above = obj[:, 2] - z0 > ABOVE[robot]
+    bonus = og_d <= BONUS[robot]
+    if gate:
+        near = np.min([np.linalg.norm(obj - points[k], axis=-1) for k in weights], axis=0)
+        above, bonus = above & (near <= 0.08), bonus & (near <= 0.08)
     terms["lift_bonus"] = 4.0 * np.where(above, 0.5, 0.0)
     terms["goal_distance"] = 1.28 * np.where(above, 1.0 / (0.04 + og_d), 0.0)
-    terms["goal_bonus"] = 4.0 * np.where(og_d <= BONUS[robot], 0.5, 0.0)
+    terms["goal_bonus"] = 4.0 * np.where(bonus, 0.5, 0.0)
     return terms
 
 
@@ -69,7 +74,8 @@ def finger_points(robot: str, obj: np.ndarray, rng: np.random.Generator) -> dict
 
 @pytest.mark.parametrize("name", PICK_MOVE)
 def test_terms_success_termination_features_at_constructed_states(name: str) -> None:
-    task = make_task(name)
+    """Version 0's terms (v1 gates the Kuka's lift and goal terms: the next test)."""
+    task = make_task(name, version=0)
     robot = task.robot.name
     n = 7
     task.num_envs = n
@@ -118,7 +124,12 @@ def test_terms_success_termination_features_at_constructed_states(name: str) -> 
 
 @pytest.mark.parametrize("name", PICK_MOVE)
 def test_held_reward_pays_lift_and_goal_terms_only_with_the_object_in_the_hand(name: str) -> None:
-    spec, task = make_task(name), make_task(name, held_reward=True)
+    """The held gate: v1's rule for the Kuka (`held_reward=True` for either robot); v0's Kuka
+    and both versions' Franka are ungated unless asked."""
+    kuka = name.startswith("Kuka")
+    assert make_task(name).held_reward == kuka and not make_task(name, version=0).held_reward
+    assert not make_task(name, held_reward=False).held_reward
+    spec, task = make_task(name, held_reward=False), make_task(name, held_reward=True)
     robot = task.robot.name
     for t in (spec, task):
         t.num_envs, t.start_height = 2, 0.4 + SIDE[robot] / 2
@@ -144,7 +155,7 @@ def test_held_reward_pays_lift_and_goal_terms_only_with_the_object_in_the_hand(n
         near[next(iter(k for k in pts if k != "palm"))] = obj + [0.0, offset, 0.0]
         assert (task.reward_terms(readings(task, near, obj))["lift_bonus"] > 0).all() == paid
     for bad in ("yes", 1, 0):  # 1 / 0 are not booleans here (`--task-options held_reward=1`)
-        with pytest.raises(ValueError, match="held_reward must be true or false"):
+        with pytest.raises(ValueError, match="held_reward must be true, false or none"):
             make_task(name, held_reward=bad)
 
 
@@ -209,14 +220,18 @@ def test_reward_in_env_with_the_object_lifted(make_env, name: str) -> None:
     np.testing.assert_allclose(obj[0, 2], lifted[0, 2], atol=3e-3)  # one step of free fall
     names = ("lf", "rf") if robot == "franka" else TIPS
     goal = env.task.goal if is_move(name) else None
-    expected = expected_terms(robot, {k: r.points[k] for k in names}, obj, start[:, 2], goal)
+    points = {k: r.points[k] for k in names}
+    gate = env.task.held_reward  # v1: the Kuka's lift and goal terms
+    assert gate == (robot == "kuka")
+    expected = expected_terms(robot, points, obj, start[:, 2], goal, gate)
     expected["action_penalty"] = np.zeros(2)
     assert set(info["reward_terms"]) == set(expected)
     for key, value in expected.items():
         np.testing.assert_allclose(
             info["reward_terms"][key].numpy(), value, rtol=1e-5, atol=1e-6, err_msg=key
         )
-    assert info["reward_terms"]["lift_bonus"].tolist() == [2.0, 0.0]
+    # Lifted 0.25 m out of the hand: the gate holds the Kuka's lift bonus back.
+    assert info["reward_terms"]["lift_bonus"].tolist() == [0.0 if gate else 2.0, 0.0]
     np.testing.assert_allclose(reward.numpy(), sum(expected.values()), rtol=1e-5, atol=1e-5)
     features = obs["state"][:, env.proprio_dim :].numpy()
     obj_cols = slice(6, 9) if robot == "franka" else slice(15, 18)
@@ -225,7 +240,10 @@ def test_reward_in_env_with_the_object_lifted(make_env, name: str) -> None:
 
 @pytest.mark.parametrize("name", PICK_MOVE)
 def test_object_at_the_goal_succeeds_after_ten_steps(make_env, name: str) -> None:
+    """Placed at the goal, out of the hand: success latches after 10 steps, `held` never; the
+    goal bonus pays where the task has no held gate (v1's Kuka has one)."""
     env = make_env(name, num_envs=1)
+    bonus = 0.0 if env.task.held_reward else 2.0
     env.reset(seed=4)
     start = env.task.object_pos(env.readings)[0].copy()
     goal = env.task.goal[0] if is_move(name) else np.array([start[0], start[1], 0.8])
@@ -233,7 +251,7 @@ def test_object_at_the_goal_succeeds_after_ten_steps(make_env, name: str) -> Non
         env.task.set_object_pose(np.array([0]), goal[None], env.datas)
         _, _, terminated, truncated, info = env.step(np.zeros((1, env.action_dim)))
         assert not terminated.any() and not truncated.any()
-        assert info["reward_terms"]["goal_bonus"].item() == 2.0
+        assert info["reward_terms"]["goal_bonus"].item() == bonus
         assert info["success"].item() == float(step >= SUCCESS_STEPS), step
         assert info["criteria"]["held"].item() == 0.0  # placed there, not in the hand
     # Released, it falls back to the table; success stays latched for the episode.
@@ -357,8 +375,10 @@ def test_bad_options(tmp_path) -> None:
         make_task("FrankaPick", mesh_scale=0.0)
     with pytest.raises(ValueError, match="object, distractor, mesh_scale"):
         make_task("FrankaPick", objects="box")
-    with pytest.raises(ValueError, match="options: none"):
+    with pytest.raises(ValueError, match="its options: arm_target_bound"):
         make_task("FrankaReach", object="box")
+    with pytest.raises(ValueError, match="unknown task version 2; versions: 0, 1"):
+        make_task("FrankaReach", version=2)
     with pytest.raises(ValueError, match="its options: pull"):
         make_task("KukaCabinet", distractor="shape")
 
@@ -378,7 +398,7 @@ def test_command_line_task_options() -> None:
     assert task.distractor == "colour"
     with pytest.raises(ValueError, match="not KEY=VALUE; FrankaPick's options: object, distractor"):
         parse_task_options("FrankaPick", ["sphere"])
-    with pytest.raises(ValueError, match="FrankaReach's options: none"):
+    with pytest.raises(ValueError, match="FrankaReach's options: arm_target_bound"):
         parse_task_options("FrankaReach", ["=3"])
     with pytest.raises(ValueError, match="has no option 'pul'; its options: pull"):
         make_task("KukaCabinet", **parse_task_options("KukaCabinet", ["pul=true"]))

@@ -3,6 +3,8 @@ from __future__ import annotations
 import json
 import pathlib
 
+import pytest
+
 from mvp.rl.plots import plot_panels, plot_success
 from mvp.rl.records import read_metrics
 
@@ -107,3 +109,18 @@ def test_more_than_ten_runs_get_twenty_distinct_colours(tmp_path) -> None:
     _draw(ax, runs, "success_rate", "t")
     assert len({line.get_color() for line in ax.get_lines()}) == 12
     plt.close(fig)
+
+
+def test_a_figure_never_mixes_task_versions(tmp_path) -> None:
+    rows = [{"env_steps": 10 * i, "success_rate": 0.1 * i} for i in range(3)]
+    for name, config in (("old", {}), ("v0", {"task_version": 0}), ("v1", {"task_version": 1})):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        (run / "config.json").write_text(json.dumps({"task": "FrankaReach", **config}))
+    out = str(tmp_path / "fig.png")
+    plot_success([("a", str(tmp_path / "old")), ("b", str(tmp_path / "v0"))], out)  # both v0
+    with pytest.raises(ValueError, match=r"never mixes task versions: .*v0 \(v0\), .*v1 \(v1\)"):
+        plot_panels(
+            [("x", [("a", str(tmp_path / "v0"))]), ("y", [("b", str(tmp_path / "v1"))])], out
+        )

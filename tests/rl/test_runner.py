@@ -18,9 +18,11 @@ from mvp.rl.ppo import NonFiniteLossError, PPOConfig
 from mvp.rl.runner import (
     Runner,
     TrainConfig,
+    _config_from_dict,
     evaluate,
     load_policy,
     make_run_env,
+    run_task,
     train,
     wilson_interval,
 )
@@ -171,16 +173,45 @@ def test_cabinet_runs_log_and_evaluate_the_opened_criterion(tmp_path) -> None:
     assert result["task_options"] == ["pull=true"]
 
 
-def test_arm_target_lead_reaches_the_env_and_stays_with_the_run(tmp_path) -> None:
-    train(small(str(tmp_path), iterations=1, arm_target_lead=0.3))
-    assert json.loads((tmp_path / "config.json").read_text())["arm_target_lead"] == 0.3
-    policy = load_policy(str(tmp_path), num_envs=1, seed=0)
+def test_the_task_version_reaches_the_env_and_stays_with_the_run(tmp_path) -> None:
+    v0 = tmp_path / "v0"
+    train(small(str(v0), iterations=1, task_version=0))
+    assert json.loads((v0 / "config.json").read_text())["task_version"] == 0
+    assert json.loads((v0 / "summary.json").read_text())["task_version"] == 0
+    assert load_checkpoint(v0 / "checkpoint.pt", "ppo")["task_version"] == 0
+    policy = load_policy(str(v0), num_envs=1, seed=0)
     policy.env.close()
-    assert policy.env.arm_target_lead == 0.3
-    assert tyro.cli(TrainConfig, args=["--arm-target-lead", "0.25"]).arm_target_lead == 0.25
-    plain = make_run_env(small(str(tmp_path)), 1, 0)  # the default: no bound
+    assert policy.env.task.id == "FrankaReach-v0" and policy.env.task.arm_target_bound is None
+    plain = make_run_env(small(str(tmp_path)), 1, 0)  # the default: the benchmark's rules
     plain.close()
-    assert plain.arm_target_lead is None
+    assert plain.task.id == "FrankaReach-v1" and plain.task.arm_target_bound == 0.3
+    assert tyro.cli(TrainConfig, args=["--task-version", "0"]).task_version == 0
+
+
+def test_a_config_from_before_versions_is_v0_with_its_bound_as_a_task_option() -> None:
+    old = {"task": "FrankaMove", "task_options": ["held_reward=true"], "arm_target_lead": 0.3}
+    cfg = _config_from_dict(old)
+    assert cfg.task_version == 0
+    assert cfg.task_options == ("held_reward=true", "arm_target_bound=0.3")
+    task = run_task(cfg)
+    assert task.id == "FrankaMove-v0" and task.arm_target_bound == 0.3 and task.held_reward
+    plain = _config_from_dict({"task": "FrankaMove", "arm_target_lead": 0.0})
+    assert plain.task_options == () and run_task(plain).arm_target_bound is None
+
+
+def test_resume_and_eval_keep_the_runs_own_version(tmp_path) -> None:
+    """A v0 run resumes and evaluates under v0's rules, whatever the benchmark's version, and
+    says which; --init-from a run of another version is refused by name."""
+    v0 = tmp_path / "v0"
+    train(small(str(v0), iterations=1, task_version=0))
+    runner = Runner(TrainConfig(resume=str(v0), progress=False))
+    runner.close()
+    assert runner.cfg.task_version == 0 and runner.env.task.id == "FrankaReach-v0"
+    result = evaluate(str(v0), episodes=2, num_envs=2, video_episodes=0)
+    assert result["task_version"] == 0
+    assert json.loads((v0 / "eval.json").read_text())["task_version"] == 0
+    with pytest.raises(CheckpointError, match=r"FrankaReach-v0's rules.*FrankaReach-v1"):
+        train(small(str(tmp_path / "v1"), init_from=str(v0)))
 
 
 def test_init_from_starts_a_new_run_from_another_runs_networks(tmp_path) -> None:

@@ -51,8 +51,9 @@ def main_eval(cfg: EvalConfig) -> None:
         raise SystemExit(1) from err
     lo, hi = result["success_ci95"]
     options = "".join(f" {o}" for o in result["task_options"])
+    task = f"{result['task']}-v{result['task_version']}"
     print(
-        f"{result['task']}{options} ({result['actions']} actions): "
+        f"{task}{options} ({result['actions']} actions): "
         f"success {result['success_rate']:.3f} "
         f"(95% CI {lo:.3f}-{hi:.3f}) over {result['episodes']} episodes, "
         f"mean return {result['mean_return']:.2f}"

@@ -17,14 +17,14 @@ they lag the returned positions by one substep (1/240 s); a fresh solve would co
 physics time per step.
 
 Actions are the spec's delta joint-position targets, accumulated on the previous target and
-clipped to the joint limits. Nothing bounds how far a target may run ahead of its joint, and the
-policy does not observe its targets: a hand pressed against the table stalls the arm while its
-targets keep moving, up to the joint limits (a trained FrankaMove policy's largest arm lead had
-a median of 2.2 rad over its episodes, docs/results.md), and reversing then takes many steps that
-move nothing. `arm_target_lead` (off by default: not the benchmark's rule) keeps each arm
-joint's target within that many radians of the measured joint. In free motion at full action a
-target leads its joint by about 0.6 rad; the gripper and hand are never bounded (their lead over
-a grasped object is the grip force).
+clipped to the joint limits. The policy does not observe its targets, and the Menagerie servos
+are force-limited: a hand pressed against the table stalls the arm while its targets run on, up
+to the joint limits (a trained FrankaMove policy's largest arm lead had a median of 2.2 rad over
+its episodes under version 0, docs/notes/oracle-v0.md), and reversing then takes many steps that
+move nothing. So version 1 bounds each arm joint's target to within the task's
+`arm_target_bound` (0.3 rad) of the joint as measured before the step; in free motion at full
+action a target leads its joint by about 0.6 rad unbounded. The gripper and hand are never
+bounded (their lead over a grasped object is the grip force).
 """
 
 from __future__ import annotations
@@ -100,8 +100,8 @@ class PixMCEnv:
         visual: "fast" (decimated meshes, no shadows) or "full" (original meshes, shadows).
         num_workers: threads that step and render env slices; default: the usable cores.
         arm_contact_force: arm-link contact force (N) that terminates an episode.
-        arm_target_lead: if set, keep each arm joint's target within this many radians of the
-            joint's measured position (not the benchmark's rule; see the module docstring).
+
+    The task's rules (its version and options: `make_task`) include the arm-target bound.
     """
 
     def __init__(
@@ -115,7 +115,6 @@ class PixMCEnv:
         visual: str = "fast",
         num_workers: int | None = None,
         arm_contact_force: float = ARM_CONTACT_FORCE,
-        arm_target_lead: float | None = None,
     ):
         self.task = make_task(task) if isinstance(task, str) else task
         unknown = [k for k in obs if k not in OBS_KEYS]
@@ -132,12 +131,6 @@ class PixMCEnv:
         self.image_size = image_size
         self.device = torch.device(device)
         self.arm_contact_force = arm_contact_force
-        if arm_target_lead is not None and not arm_target_lead > 0:
-            raise ValueError(
-                f"arm_target_lead must be a positive number of radians (or None), got "
-                f"{arm_target_lead}"
-            )
-        self.arm_target_lead = arm_target_lead
         robot = self.robot = self.task.robot
         if ONCE in self.task.criteria_names:
             raise ValueError(f"task criterion name {ONCE!r} is taken by the env's own criterion")
@@ -292,8 +285,8 @@ class PixMCEnv:
         a = self._check_actions(actions)
         self._initial_seed = None
         targets = self.targets + self._target_step * a
-        if self.arm_target_lead is not None:
-            k, lead = self.robot.arm_actions, self.arm_target_lead
+        if self.task.arm_target_bound is not None:
+            k, lead = self.robot.arm_actions, self.task.arm_target_bound
             q = self.target_q[:, :k]
             targets[:, :k] = np.clip(targets[:, :k], q - lead, q + lead)
         self.targets = np.clip(targets, self.target_lower, self.target_upper)

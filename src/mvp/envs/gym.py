@@ -1,8 +1,13 @@
 """Gymnasium adapter: every PixMC task as a `gymnasium.vector.VectorEnv`.
 
     import gymnasium as gym
-    import mvp.envs.gym  # registers mvp/<Task>-v0 (importing `mvp.envs` is enough)
-    envs = gym.make_vec("mvp/FrankaReach-v0", num_envs=64, obs=("pixels", "proprio"), image_size=64)
+    import mvp.envs.gym  # registers mvp/<Task>-v<version> (importing `mvp.envs` is enough)
+    envs = gym.make_vec("mvp/FrankaReach-v1", num_envs=64, obs=("pixels", "proprio"), image_size=64)
+
+The id's version is the task's rule version (docs/tasks.md, "Versions"): `-v1` is the benchmark,
+`-v0` the first draft's rules, so code written against the `-v0` ids keeps its meaning. Task
+options (variants) go in `task_options`: `gym.make_vec("mvp/FrankaPick-v1", num_envs=8,
+task_options={"distractor": "colour"})`.
 
 Observations and infos are numpy arrays. Autoreset mode: SAME_STEP, as in the batched env: an env
 whose episode ends is reset inside `step`; the observation that ended it is in
@@ -19,18 +24,25 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from mvp.envs.core import OBS_CLIP, PixMCEnv
-from mvp.envs.tasks import TASKS
+from mvp.envs.tasks import TASKS, VERSION, VERSIONS, make_task
 
 
 class PixMCVectorEnv(VectorEnv):
-    """A PixMC task as a Gymnasium VectorEnv; keyword arguments go to `PixMCEnv`."""
+    """A PixMC task as a Gymnasium VectorEnv under the rules of `version`, with `task_options`
+    (`make_task`); other keyword arguments go to `PixMCEnv`."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
 
     def __init__(
-        self, task: str, num_envs: int = 16, render_mode: str | None = None, **kwargs: Any
+        self,
+        task: str,
+        num_envs: int = 16,
+        render_mode: str | None = None,
+        version: int = VERSION,
+        task_options: dict[str, Any] | None = None,
+        **kwargs: Any,
     ):
-        self.env = PixMCEnv(task, num_envs, **kwargs)
+        self.env = PixMCEnv(make_task(task, version, **(task_options or {})), num_envs, **kwargs)
         self.num_envs = num_envs
         self.render_mode = render_mode
         spaces = {}
@@ -85,11 +97,13 @@ class PixMCVectorEnv(VectorEnv):
 
 
 def register_envs() -> None:
-    """Register `mvp/<Task>-v0` for every task (idempotent)."""
+    """Register `mvp/<Task>-v<version>` for every task and rule version (idempotent)."""
     for name in TASKS:
-        env_id = f"mvp/{name}-v0"
-        if env_id not in gym.registry:
-            gym.register(id=env_id, vector_entry_point=PixMCVectorEnv, kwargs={"task": name})
+        for version in VERSIONS:
+            env_id = f"mvp/{name}-v{version}"
+            if env_id not in gym.registry:
+                kwargs = {"task": name, "version": version}
+                gym.register(id=env_id, vector_entry_point=PixMCVectorEnv, kwargs=kwargs)
 
 
 register_envs()

@@ -2,7 +2,8 @@
 range over seeds when runs share a label); a run is its folder, its record file
 (`mvp.rl.records`) or its rows already read. A success-rate plot also draws, in the run's
 colour, each task criterion the runs log (`criterion/<name>`, e.g. Pick's `held`), one line
-style per criterion; the legend names each run once and each criterion's style once."""
+style per criterion; the legend names each run once and each criterion's style once. Runs given
+as folders or records must share one task version (rows already read carry none to check)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mvp.rl.records import read_metrics
+from mvp.rl.records import read_metrics, run_version
 
 # A run to draw: its folder or record file, or its per-iteration rows already read.
 Run = str | os.PathLike | Sequence[dict]
@@ -78,6 +79,14 @@ def plot_panels(
 ) -> list[list[str]]:
     """One panel per (title, runs) side by side; in each, runs sharing a label are drawn as
     their mean and min-max band over env steps. Returns each panel's curve labels."""
+    versions: dict[int, str] = {}
+    for _, runs in panels:
+        for _, run in runs:
+            if isinstance(run, str | os.PathLike):
+                versions.setdefault(run_version(os.fspath(run)), os.fspath(run))
+    if len(versions) > 1:
+        named = ", ".join(f"{path} (v{v})" for v, path in sorted(versions.items()))
+        raise ValueError(f"a figure never mixes task versions: {named}; draw each on its own")
     import matplotlib
 
     matplotlib.use("Agg")

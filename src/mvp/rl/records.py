@@ -42,6 +42,15 @@ def read_metrics(path: str) -> list[dict[str, Any]]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def run_version(path: str) -> int:
+    """The task version of a run folder or record file (0: from before versions were stored)."""
+    if path.endswith(".json") and os.path.isfile(path):
+        config = load_record(path)["config"]
+    else:
+        config = _json_or_none(os.path.join(path, "config.json")) or {}
+    return int(config.get("task_version", 0))
+
+
 def _json_or_none(path: str) -> dict[str, Any] | None:
     if not os.path.exists(path):
         return None

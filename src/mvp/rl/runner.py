@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from mvp.envs import EpisodeQuota, PixMCEnv
-from mvp.envs.tasks import make_task, parse_task_options
+from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
 from mvp.files import write_text_atomic
 from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, to_numpy
 from mvp.rl.distributed import (
@@ -43,9 +43,13 @@ class TrainConfig:
 
     task: str = "FrankaReach"
     """Registered task name (see `mvp tasks`)."""
+    task_version: int = VERSION
+    """Version of the task's rules (docs/tasks.md, "Versions"): 1, the benchmark; 0, the first
+    draft's, for comparison. Part of the run's identity: `--resume`, `--init-from` and `mvp eval`
+    keep a run under its own version."""
     task_options: tuple[str, ...] = ()
     """Task options as KEY=VALUE (see `mvp tasks`), e.g. `object=sphere distractor=colour` for
-    Pick, `pull=true` for a Cabinet reward variant; none: the benchmark task."""
+    Pick, `pull=false` to drop one of version 1's rules; none: the benchmark task."""
     obs: Literal["state", "pixels"] = "state"
     """Observation: oracle `state`, or `pixels` through a frozen encoder."""
     num_envs: int = 256
@@ -80,9 +84,6 @@ class TrainConfig:
     """Wrist-camera image side for `--obs pixels`."""
     visual: str = "fast"
     """Visual mode of the env (`fast` or `full`)."""
-    arm_target_lead: float = 0.0
-    """Keep each arm joint's target within this many radians of the measured joint (0: no bound,
-    the benchmark's rule; see mvp.envs.core)."""
     encoder: str = ""
     """Frozen encoder for `--obs pixels`: a registered name (`mvp encoders list`) or a checkpoint
     file (MVP .pth, MoCo-v3, our MAE .safetensors)."""
@@ -116,13 +117,37 @@ class TrainConfig:
         return self.learning_rate or preset_learning_rate(self.task)
 
 
-def _config_from_dict(d: dict[str, Any]) -> TrainConfig:
+def migrate_config(d: dict[str, Any]) -> dict[str, Any]:
+    """A stored run config (config.json, a checkpoint's or a record's) in today's fields: runs
+    from before task versions were version 0, and their env option `arm_target_lead` is the task
+    option `arm_target_bound`."""
     d = dict(d)
+    d.setdefault("task_version", 0)
+    options = list(d.get("task_options", ()))  # runs before task options had none
+    lead = d.pop("arm_target_lead", 0.0)
+    if lead:
+        options.append(f"arm_target_bound={lead:g}")
+    d["task_options"] = tuple(options)
+    return d
+
+
+def checkpoint_version(ckpt: dict[str, Any]) -> int:
+    """The task version a PPO checkpoint was trained under (0 before versions were stored)."""
+    return int(ckpt.get("task_version", migrate_config(ckpt["config"])["task_version"]))
+
+
+def _config_from_dict(d: dict[str, Any]) -> TrainConfig:
+    d = migrate_config(d)
     ppo = dict(d.pop("ppo", {}))
     if "hidden" in ppo:
         ppo["hidden"] = tuple(ppo["hidden"])
-    d["task_options"] = tuple(d.get("task_options", ()))  # runs before task options had none
     return TrainConfig(**d, ppo=PPOConfig(**ppo))
+
+
+def run_task(cfg: TrainConfig) -> Task:
+    """The task of a run: its name under its rule version, with its options."""
+    options = parse_task_options(cfg.task, cfg.task_options)
+    return make_task(cfg.task, cfg.task_version, **options)
 
 
 def build_model(
@@ -169,16 +194,14 @@ def build_model(
 
 def make_run_env(cfg: TrainConfig, num_envs: int, seed: int, device: Any = "cpu") -> PixMCEnv:
     """The env of a run: its task with its options, its observations, image size and visuals."""
-    task = make_task(cfg.task, **parse_task_options(cfg.task, cfg.task_options))
     return PixMCEnv(
-        task,
+        run_task(cfg),
         num_envs,
         obs=obs_keys(cfg),
         image_size=cfg.image_size,
         device=device,
         seed=seed,
         visual=cfg.visual,
-        arm_target_lead=cfg.arm_target_lead or None,
     )
 
 
@@ -440,6 +463,7 @@ class Runner:
         process resumes from), and under `ranks` every rank's, when there are several."""
         payload = {
             "task": self.cfg.task,
+            "task_version": self.cfg.task_version,
             "obs": self.cfg.obs,
             "config": dataclasses.asdict(self.cfg),
             "model": self.model.state_dict(),
@@ -474,6 +498,14 @@ class Runner:
             raise CheckpointError(
                 f"checkpoint is for {ckpt['task']} ({ckpt['obs']}), "
                 f"not {self.cfg.task} ({self.cfg.obs})"
+            )
+        version = checkpoint_version(ckpt)
+        if version != self.cfg.task_version:
+            raise CheckpointError(
+                f"checkpoint was trained under {ckpt['task']}-v{version}'s rules, and this run is "
+                f"{self.cfg.task}-v{self.cfg.task_version}: a policy and its curves stay under one "
+                f"version (start afresh, or pass --task-version {version} to train on under the "
+                "checkpoint's rules)"
             )
         check_encoder(ckpt.get("encoder"), self.encoder_identity, self.cfg)
         try:
@@ -693,6 +725,7 @@ class Runner:
                 logger.close()
         summary = {
             "task": cfg.task,
+            "task_version": cfg.task_version,
             "obs": cfg.obs,
             "iterations": self.iteration,
             "env_steps": self.env_steps,
@@ -833,6 +866,7 @@ def _evaluate(
     lo, hi = wilson_interval(k, n)
     result = {
         "task": cfg.task,
+        "task_version": cfg.task_version,
         "task_options": list(cfg.task_options),
         "actions": "sampled" if sample else "mean",
         "episodes": n,

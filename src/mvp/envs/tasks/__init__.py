@@ -1,11 +1,12 @@
 """The task registry: every PixMC task by name.
 
-    make_task("FrankaPick")                                # the benchmark task
+    make_task("FrankaPick")                                # the benchmark task (PixMC v1)
+    make_task("FrankaPick", version=0)                     # the first draft's rules
     make_task("FrankaPick", object="sphere", distractor="colour")   # a variant (options)
     PixMCEnv(make_task("KukaMove", object="can.stl"), num_envs=64)
     make_task("KukaCabinet", **parse_task_options("KukaCabinet", ["pull=true"]))  # from a CLI
 
-A registry entry is a constructor that takes the robot's task options as keywords.
+A registry entry is a constructor that takes the rule version and the task options as keywords.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from functools import partial
 from typing import Any
 
 from mvp.envs.robots import FRANKA, KUKA
-from mvp.envs.tasks.base import Readings, Task
+from mvp.envs.tasks.base import VERSION, VERSIONS, Readings, Task, check_version
 from mvp.envs.tasks.cabinet import Cabinet
 from mvp.envs.tasks.move import Move
 from mvp.envs.tasks.pick import Pick
@@ -39,10 +40,17 @@ class UnknownTaskError(KeyError):
         return str(self.args[0])
 
 
+def _defaults(fn: Callable[..., Any]) -> dict[str, Any]:
+    params = inspect.signature(fn).parameters.values()
+    empty = inspect.Parameter.empty
+    return {p.name: p.default for p in params if p.default is not empty and p.name != "version"}
+
+
 def task_options(name: str) -> dict[str, Any]:
-    """The options of a registered task with their defaults, e.g. {"object": "box", ...}."""
-    params = list(inspect.signature(TASKS[name]).parameters.values())
-    return {p.name: p.default for p in params if p.default is not inspect.Parameter.empty}
+    """The options of a registered task with their defaults, e.g. {"object": "box", ...}; None
+    means the task version's rule. The version itself is not an option (`make_task`'s
+    `version`)."""
+    return {**_defaults(TASKS[name]), **_defaults(Task.__init__)}
 
 
 def parse_task_options(name: str, items: Sequence[str]) -> dict[str, Any]:
@@ -73,9 +81,10 @@ def _option_value(text: str) -> Any:
     return text
 
 
-def make_task(name: str, **options: Any) -> Task:
-    """A fresh task object; an unknown name lists the registered ones, an unknown option the
-    task's options (bad option values raise ValueError from the task)."""
+def make_task(name: str, version: int = VERSION, **options: Any) -> Task:
+    """A fresh task object under the rules of `version` (the benchmark's by default); an unknown
+    name lists the registered ones, an unknown option the task's options, an unknown version
+    the versions (bad option values raise ValueError from the task)."""
     if name not in TASKS:
         raise UnknownTaskError(f"unknown task '{name}'; registered tasks: {', '.join(TASKS)}")
     valid = task_options(name)
@@ -85,13 +94,15 @@ def make_task(name: str, **options: Any) -> Task:
             f"task '{name}' has no option {', '.join(map(repr, unknown))}; "
             f"its options: {', '.join(valid) or 'none'}"
         )
-    task = TASKS[name](**options)
+    task = TASKS[name](version=check_version(version), **options)
     task.name = name
     return task
 
 
 __all__ = [
     "TASKS",
+    "VERSION",
+    "VERSIONS",
     "Readings",
     "Task",
     "UnknownTaskError",

@@ -2,6 +2,11 @@
 
 A task is written once for both robots where it can be: the robot brings kinematics, names and
 finger points; the task brings objects, resets, reward terms and the success condition.
+
+A task's rules have a version (docs/tasks.md, "Versions"), part of its identity: `FrankaMove-v1`.
+Version 1 is the benchmark; version 0, the first draft, stays for comparison. Each rule that
+version 1 changed is also a task option whose default, None, means "as the version says", so one
+rule can be compared on its own (`make_task("KukaCabinet", pull=False)`: v1 without its pull term).
 """
 
 from __future__ import annotations
@@ -15,6 +20,31 @@ from mvp.envs.robots import Robot
 
 ACTION_PENALTY = 0.01
 """Every reward includes `-ACTION_PENALTY * sum(a^2)` over the clipped actions."""
+
+VERSIONS = (0, 1)
+"""The versions of the task rules; the last is the benchmark (docs/tasks.md, "Versions")."""
+VERSION = VERSIONS[-1]
+ARM_TARGET_BOUND = 0.3
+"""v1: each arm joint's target stays within this many radians of the joint as measured (the
+Menagerie servos are force-limited: an arm stalled against the table would otherwise let its
+accumulated targets run on to the joint limits, unseen by the policy)."""
+
+
+def check_version(version: object) -> int:
+    """`version` as a valid rule version, or a ValueError that lists the versions."""
+    if isinstance(version, bool) or version not in VERSIONS:
+        raise ValueError(
+            f"unknown task version {version!r}; versions: {', '.join(map(str, VERSIONS))} "
+            f"(v{VERSION} is the benchmark)"
+        )
+    return int(version)  # type: ignore[call-overload]
+
+
+def check_flag(name: str, value: object) -> bool | None:
+    """A true/false/None task option; not 1 / 0 (`--task-options pull=1` is a typo)."""
+    if value is not None and not isinstance(value, bool):
+        raise ValueError(f"{name} must be true, false or none (the version's rule), got {value!r}")
+    return value
 
 
 def inverse_distance(d: np.ndarray, eps: float, d_min: float = 0.0) -> np.ndarray:
@@ -52,9 +82,28 @@ class Task:
     """Other success criteria the env reports beside `success` (`criteria`), e.g. the original
     PixMC code's where it differs from the spec's."""
 
-    def __init__(self, robot: Robot):
+    def __init__(self, robot: Robot, version: int = VERSION, arm_target_bound: float | None = None):
+        """`version`: the rule version; `arm_target_bound`: radians an arm joint's target may
+        lead the joint (None: the version's rule, v0 none, v1 ARM_TARGET_BOUND; 0: unbounded)."""
         self.robot = robot
         self.num_envs = 0
+        self.version = check_version(version)
+        if arm_target_bound is None:
+            arm_target_bound = ARM_TARGET_BOUND if self.version >= 1 else 0.0
+        if isinstance(arm_target_bound, bool) or not (
+            isinstance(arm_target_bound, int | float) and arm_target_bound >= 0
+        ):
+            raise ValueError(
+                f"arm_target_bound must be a number of radians >= 0 (0: unbounded, none: the "
+                f"version's rule), got {arm_target_bound!r}"
+            )
+        self.arm_target_bound: float | None = float(arm_target_bound) or None
+        """Radians an arm joint's target may lead the measured joint; None: unbounded."""
+
+    @property
+    def id(self) -> str:
+        """The task's name with its rule version, e.g. `FrankaMove-v1`."""
+        return f"{self.name}-v{self.version}"
 
     # -- scene ---------------------------------------------------------------------------------
     def build(self, spec: mujoco.MjSpec) -> None:

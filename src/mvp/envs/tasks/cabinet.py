@@ -18,22 +18,24 @@ handle), so the handle has flat faces, friction 2 and condim 4, elliptic frictio
 lets fingers hook behind it. The Franka `around` condition is symmetric: the handle is between
 the two finger points in height, whichever finger is on top.
 
-Option `pull` (a reward variant, not the benchmark): the spec's Franka reward has a `pull` term
-for opening the drawer while holding the handle, its Kuka reward has none, and oracle-state PPO
-on KukaCabinet learns to open the drawer without the grasp its success asks for
-(docs/results.md). `Cabinet(KUKA, pull=True)` (`--task-options pull=true`) adds
-`3.0 * holds * 2 * open`, holds = the success's hand condition (index and thumb tips within
-HOLD_DIST of the handle); `pull=False` drops the Franka's term. The default, None, is the spec.
+Option `pull`: the Franka reward has a `pull` term for opening the drawer while holding the
+handle (`3.0 * around * (1 - leaves) * 2 open`). Version 0's Kuka reward had none, and
+oracle-state PPO on KukaCabinet learned to open the drawer without the grasp its success asks
+for (docs/notes/oracle-v0.md); version 1 adds `3.0 * holds * 2 open` to the Kuka reward, holds =
+the success's hand condition (index and thumb tips within HOLD_DIST of the handle). `pull=False`
+drops the term, `pull=True` adds it whatever the version; the default, None, is the version's rule.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from mvp.envs.robots import Robot
 from mvp.envs.scene import add_task_sensor
-from mvp.envs.tasks.base import Readings, Task
+from mvp.envs.tasks.base import Readings, Task, check_flag
 from mvp.envs.tasks.fingers import (
     finger_distances,
     finger_feature_dim,
@@ -123,13 +125,14 @@ class Cabinet(Task):
     """`opened`: open >= SUCCESS_OPEN wherever the hand is, the original PixMC code's success
     (it dropped the hand condition), so that runs can be compared with the paper's curves."""
 
-    def __init__(self, robot: Robot, pull: bool | None = None):
-        super().__init__(robot)
+    def __init__(self, robot: Robot, pull: bool | None = None, **rules: Any):
+        super().__init__(robot, **rules)
         self.name = f"{robot.name.title()}Cabinet"
-        if pull is not None and not isinstance(pull, bool):  # not 1 / 0
-            raise ValueError(f"pull must be true, false or none (the spec's reward), got {pull!r}")
-        self.pull = robot.name == "franka" if pull is None else pull
-        """Whether the reward has the `pull` term (None: as the spec, Franka yes, Kuka no)."""
+        check_flag("pull", pull)
+        if pull is None:  # the version's rule: the Franka always, the Kuka from v1
+            pull = robot.name == "franka" or self.version >= 1
+        self.pull = pull
+        """Whether the reward has the `pull` term."""
         self.feature_dim = finger_feature_dim(robot) + 1  # + to_goal: Franka 16, Kuka 31
 
     # -- scene ---------------------------------------------------------------------------------

@@ -31,25 +31,28 @@ pyramidal cones all 8 (docs/tasks.md).
 
 The object point of the reward and the features is the object's centre of mass.
 
-Option `held_reward` (a reward variant, not the benchmark): the spec's `lift_bonus`,
-`goal_distance` and `goal_bonus` pay wherever the object is, in the hand or in flight, and
-oracle-state PPO on KukaPick learns to bat the box into the air instead of grasping it
-(docs/results.md). `Pick(KUKA, held_reward=True)` (`--task-options held_reward=true`) pays those
-three terms only while a finger point is within HELD_DIST of the object's centre, the hand
-condition of the `held` criterion. Success stays the spec's; `held` tells the two apart.
+Option `held_reward`, the held gate: the spec's `lift_bonus`, `goal_distance` and `goal_bonus`
+paid wherever the object was, in the hand or in flight, and in version 0 oracle-state PPO on
+KukaPick learned to bat the box into the air instead of grasping it (docs/notes/oracle-v0.md).
+With the gate, those three terms pay only while a finger point is within HELD_DIST of the
+object's centre, the hand condition of the `held` criterion. Version 1 gates the Kuka's terms;
+the Franka's stay ungated (its parallel gripper cannot bat; FrankaPick 0.936 in version 0).
+`held_reward=True` / `False` sets the gate whatever the robot and version; the default, None,
+is the version's rule. Success stays the spec's; `held` tells a grasp from a throw.
 """
 
 from __future__ import annotations
 
 import os
 import pathlib
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from mvp.envs.robots import Robot
 from mvp.envs.scene import TABLE_TOP, add_task_sensor
-from mvp.envs.tasks.base import Readings, Task, inverse_distance
+from mvp.envs.tasks.base import Readings, Task, check_flag, inverse_distance
 from mvp.envs.tasks.fingers import (
     finger_distances,
     finger_feature_dim,
@@ -131,9 +134,10 @@ class Pick(Task):
         object: str = "box",
         distractor: str | None = None,
         mesh_scale: float = 1.0,
-        held_reward: bool = False,
+        held_reward: bool | None = None,
+        **rules: Any,
     ):
-        super().__init__(robot)
+        super().__init__(robot, **rules)
         self.name = f"{robot.name.title()}{type(self).__name__}"
         self.side = OBJECT_SIDE[robot.name]
         if isinstance(object, str | os.PathLike) and str(object).lower().endswith(MESH_SUFFIXES):
@@ -148,8 +152,9 @@ class Pick(Task):
             _check_choice("distractor", distractor, (None, *DISTRACTORS))
         if not mesh_scale > 0:
             raise ValueError(f"mesh_scale must be positive, got {mesh_scale}")
-        if not isinstance(held_reward, bool):  # not 1 / 0: `--task-options held_reward=1` is a typo
-            raise ValueError(f"held_reward must be true or false, got {held_reward!r}")
+        check_flag("held_reward", held_reward)
+        if held_reward is None:  # the version's rule: the Kuka's terms gated from v1
+            held_reward = robot.name == "kuka" and self.version >= 1
         self.distractor = distractor
         self.mesh_scale = float(mesh_scale)
         self.held_reward = bool(held_reward)
