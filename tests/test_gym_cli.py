@@ -48,9 +48,15 @@ def test_gym_final_obs_on_truncation() -> None:
 
 @pytest.mark.parametrize("version", [0, 1])
 def test_gym_ids_carry_the_rule_version(version: int) -> None:
-    envs = gym.make_vec(
-        f"mvp/KukaCabinet-v{version}", num_envs=1, obs=("state",), task_options={"pull": None}
-    )
+    def make():
+        env_id = f"mvp/KukaCabinet-v{version}"
+        return gym.make_vec(env_id, num_envs=1, obs=("state",), task_options={"pull": None})
+
+    if version == 0:  # gymnasium tells the user of an older version about the newer one
+        with pytest.warns(DeprecationWarning, match="upgrading to version `v1`"):
+            envs = make()
+    else:
+        envs = make()
     try:
         task = envs.unwrapped.env.task
         assert task.id == f"KukaCabinet-v{version}"

@@ -180,3 +180,34 @@ def test_reset_clears_success(shared_env, task: str) -> None:
     _, _, _, _, info = env.step(zeros)
     assert info["success"].tolist() == [0.0, 0.0]
     assert torch.all(info["reward_terms"]["goal_bonus"] == 0.2)
+
+
+@pytest.mark.parametrize("name", REACH_TASKS)
+def test_reach_starts_from_its_lookout_pose_and_sees_the_goal(make_env, name: str) -> None:
+    """Reach's arm starts from the lookout pose (the other tasks from the robot's default pose),
+    from which the wrist camera sees most goals at reset; from the robot's default pose, whose
+    hand starts inside the goal range, it saw about half of the Franka's."""
+    env = make_env(name, num_envs=64)
+    env.reset(seed=0)
+    k = env.robot.arm_actions
+    np.testing.assert_allclose(env.default_q[:k], Reach.lookout_pose[env.robot.name])
+    other = make_env(name.replace("Reach", "Pick"), num_envs=1)
+    np.testing.assert_allclose(other.default_q[:k], env.robot.default_q[:k])
+    np.testing.assert_allclose(env.default_q[k:], other.default_q[k:])  # hand / gripper
+    assert env.in_wrist_view(env.task.goal).mean() >= 0.85
+
+
+def test_in_wrist_view_projects_through_the_camera(make_env) -> None:
+    env = make_env("FrankaReach", num_envs=1)
+    env.reset(seed=0)
+    cam = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, "wrist")
+    pos, rot = env.datas[0].cam_xpos[cam], env.datas[0].cam_xmat[cam].reshape(3, 3)
+    ahead, right, up = -rot[:, 2], rot[:, 0], rot[:, 1]
+    half = np.tan(np.deg2rad(env.model.cam_fovy[cam]) / 2)
+    for point, seen in (
+        (pos + 0.5 * ahead, True),
+        (pos - 0.5 * ahead, False),  # behind the camera
+        (pos + 0.5 * ahead + 0.5 * (half - 0.01) * right, True),  # just inside the edge
+        (pos + 0.5 * ahead + 0.5 * (half + 0.01) * up, False),  # just outside it
+    ):
+        assert env.in_wrist_view(point[None]).tolist() == [seen]

@@ -57,7 +57,9 @@ def test_cli_solve(capsys: pytest.CaptureFixture[str]) -> None:
     result = solve(SolveConfig(task="FrankaReach", episodes=2, num_envs=2))
     assert result["success_rate"] == 1.0 and result["episodes"] == 2
     out = capsys.readouterr().out
-    assert "FrankaReach: success 1.000 over 2 episodes" in out
+    assert "FrankaReach-v1: success 1.000 over 2 episodes" in out
+    result = solve(SolveConfig(task="FrankaReach", task_version=0, episodes=2, num_envs=2))
+    assert result["task"] == "FrankaReach-v0"
 
 
 def test_a_task_without_a_solver_is_a_clear_error() -> None:

@@ -166,3 +166,22 @@ def test_encoder_safetensors_loads_into_timm_vit(tmp_path) -> None:
         ours, _, _ = model.forward_encoder(imgs, 0.0)
         theirs = vit.forward_features(imgs)
     torch.testing.assert_close(ours[:, 0], theirs[:, 0], atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("norm_pix_loss", [True, False])
+def test_reconstruction_figure_pastes_the_visible_patches(norm_pix_loss: bool) -> None:
+    """By default the figure's reconstruction is the original at the visible patches and the
+    model's output at the masked ones; `paste_visible=False` shows the raw output everywhere."""
+    from mvp.pretrain.visualize import reconstruct
+
+    model = tiny(norm_pix_loss=norm_pix_loss).eval()
+    imgs = torch.randn(2, 3, 32, 32)
+    torch.manual_seed(0)
+    masked, pasted, original = reconstruct(model, imgs, 0.75, paste_visible=True)
+    torch.manual_seed(0)  # the same masks
+    _, raw, _ = reconstruct(model, imgs, 0.75, paste_visible=False)
+    visible = (masked == original).all(dim=1, keepdim=True)  # removed patches are grey in `masked`
+    assert 0.1 < visible.float().mean() < 0.5  # a quarter kept
+    torch.testing.assert_close(pasted * visible, original * visible)
+    torch.testing.assert_close(pasted * ~visible, raw * ~visible)
+    assert not torch.allclose(raw * visible, original * visible)

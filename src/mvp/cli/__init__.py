@@ -75,6 +75,12 @@ COMMANDS: dict[str, Any] = {
             "main_synthetic",
             "Write a synthetic image set (PIL shapes) for a CPU quick start.",
         ),
+        "collect": (
+            "data",
+            "CollectConfig",
+            "main_collect",
+            "Render in-domain wrist-camera frames from PixMC tasks for pre-training.",
+        ),
     },
 }
 

@@ -1,4 +1,5 @@
-"""`mvp data frames`: video frames for pre-training; `mvp data synthetic`: a synthetic set."""
+"""`mvp data frames`: video frames for pre-training; `mvp data synthetic`: a synthetic set;
+`mvp data collect`: in-domain wrist-camera frames rendered from PixMC tasks."""
 
 from __future__ import annotations
 
@@ -64,3 +65,59 @@ class SyntheticConfig:
 def main_synthetic(cfg: SyntheticConfig) -> None:
     paths = make_synthetic_images(cfg.out, cfg.count, cfg.size, cfg.seed)
     print(f"wrote {len(paths)} synthetic {cfg.size}x{cfg.size} images to {cfg.out}")
+
+
+@dataclass
+class CollectConfig:
+    """Render in-domain wrist-camera frames from PixMC tasks into tar shards for MAE
+    pre-training (scripted-solver and random-action episodes mixed)."""
+
+    out: str = "data/pixmc"
+    """Output folder: shard-*.tar of PNG frames and manifest.json."""
+    tasks: tuple[str, ...] = ()
+    """Tasks to render (none given: all eight, both robots)."""
+    frames: int = 7680
+    """Frames in all, split evenly over the tasks."""
+    image_size: int = 64
+    """Frame side in pixels."""
+    seed: int = 0
+    """Seed of the episodes (each task gets its own, from it)."""
+    num_envs: int = 16
+    """Envs per task stepped together."""
+    every: int = 4
+    """Keep each env's frame every this many steps."""
+    scripted_fraction: float = 0.5
+    """Share of episodes driven by the scripted solver (the rest: a smoothed random walk)."""
+    shard_size: int = 1024
+    """Frames per tar shard."""
+    task_version: int = -1
+    """Rule version of the tasks (-1: the benchmark's)."""
+    progress: bool = True
+    """Show a progress bar."""
+
+
+def main_collect(cfg: CollectConfig) -> None:
+    from mvp.pretrain.collect import collect_frames
+
+    try:
+        manifest = collect_frames(
+            cfg.out,
+            cfg.tasks,
+            cfg.frames,
+            cfg.image_size,
+            cfg.seed,
+            cfg.num_envs,
+            cfg.every,
+            cfg.scripted_fraction,
+            cfg.shard_size,
+            None if cfg.task_version == -1 else cfg.task_version,
+            cfg.progress,
+        )
+    except (ValueError, FileExistsError) as err:
+        print(f"mvp data collect: {err}", file=sys.stderr)
+        raise SystemExit(2) from err
+    counts = ", ".join(f"{t} {m['frames']}" for t, m in manifest["tasks"].items())
+    print(
+        f"wrote {cfg.frames} frames ({cfg.image_size} px) in {len(manifest['shards'])} shards "
+        f"to {cfg.out}: {counts}"
+    )

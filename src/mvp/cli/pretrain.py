@@ -39,8 +39,10 @@ class VisualizeConfig:
     """Seed of the random masks."""
     mask_ratio: float = 0.0
     """Fraction of patches removed; 0 takes the run's."""
-    paste_visible: bool = False
-    """Show the true visible patches in the reconstruction (the MAE paper shows the raw output)."""
+    paste_visible: bool = True
+    """Paste the true visible patches into the reconstruction: no loss trains the output there
+    (with the normalised-pixel loss it is noise), so only the masked patches show what the model
+    predicts. `--no-paste-visible` shows the raw output, as the MAE paper's figures do."""
     device: str = "cpu"
     """Torch device."""
 

@@ -13,6 +13,8 @@ class SolveConfig:
 
     task: str = "FrankaPick"
     """Registered task name (see `mvp tasks`)."""
+    task_version: int = -1
+    """Rule version of the task (-1: the benchmark's; 0: the first draft's, for comparison)."""
     episodes: int = 16
     """Finished episodes to measure: each env's first ceil(episodes / num_envs)."""
     num_envs: int = 8
@@ -28,13 +30,13 @@ class SolveConfig:
 def main(cfg: SolveConfig) -> dict[str, float]:
     import numpy as np
 
-    from mvp.envs import EpisodeQuota, PixMCEnv, make_task
+    from mvp.envs import VERSION, EpisodeQuota, PixMCEnv, make_task
     from mvp.envs.scripted import make_solver
 
     options = {k: v for k, v in (("object", cfg.object), ("distractor", cfg.distractor)) if v}
     start = time.perf_counter()
     quota = EpisodeQuota(cfg.num_envs, cfg.episodes)
-    task = make_task(cfg.task, **options)
+    task = make_task(cfg.task, VERSION if cfg.task_version == -1 else cfg.task_version, **options)
     with PixMCEnv(task, quota.num_envs, obs=("state",), seed=cfg.seed) as env:
         solver = make_solver(env)
         env.reset(seed=cfg.seed)
@@ -47,6 +49,7 @@ def main(cfg: SolveConfig) -> dict[str, float]:
                 lengths.append(int(info["episode_length"][i]))
                 terminated += bool(term[i])
     result = {
+        "task": task.id,
         "success_rate": float(np.mean(success)),
         "episodes": len(success),
         "terminated": terminated,
@@ -55,7 +58,7 @@ def main(cfg: SolveConfig) -> dict[str, float]:
         "seconds": time.perf_counter() - start,
     }
     print(
-        f"{cfg.task}{' ' + str(options) if options else ''}: success {result['success_rate']:.3f} "
+        f"{task.id}{' ' + str(options) if options else ''}: success {result['success_rate']:.3f} "
         f"over {len(success)} episodes (seed {cfg.seed}), {terminated} ended early, "
         f"mean return {result['mean_return']:.1f}, mean length {result['mean_length']:.0f}, "
         f"{result['seconds']:.0f} s"

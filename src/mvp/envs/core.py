@@ -145,7 +145,11 @@ class PixMCEnv:
         self._qpos_adr = model.jnt_qposadr[jid]
         self._qvel_adr = model.jnt_dofadr[jid]
         self.joint_lower, self.joint_upper = model.jnt_range[jid].T.copy()
-        self.default_q = np.clip(robot.default_q, self.joint_lower, self.joint_upper)
+        default_q = np.array(robot.default_q)
+        pose = self.task.lookout_pose.get(robot.name)
+        if pose is not None:  # the task's own start pose of the arm
+            default_q[: len(pose)] = pose
+        self.default_q = np.clip(default_q, self.joint_lower, self.joint_upper)
         col = {j: k for k, j in enumerate(robot.joints)}
         self._action_joint = np.array([col[a.joints[0]] for a in robot.actions])
         # Coupled joints (the Franka fingers) share the reset noise of their action's first joint.
@@ -461,6 +465,15 @@ class PixMCEnv:
             obs["pixels"] = self._tensor(self._pixels).permute(0, 3, 1, 2).contiguous()
         return obs
 
+    def render_wrist(self) -> np.ndarray:
+        """(N, H, W, 3) uint8: every env's wrist-camera frame now, at `image_size`, rendered on
+        the worker threads as the pixel observation is (for an env made without `pixels`)."""
+        if not hasattr(self, "_pixels"):
+            size = self.image_size
+            self._pixels = np.zeros((self.num_envs, size, size, 3), dtype=np.uint8)
+        self._pool.run(self._render, self._chunks)
+        return self._pixels.copy()
+
     def _render(self, local: dict, ids: np.ndarray) -> None:
         renderer = local.get("wrist")
         if renderer is None:
@@ -481,6 +494,19 @@ class PixMCEnv:
             renderer = self._main_renderers[size] = make_renderer(self.model, *size)
         renderer.update_scene(self.datas[env_id], camera=camera)
         return renderer.render()
+
+    def in_wrist_view(self, points: np.ndarray) -> np.ndarray:
+        """(N,) bool: each env's world point (N, 3) projects inside its wrist-camera image, in
+        front of the camera (a projection test: a point hidden behind the hand still counts)."""
+        cam = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "wrist")
+        half = np.tan(np.deg2rad(self.model.cam_fovy[cam]) / 2)  # square image
+        pos = np.stack([d.cam_xpos[cam] for d in self.datas])  # (N, 3)
+        rot = np.stack([d.cam_xmat[cam].reshape(3, 3) for d in self.datas])  # columns: x, y, z
+        v = np.einsum("nji,nj->ni", rot, np.asarray(points) - pos)  # camera frame (N, 3)
+        depth = -v[:, 2]  # the camera looks along its -z
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inside = (np.abs(v[:, 0] / depth) <= half) & (np.abs(v[:, 1] / depth) <= half)
+        return (depth > 0) & inside
 
     def close(self, wait: bool = True) -> None:
         """Stop the worker threads and release the renderers."""

@@ -1,4 +1,6 @@
-"""Figure 3 of MVP: triplets of masked image | MAE reconstruction | original."""
+"""Figure 3 of MVP: triplets of masked image | MAE reconstruction | original. By default the
+reconstruction shows the model's output on the masked patches with the true visible patches
+pasted in (the MAE authors' demo does so): no loss trains the output at the visible patches."""
 
 from __future__ import annotations
 
@@ -76,7 +78,7 @@ def reconstruction_figure(
     columns: int = 2,
     seed: int = 0,
     mask_ratio: float = 0.0,
-    paste_visible: bool = False,
+    paste_visible: bool = True,
     device: str = "cpu",
 ) -> str:
     """Write a PNG: rows of `columns` triplets (masked | reconstruction | original) from the
@@ -108,7 +110,8 @@ def reconstruction_figure(
     draw = ImageDraw.Draw(fig)
     font = ImageFont.load_default()
     for c in range(columns):
-        for k, title in enumerate(("masked", "reconstruction", "original")):
+        recon_title = "reconstruction + visible" if paste_visible else "reconstruction"
+        for k, title in enumerate(("masked", recon_title, "original")):
             x0 = c * (triplet_w + triplet_gap) + k * (cell + gap)
             draw.text((x0 + 4, 4), title, fill="black", font=font)
     for i in range(n):

@@ -78,6 +78,9 @@ class Task:
     """Length of the oracle task features appended to proprio in `state`."""
     state_arrays: tuple[str, ...] = ()
     """Names of the per-env numpy arrays of task state (saved in env checkpoints)."""
+    lookout_pose: dict[str, tuple[float, ...]] = {}
+    """robot name -> arm joints of a start pose that replaces the robot's default arm pose for
+    this task (the hand and gripper keep theirs); empty: the robot's default."""
     criteria_names: tuple[str, ...] = ()
     """Other success criteria the env reports beside `success` (`criteria`), e.g. the original
     PixMC code's where it differs from the spec's."""

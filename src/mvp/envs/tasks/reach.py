@@ -1,5 +1,6 @@
 """Reach: bring the hand (Franka: the midpoint of the finger grasp points; Kuka: the index
-fingertip) to a green goal sphere. Episode length 200 steps."""
+fingertip) to a green goal sphere. Episode length 200 steps; the arm starts from a lookout pose
+(LOOKOUT_POSE) from which the wrist camera sees the goal range."""
 
 from __future__ import annotations
 
@@ -19,8 +20,21 @@ BONUS_WEIGHT = 0.4  # BONUS_WEIGHT * 0.5 while the hand is within SUCCESS_DIST
 SUCCESS_DIST = 0.04
 
 
+LOOKOUT_POSE = {
+    "franka": (0.024, -1.232, -0.002, -2.086, -0.024, 1.978, 0.804),
+    "kuka": (0.011, -0.88, 0.002, -1.549, -0.011, 1.348, 0.009),
+}
+"""Reach's start pose: the wrist camera at (0.85, 0, 0.9) looking at (0.5, 0, 0.6), image up
+toward world up, behind and above the goal range, so that the goal is in view at reset (Franka
+0.89 of the resets, Kuka 0.97; from the robots' default poses, whose hand starts inside the goal
+range, 0.53 and 0.83, 64 envs: docs/tasks.md, "What the cameras see"; found with
+diagnostics/wrist_pose.py). The other tasks keep the default poses, closer to the table, where
+their objects are larger in the image and already in view."""
+
+
 class Reach(GoalSphere, Task):
     episode_length = 200
+    lookout_pose = LOOKOUT_POSE
     feature_dim = 9  # p, goal, goal - p
     state_arrays = ("goal",)
 

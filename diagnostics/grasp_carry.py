@@ -1,13 +1,13 @@
-"""Can a trained Pick/Move policy's grasp carry the object (docs/results.md)? The policy acts
-alone (deterministic) for `--park-steps`, by when it holds the object; then the scripted
-solver's inverse kinematics (mvp.envs.scripted) moves the hand by the object's remaining error
-to the goal at `--speed` metres per step (the solver's own carry: 0.004, i.e. 0.24 m/s), while
-the policy keeps choosing the gripper action. Per env: the pinch axis at the hand-off (the angle
-of lf - rf above the horizontal: 0 a side pinch as the solver's, 90 one finger over the object
-and one under it), the object's height then and at the end, its final distance to the goal and
-to the nearest finger point; then how many envs still hold it (nearest finger within HELD_DIST).
+"""Can a trained Pick/Move policy's grasp carry the object (docs/notes/oracle-v0.md)? The policy
+acts alone (deterministic) for `--park-steps`, by when it holds the object; then the scripted
+solver's inverse kinematics (mvp.envs.scripted) moves the hand by the object's remaining error to
+the goal at `--speed` metres per step (the solver's own carry: 0.004, i.e. 0.24 m/s), while the
+policy keeps choosing the gripper action. Per env: the pinch axis at the hand-off (the angle of
+lf - rf above the horizontal: 0 a side pinch as the solver's, 90 one finger over the object and
+one under it), the object's height then and at the end, its final distance to the goal and to the
+nearest finger point; then how many envs still hold it (nearest finger within HELD_DIST).
 
-    python benchmarks/grasp_carry.py RUN_DIR [--envs 16] [--seed 7] [--park-steps 120]
+    python diagnostics/grasp_carry.py RUN_DIR [--envs 16] [--seed 7] [--park-steps 120]
         [--steps 180] [--speed 0.004] [--move goal|up|side|still]
 
 `--move up` carries straight up to the goal's height, `side` only across to the goal's x-y,

@@ -1,16 +1,16 @@
-"""Whether a trained Pick/Move policy stops at the goal or passes through it (docs/results.md).
-The policy acts for one episode per env (deterministically unless `--sample`); per env: does the
-object come within the success distance of the goal, and after it first does, for what share of
-the remaining steps it stays within, the longest stay (the success needs 10 steps in a row), the
-median distance and whether the object is still in the hand (a finger point within the `held`
-distance of its centre). For the envs that never come within: their closest approach. For every
-env whose episode lasts, whether policy and arm have come to a stop over its last `--tail` steps:
-every arm joint's target stays within `STILL_TARGET` rad (a target pinned at a joint limit
-counts as still, whatever the action pushing it) and the object within `STILL_MOVE` m on every
-axis; with deterministic actions such a stop is a fixed point of policy and arm, and its
-distance to the goal is where the policy settles.
+"""Whether a trained Pick/Move policy stops at the goal or passes through it
+(docs/notes/oracle-v0.md). The policy acts for one episode per env (deterministically unless
+`--sample`); per env: does the object come within the success distance of the goal, and after it
+first does, for what share of the remaining steps it stays within, the longest stay (the success
+needs 10 steps in a row), the median distance and whether the object is still in the hand (a
+finger point within the `held` distance of its centre). For the envs that never come within:
+their closest approach. For every env whose episode lasts, whether policy and arm have come to a
+stop over its last `--tail` steps: every arm joint's target stays within `STILL_TARGET` rad (a
+target pinned at a joint limit counts as still, whatever the action pushing it) and the object
+within `STILL_MOVE` m on every axis; with deterministic actions such a stop is a fixed point of
+policy and arm, and its distance to the goal is where the policy settles.
 
-    python benchmarks/goal_stay.py RUN_DIR [--envs 32] [--seed 5] [--sample] [--tail 100]
+    python diagnostics/goal_stay.py RUN_DIR [--envs 32] [--seed 5] [--sample] [--tail 100]
 """
 
 from __future__ import annotations

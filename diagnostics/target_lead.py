@@ -1,4 +1,4 @@
-"""How far a trained policy's arm targets run ahead of its arm joints (docs/results.md). The
+"""How far a trained policy's arm targets run ahead of its arm joints (docs/notes/oracle-v0.md). The
 policy acts deterministically for one episode per env; at every step, per arm joint, the lead
 |target - measured joint position|, whether the target sits at a joint limit that the joint
 itself is more than 0.1 rad from (wound up against a stall), and whether the hand or a finger
@@ -6,7 +6,7 @@ touches the table. The env's delta-target rule lets targets run ahead of a stall
 policy does not observe them (mvp.envs.core); in free motion at full action the lead is about
 0.6 rad.
 
-    python benchmarks/target_lead.py RUN_DIR [--envs 16] [--seed 11] [--lead M]
+    python diagnostics/target_lead.py RUN_DIR [--envs 16] [--seed 11] [--lead M]
 
 `--lead M` runs the policy with the task's `arm_target_bound` set to M (0: the run's own rule).
 """

@@ -1,5 +1,6 @@
-"""Does a trained Move policy read the goal? How much its mean action moves with each part of
-the oracle state, measured on the states its own deterministic episodes visit (docs/results.md).
+"""Does a trained Move policy read the goal? How much its mean action moves with each part of the
+oracle state, measured on the states its own deterministic episodes visit
+(docs/notes/oracle-v0.md).
 
 For every visited state s, the Jacobian J = d mean_action / d s (through the whole actor, its
 input normalisation included), each column scaled by that feature's standard deviation over the
@@ -11,7 +12,7 @@ Then what the reading does: over the lifted states, the least-squares slope of t
 position on the goal's, per axis (1: the object goes where the goal is; 0: wherever the goal is,
 as a policy blind to it), and the mean distance to the goal.
 
-    python benchmarks/goal_sensitivity.py RUN_DIR [--envs 16] [--steps 300] [--seed 7]
+    python diagnostics/goal_sensitivity.py RUN_DIR [--envs 16] [--steps 300] [--seed 7]
 """
 
 from __future__ import annotations

@@ -1,12 +1,12 @@
-"""Does a trained Pick/Move policy carry the object or bat it into the air (docs/results.md)? For
-each env's first episode: the step the object first leaves the table (lifted), its highest point,
-its fastest speed, the fastest finger-point speed and the fastest arm joint (rad/s), the step it
-first flies free (lifted with every finger point more than HELD_DIST from its centre), whether
-the episode met the spec's success and the `held` criterion, and the object's distance to the
-goal (og_d: Pick the height to go, Move the 3-D distance) at its closest and its median over the
-episode's second half; then how many episodes did each.
+"""Does a trained Pick/Move policy carry the object or bat it into the air
+(docs/notes/oracle-v0.md)? For each env's first episode: the step the object first leaves the
+table (lifted), its highest point, its fastest speed, the fastest finger-point speed and the
+fastest arm joint (rad/s), the step it first flies free (lifted with every finger point more than
+HELD_DIST from its centre), whether the episode met the spec's success and the `held` criterion,
+and the object's distance to the goal (og_d: Pick the height to go, Move the 3-D distance) at its
+closest and its median over the episode's second half; then how many episodes did each.
 
-    python benchmarks/pick_flight.py RUN_DIR [--envs 16] [--seed 7] [--sample]
+    python diagnostics/pick_flight.py RUN_DIR [--envs 16] [--seed 7] [--sample]
 """
 
 from __future__ import annotations

@@ -1,11 +1,11 @@
-"""How a trained Cabinet policy holds the handle (docs/results.md): with deterministic actions for
-300 steps of the first episode, every 50 steps the drawer's opening and the distance from the
-handle centre of the points the success condition reads (Franka: both finger points; Kuka: index
-and thumb tips), and where those points sit relative to the handle over the last 50 steps
-(Franka: the pinch the `around` term asks for puts them on opposite sides in height); and in
-how many envs the drawer reaches the success opening at all, and with the hand on the handle.
+"""How a trained Cabinet policy holds the handle (docs/notes/oracle-v0.md): with deterministic
+actions for 300 steps of the first episode, every 50 steps the drawer's opening and the distance
+from the handle centre of the points the success condition reads (Franka: both finger points;
+Kuka: index and thumb tips), and where those points sit relative to the handle over the last 50
+steps (Franka: the pinch the `around` term asks for puts them on opposite sides in height); and
+in how many envs the drawer reaches the success opening at all, and with the hand on the handle.
 
-    python benchmarks/cabinet_hold.py RUN_DIR [--envs 16] [--seed 7]
+    python diagnostics/cabinet_hold.py RUN_DIR [--envs 16] [--seed 7]
 """
 
 from __future__ import annotations

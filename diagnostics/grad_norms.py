@@ -1,6 +1,6 @@
 """How the joint gradient-norm clip splits between actor and critic, at a run's checkpoint.
 
-    python benchmarks/grad_norms.py RUN_DIR [--iterations 2]
+    python diagnostics/grad_norms.py RUN_DIR [--iterations 2]
 
 Loads RUN_DIR's checkpoint (a copy: the run is not touched), collects `--iterations` rollouts
 with the run's own settings, and for every minibatch of one update epoch computes the PPO loss,
