@@ -195,6 +195,8 @@ def test_reach_starts_from_its_lookout_pose_and_sees_the_goal(make_env, name: st
     np.testing.assert_allclose(other.default_q[:k], env.robot.default_q[:k])
     np.testing.assert_allclose(env.default_q[k:], other.default_q[k:])  # hand / gripper
     assert env.in_wrist_view(env.task.goal).mean() >= 0.85
+    v0 = make_env(make_task(name, version=0), num_envs=1)  # version 0: the robot's default pose
+    np.testing.assert_allclose(v0.default_q, other.default_q)
 
 
 def test_in_wrist_view_projects_through_the_camera(make_env) -> None:

@@ -146,7 +146,7 @@ class PixMCEnv:
         self._qvel_adr = model.jnt_dofadr[jid]
         self.joint_lower, self.joint_upper = model.jnt_range[jid].T.copy()
         default_q = np.array(robot.default_q)
-        pose = self.task.lookout_pose.get(robot.name)
+        pose = self.task.start_arm_pose
         if pose is not None:  # the task's own start pose of the arm
             default_q[: len(pose)] = pose
         self.default_q = np.clip(default_q, self.joint_lower, self.joint_upper)

@@ -80,7 +80,7 @@ class Task:
     """Names of the per-env numpy arrays of task state (saved in env checkpoints)."""
     lookout_pose: dict[str, tuple[float, ...]] = {}
     """robot name -> arm joints of a start pose that replaces the robot's default arm pose for
-    this task (the hand and gripper keep theirs); empty: the robot's default."""
+    this task from version 1 (the hand and gripper keep theirs); empty: the robot's default."""
     criteria_names: tuple[str, ...] = ()
     """Other success criteria the env reports beside `success` (`criteria`), e.g. the original
     PixMC code's where it differs from the spec's."""
@@ -102,6 +102,11 @@ class Task:
             )
         self.arm_target_bound: float | None = float(arm_target_bound) or None
         """Radians an arm joint's target may lead the measured joint; None: unbounded."""
+
+    @property
+    def start_arm_pose(self) -> tuple[float, ...] | None:
+        """The arm joints the episodes start from, if not the robot's default pose (v1 only)."""
+        return self.lookout_pose.get(self.robot.name) if self.version >= 1 else None
 
     @property
     def id(self) -> str:
