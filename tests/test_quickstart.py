@@ -12,8 +12,8 @@ def test_quickstart_tiny(tmp_path) -> None:
             "quickstart",
             "--out",
             str(out),
-            "--images",
-            "64",
+            "--frames",
+            "128",
             "--pretrain-steps",
             "3",
             "--num-envs",
@@ -22,16 +22,18 @@ def test_quickstart_tiny(tmp_path) -> None:
             "1",
             "--eval-episodes",
             "4",
+            "--no-progress",
         ]
     )
     report = (out / "report.md").read_text()
-    assert "success rate" in report and "synthetic" in report
+    assert "success rate" in report and "in-domain" in report
     for name in (
         "success_curve.png",
         "reconstructions.png",
         "ppo/eval.mp4",
         "ppo/eval.json",
         "mae/encoder.safetensors",
-        "images/SYNTHETIC.txt",
+        "frames/manifest.json",
+        "heldout/shard-00000.tar",
     ):
         assert (out / name).stat().st_size > 0, name

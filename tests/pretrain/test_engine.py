@@ -232,3 +232,20 @@ def test_two_processes_keep_identical_parameters(images: pathlib.Path, tmp_path,
     # One rank holds a single 5- or 6-image shard: every pass over the shards ends after 1 step,
     # so the 4 steps are 3 whole passes and the start of a 4th.
     assert json.loads((tmp_path / "tar" / "summary.json").read_text())["data_passes"] == 3
+
+
+def test_tar_shards_too_few_for_a_batch_per_worker_are_refused(
+    images: pathlib.Path, tmp_path
+) -> None:
+    """Each data-loader worker batches its own part of a tar stream and drops its partial last
+    batch: 16 images in 2 workers make no batch of 16 (it looped over empty epochs before)."""
+    shards = tmp_path / "shards"
+    shards.mkdir()
+    with tarfile.open(shards / "shard-0.tar", "w") as tar:
+        for i, f in enumerate(sorted(images.rglob("*.jpg"))):
+            tar.add(f, arcname=f"{i:03d}.jpg")
+    with pytest.raises(ValueError, match="in 2 data-loader workers make no full step.*num-workers"):
+        Pretrainer(tiny_config(shards, tmp_path / "run", batch_size=16, num_workers=2))
+    two = Pretrainer(tiny_config(shards, tmp_path / "ok", batch_size=4, num_workers=2, steps=2))
+    assert two.steps_per_epoch == 4  # 8 images per worker: 2 batches each
+    assert two.train()["steps"] == 2

@@ -1,13 +1,14 @@
 """`mvp quickstart`: the paper's pipeline at CPU scale, offline, in one command.
 
-1. a synthetic image set (PIL shapes and textures; not real-world images, see SYNTHETIC.txt),
-2. MAE pre-training of a small ViT on it (`cpu_tiny`: 64 px, patch 8),
-3. the reconstruction figure (masked | reconstruction | original),
+1. in-domain frames: wrist-camera images rendered from every PixMC task (`mvp data collect`),
+2. MAE pre-training of a small ViT on them (`cpu_tiny`: 64 px, patch 8),
+3. the reconstruction figure on held-out frames (masked | reconstruction | original),
 4. PPO on FrankaReach from 64 x 64 wrist-camera pixels through the frozen encoder,
 5. evaluation (mean actions, 200 episodes) with a video, a success curve and report.md.
 
-It is a smoke-scale rehearsal of the method, not a reproduction of the paper's numbers: the
-pre-training images are synthetic and every budget is a few minutes.
+It is a CPU-scale rehearsal of the method, not a reproduction of the paper's numbers: the paper
+pre-trains on 700 k real-world images and trains for 4.1 M env steps; here the images are the
+tasks' own frames and every budget is minutes.
 """
 
 from __future__ import annotations
@@ -22,12 +23,13 @@ from mvp.rl.plots import plot_success
 
 @dataclass
 class QuickstartConfig:
-    """Pre-train a small MAE, freeze it, train FrankaReach from pixels, write a report."""
+    """Pre-train a small MAE on in-domain frames, freeze it, train FrankaReach from pixels,
+    write a report."""
 
     out: str = "out/quickstart"
-    """Output folder (images/, mae/, ppo/, report.md, figures)."""
-    images: int = 2000
-    """Synthetic pre-training images (64 x 64)."""
+    """Output folder (frames/, heldout/, mae/, ppo/, report.md, figures)."""
+    frames: int = 7680
+    """In-domain pre-training frames (64 x 64), split over the eight tasks."""
     pretrain_steps: int = 1500
     """MAE optimizer steps (batch 64)."""
     task: str = "FrankaReach"
@@ -40,13 +42,15 @@ class QuickstartConfig:
     """Episodes of the final evaluation."""
     seed: int = 0
     """Seed of every step."""
+    progress: bool = True
+    """Progress bars in every stage."""
 
 
 def main(cfg: QuickstartConfig) -> None:
     from mvp.cli import main as mvp
 
     out = os.path.abspath(cfg.out)
-    images, mae, ppo = (os.path.join(out, d) for d in ("images", "mae", "ppo"))
+    mae, ppo = (os.path.join(out, d) for d in ("mae", "ppo"))
     timings: dict[str, float] = {}
 
     def step(name: str, argv: list[str]) -> None:
@@ -56,14 +60,19 @@ def main(cfg: QuickstartConfig) -> None:
         timings[name] = time.perf_counter() - start
 
     s = str(cfg.seed)
-    step("images", ["data", "synthetic", "--out", images, "--count", str(cfg.images), "--seed", s])
+    bar = [] if cfg.progress else ["--no-progress"]
+    frames, heldout = os.path.join(out, "frames"), os.path.join(out, "heldout")
+    step(
+        "frames",
+        ["data", "collect", "--out", frames, "--frames", str(cfg.frames), "--seed", s, *bar],
+    )
     step(
         "pretrain",
         [
             "pretrain",
             "train",
             "--data",
-            images,
+            frames,
             "--model",
             "cpu_tiny",
             "--batch-size",
@@ -74,10 +83,16 @@ def main(cfg: QuickstartConfig) -> None:
             mae,
             "--seed",
             s,
+            *bar,
         ],
     )
     figure = os.path.join(out, "reconstructions.png")
-    step("figure", ["pretrain", "visualize", "--run", mae, "--images", images, "--out", figure])
+    held = ["--frames", "8", "--tasks", "FrankaReach", "KukaPick", "FrankaCabinet", "KukaMove"]
+    step(
+        "heldout",
+        ["data", "collect", "--out", heldout, *held, "--seed", str(cfg.seed + 7919), *bar],
+    )
+    step("figure", ["pretrain", "visualize", "--run", mae, "--images", heldout, "--out", figure])
     step(
         "ppo",
         [
@@ -98,7 +113,7 @@ def main(cfg: QuickstartConfig) -> None:
             ppo,
             "--seed",
             s,
-            "--no-progress",
+            *bar,
         ],
     )
     step(
@@ -106,25 +121,25 @@ def main(cfg: QuickstartConfig) -> None:
         ["eval", "--run", ppo, "--episodes", str(cfg.eval_episodes), "--video-episodes", "2"],
     )
     curve = os.path.join(out, "success_curve.png")
-    plot_success([("MAE (synthetic images), frozen", ppo)], curve, title=f"{cfg.task} from pixels")
+    plot_success([("MAE (in-domain frames), frozen", ppo)], curve, title=f"{cfg.task} from pixels")
     with open(os.path.join(ppo, "eval.json")) as f:
         result = json.load(f)
     lo, hi = result["success_ci95"]
     report = f"""# Quick start report
 
 CPU-scale rehearsal of MVP: MAE pre-training of a small ViT (`cpu_tiny`: 64 px, patch 8, width
-128, depth 4) on {cfg.images} **synthetic** images (PIL shapes and textures, see
-`images/SYNTHETIC.txt`; not the paper's real-world images), frozen, then PPO on {cfg.task} from
-64 x 64 wrist-camera pixels with {cfg.num_envs} envs for {cfg.iterations} iterations
-({result["env_steps"]:,} env steps). The paper trains for 4.1 M steps with a ViT-S pre-trained on
-700 k real images; this run says that the pipeline works end to end, not how good MVP is.
+128, depth 4) on {cfg.frames} **in-domain** wrist-camera frames rendered from the eight PixMC
+tasks (`frames/manifest.json`; not the paper's real-world images), frozen, then PPO on
+{cfg.task} from 64 x 64 wrist-camera pixels with {cfg.num_envs} envs for {cfg.iterations}
+iterations ({result["env_steps"]:,} env steps). The paper trains for 4.1 M steps with a ViT-S
+pre-trained on 700 k real-world images; this run shows the method end to end at CPU scale.
 
 - Evaluation ({result["episodes"]} episodes, mean actions): success rate
   **{result["success_rate"]:.3f}** (95 % CI {lo:.3f}-{hi:.3f}), mean return
   {result["mean_return"]:.2f}.
 - Success curve over training: `success_curve.png`. Video of evaluation episodes (wrist and
-  third-person views): `ppo/eval.mp4`. MAE reconstructions (masked | reconstruction | original):
-  `reconstructions.png`.
+  third-person views): `ppo/eval.mp4`. MAE reconstructions of held-out frames (masked |
+  reconstruction with the visible patches pasted in | original): `reconstructions.png`.
 - Wall-clock per stage (s): {", ".join(f"{k} {v:.0f}" for k, v in timings.items())}.
 
 ![success](success_curve.png)

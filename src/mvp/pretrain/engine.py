@@ -237,11 +237,20 @@ class Pretrainer:
             per_rank = self.sampler.per_rank
         else:
             per_rank = (cfg.tar_images or self.dataset.count_images()) // self.dist.world_size
-        self.steps_per_epoch = per_rank // cfg.batch_size // cfg.accum_iter
+        if self.sampler is None and cfg.num_workers > 1:
+            # Each data-loader worker reads its own part of the tar stream and makes its own
+            # batches, dropping its last partial one: a step needs a full batch per worker.
+            workers = cfg.num_workers
+            batches = per_rank // workers // cfg.batch_size * workers
+            where = f" in {workers} data-loader workers"
+        else:
+            batches, where = per_rank // cfg.batch_size, ""
+        self.steps_per_epoch = batches // cfg.accum_iter
         if self.steps_per_epoch == 0:
             raise ValueError(
-                f"{per_rank} images per rank make no full step of {cfg.accum_iter} x "
-                f"{cfg.batch_size} images; use a smaller batch or more data"
+                f"{per_rank} images per rank{where} make no full step of {cfg.accum_iter} x "
+                f"{cfg.batch_size} images; use a smaller batch, more data"
+                + (" or fewer --num-workers" if where else "")
             )
         self.total_steps = cfg.steps or cfg.epochs * self.steps_per_epoch
         self.warmup_steps = min(self.total_steps, round(cfg.warmup_epochs * self.steps_per_epoch))
@@ -394,6 +403,11 @@ class Pretrainer:
                 step_losses = []
         # The epoch is over (all its steps, or a rank ran out of tar images); an incomplete
         # accumulation is dropped.
+        if self.batch_in_epoch == 0 and self.step < stop:
+            raise ValueError(
+                f"epoch {self.epoch} gave no full batch of {cfg.batch_size} images (the data "
+                "ran out); use a smaller batch, more data or fewer --num-workers"
+            )
         self.optimizer.zero_grad(set_to_none=True)
         self.epoch += 1
         self.batch_in_epoch = 0
