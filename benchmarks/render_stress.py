@@ -8,6 +8,9 @@ actions, the env's render worker threads):
   fork       plus a fork() every 0.2 s whose child exits at once (data-loader workers, ffmpeg)
   new-envs   envs made and closed one after another: the workers' first contexts, concurrently
   finalizer  plus renderers dropped without close() from another thread (freed by the GC)
+  torch      plus a frozen ViT's forward and an MLP update between steps, on torch's threads
+             (what pixel PPO does), after a data loader with forked workers ran (as MAE
+             pre-training runs before PPO in `mvp quickstart`)
 
     python benchmarks/render_stress.py [--scenarios plain churn ...] [--seconds 60]
 
@@ -26,7 +29,7 @@ import sys
 import threading
 import time
 
-SCENARIOS = ("plain", "churn", "fork", "new-envs", "finalizer")
+SCENARIOS = ("plain", "churn", "fork", "new-envs", "finalizer", "torch")
 
 
 def child(scenario: str, seconds: float, envs: int, size: int) -> None:
@@ -48,6 +51,9 @@ def child(scenario: str, seconds: float, envs: int, size: int) -> None:
                 frames += 4 * envs
         print(json.dumps({"frames": frames}))
         return
+    work = None
+    if scenario == "torch":
+        work = _torch_work(size)
     env = PixMCEnv("FrankaReach", envs, obs=("pixels",), image_size=size)
     done = threading.Event()
 
@@ -72,8 +78,10 @@ def child(scenario: str, seconds: float, envs: int, size: int) -> None:
     action = np.zeros((envs, env.action_dim))
     while time.monotonic() < stop:
         action = np.clip(0.9 * action + 0.3 * rng.standard_normal(action.shape), -1, 1)
-        env.step(action)
+        obs = env.step(action)[0]
         frames += envs
+        if work is not None:
+            work(obs["pixels"])
         if scenario == "fork" and time.monotonic() - last_fork > 0.2:
             pid = os.fork()
             if pid == 0:
@@ -85,6 +93,33 @@ def child(scenario: str, seconds: float, envs: int, size: int) -> None:
         extra.join()
     env.close()
     print(json.dumps({"frames": frames}))
+
+
+def _torch_work(size: int):
+    """A data loader with 2 forked workers run to the end, then a step function: a small ViT's
+    forward on the frames and an MLP's backward and Adam step, as a pixel-PPO iteration does."""
+    import timm
+    import torch
+    from torch.utils.data import DataLoader, TensorDataset
+
+    data = TensorDataset(torch.randn(256, 3, size, size))
+    for _ in DataLoader(data, batch_size=32, num_workers=2):
+        pass
+    vit = timm.create_model(
+        "vit_tiny_patch16_224", img_size=size, patch_size=8, num_classes=0, pretrained=False
+    ).eval()
+    mlp = torch.nn.Sequential(torch.nn.Linear(192, 256), torch.nn.SELU(), torch.nn.Linear(256, 8))
+    opt = torch.optim.Adam(mlp.parameters())
+
+    def step(pixels):
+        with torch.no_grad():
+            feats = vit(pixels.float() / 255.0)
+        loss = mlp(feats).pow(2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    return step
 
 
 def main() -> None:

@@ -104,3 +104,42 @@ def test_an_optimiser_after_rendering_does_not_crash() -> None:
         [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False
     )
     assert proc.returncode == 0 and proc.stdout.strip() == "made", proc.stderr[-2000:]
+
+
+def test_render_workers_rasterise_on_their_own_threads_under_stress() -> None:
+    """Four render workers, each with its own context, render concurrently through many resets
+    and a context made and closed beside them, in a fresh process (the backend is chosen at
+    import): no llvmpipe rasterizer thread is shared by the contexts (LP_NUM_THREADS=0), and the
+    process ends cleanly. A crash in the GL stack would kill the child, not the test run."""
+    code = textwrap.dedent(
+        """
+        import os, numpy as np
+        os.environ.pop("LP_NUM_THREADS", None)
+        from mvp.envs import PixMCEnv
+        from mvp.envs.render import make_renderer
+        assert os.environ["LP_NUM_THREADS"] == "0"
+        rng = np.random.default_rng(0)
+        with PixMCEnv("FrankaReach", 16, obs=("pixels",), image_size=32, num_workers=4) as env:
+            env.reset(seed=0)
+            action = np.zeros((16, env.action_dim))
+            for step in range(150):
+                action = np.clip(0.9 * action + 0.5 * rng.standard_normal(action.shape), -1, 1)
+                env.step(action)
+                if step % 30 == 0:  # a context made and freed while the workers' live on
+                    r = make_renderer(env.model, 32, 32)
+                    r.update_scene(env.datas[0], camera="wrist")
+                    r.render()
+                    r.close()
+                if step % 10 == 0:
+                    env.reset(seed=step)
+            tasks = os.listdir("/proc/self/task")
+            names = [open(f"/proc/self/task/{t}/comm").read() for t in tasks]
+        assert not [n for n in names if n.startswith("llvmpipe")], names
+        print("ok")
+        """
+    )
+    env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]

@@ -53,9 +53,16 @@ def configure_backend() -> str | None:
     backend = select_backend()
     if backend and "MUJOCO_GL" not in os.environ:
         os.environ["MUJOCO_GL"] = backend
-        # Mesa's llvmpipe spreads one small frame over all cores, which loses to one thread per
-        # renderer with our own worker threads; a user setting wins.
-        os.environ.setdefault("LP_NUM_THREADS", "1")
+    # Mesa's llvmpipe (the CPU OpenGL of a machine without a GPU) rasterises on threads of its
+    # own, shared by every context of the display (Mesa 22.3: with LP_NUM_THREADS=1, one
+    # "llvmpipe-0" thread whether 2 or 4 workers render). Our workers' contexts would then queue
+    # their frames to that one thread and wait on its fences: it serialises them, and it is the
+    # one place where frames of two contexts meet across threads, the likeliest home of the race
+    # that once killed a 64 px pixel run with SIGSEGV inside swrast_dri.so
+    # (docs/notes/render-crash.md). LP_NUM_THREADS=0 rasterises each frame on the thread that
+    # renders it: no shared thread, and 35-45 % more env steps per second with two workers. A
+    # user setting wins; other drivers ignore it.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     return backend
 
 
