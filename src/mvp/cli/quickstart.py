@@ -79,6 +79,12 @@ def main(cfg: QuickstartConfig) -> None:
             "64",
             "--steps",
             str(cfg.pretrain_steps),
+            # A run of minutes, not the paper's 1600 epochs: one warm-up epoch, not 40 (which
+            # would outlast the run), and a larger base rate (docs/pretrain.md).
+            "--warmup-epochs",
+            "1",
+            "--blr",
+            "4e-3",
             "--run-dir",
             mae,
             "--seed",
