@@ -132,6 +132,10 @@ def test_presets() -> None:
     assert (small.decoder_embed_dim, small.decoder_depth, small.decoder_num_heads) == (512, 8, 16)
     model = build_mae("cpu_tiny")
     assert model.mask_ratio == 0.75 and model.norm_pix_loss
+    tiny16 = build_mae("vit_tiny")  # ViT-Ti/16 at 64 px: 16 patches, 4 visible
+    loss, pred, mask = tiny16(torch.randn(2, 3, 64, 64))
+    assert pred.shape == (2, 16, 16 * 16 * 3) and mask.sum(1).tolist() == [12.0, 12.0]
+    assert tiny16.arch.embed_dim == 192 and len(tiny16.blocks) == 12
     with pytest.raises(ValueError, match="unknown MAE preset"):
         build_mae("vit_huge")
 

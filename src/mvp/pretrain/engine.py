@@ -47,9 +47,10 @@ class PretrainConfig:
     """How to read `data`; auto: .tar/glob/folder with .tar files = tar, other file = list."""
     crop: Literal["imagenet", "hoi"] = "imagenet"
     """RandomResizedCrop scale preset: imagenet 0.2-1.0, hoi 0.1-0.75 (MVP's HOI frames)."""
-    model: Literal["cpu_tiny", "vit_small", "vit_base", "vit_large"] = "vit_small"
-    """Size: cpu_tiny (64 px, patch 8, 128 x 4, decoder 64 x 2; minutes on a CPU), or ViT-S/B/L/16
-    at 224 px with the paper's decoder (512 x 8 x 16 heads)."""
+    model: Literal["cpu_tiny", "vit_tiny", "vit_small", "vit_base", "vit_large"] = "vit_small"
+    """Size: cpu_tiny (64 px, patch 8, 128 x 4, decoder 64 x 2; minutes on a CPU), vit_tiny
+    (ViT-Ti/16 at 64 px: 192 x 12, 3 heads, decoder 128 x 4), or ViT-S/B/L/16 at 224 px with the
+    paper's decoder (512 x 8 x 16 heads)."""
     mask_ratio: float = 0.75
     """Fraction of patches removed from every image."""
     norm_pix_loss: bool = True

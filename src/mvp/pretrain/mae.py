@@ -54,6 +54,17 @@ MAE_PRESETS: dict[str, MAEArch] = {
         decoder_depth=2,
         decoder_num_heads=4,
     ),
+    # ViT-Ti/16 (192 x 12, 3 heads) at 64 px, the other CPU encoder: 16 tokens, 4 visible.
+    "vit_tiny": MAEArch(
+        img_size=64,
+        patch_size=16,
+        embed_dim=192,
+        depth=12,
+        num_heads=3,
+        decoder_embed_dim=128,
+        decoder_depth=4,
+        decoder_num_heads=4,
+    ),
     "vit_small": MAEArch(embed_dim=384, depth=12, num_heads=12),
     "vit_base": MAEArch(embed_dim=768, depth=12, num_heads=12),
     "vit_large": MAEArch(embed_dim=1024, depth=24, num_heads=16),
