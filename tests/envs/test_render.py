@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mvp.envs import TASKS
+from mvp.envs import TASKS, render
 from mvp.envs.render import (
     RenderBackendError,
     WorkerPool,
@@ -143,3 +143,17 @@ def test_render_workers_rasterise_on_their_own_threads_under_stress() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env
     )
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
+
+
+def test_the_gl_renderer_is_known_once_a_frame_is_rendered(shared_env, monkeypatch) -> None:
+    env = shared_env("FrankaReach", num_envs=2, obs=("pixels",), image_size=16)
+    env.reset(seed=0)
+    info = render.gl_info()
+    assert env.gl_renderer == info["renderer"] and info["renderer"]
+    assert info["vendor"] and info["version"]
+    # An NVIDIA machine whose EGL falls back to Mesa's CPU rasteriser is told how to fix it.
+    monkeypatch.setattr(render, "_GL_INFO", {})
+    monkeypatch.setattr(render.os.path, "exists", lambda p: p == "/proc/driver/nvidia/version")
+    monkeypatch.setattr("OpenGL.GL.glGetString", lambda name: b"llvmpipe (LLVM 15.0.6)")
+    with pytest.warns(UserWarning, match="__EGL_VENDOR_LIBRARY_FILENAMES"):
+        render._read_gl_info()

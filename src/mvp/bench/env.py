@@ -11,6 +11,7 @@ import numpy as np
 
 from mvp.bench.common import machine, write_result
 from mvp.envs import TASKS, PixMCEnv
+from mvp.envs.render import gl_info
 
 
 @dataclass
@@ -104,7 +105,11 @@ def run(cfg: EnvBenchConfig) -> dict:
                 )
     result = {
         "config": asdict(cfg),
-        "machine": machine(mujoco_gl=os.environ.get("MUJOCO_GL")),
+        "machine": machine(
+            mujoco_gl=os.environ.get("MUJOCO_GL"),
+            gl=gl_info(),  # which OpenGL drew the frames (llvmpipe, or the GPU's driver)
+            lp_num_threads=os.environ.get("LP_NUM_THREADS"),
+        ),
         "reference": f"bare mujoco.Renderer update_scene+render loop over {cfg.reference_envs} "
         "envs on the same worker threads",
         "rows": rows,

@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 import torch
 
-from mvp.envs.render import WorkerPool, make_renderer
+from mvp.envs.render import WorkerPool, gl_info, make_renderer
 from mvp.envs.scene import SensorLayout, build_scene
 from mvp.envs.tasks import Readings, Task, make_task
 from mvp.envs.tasks.base import ACTION_PENALTY
@@ -464,6 +464,12 @@ class PixMCEnv:
                 self._pool.run(self._render, self._chunks)
             obs["pixels"] = self._tensor(self._pixels).permute(0, 3, 1, 2).contiguous()
         return obs
+
+    @property
+    def gl_renderer(self) -> str | None:
+        """The OpenGL renderer the frames come from (e.g. "llvmpipe (LLVM 15.0.6, 256 bits)" on
+        a CPU, the GPU's name with NVIDIA's EGL); None before anything was rendered."""
+        return gl_info().get("renderer")
 
     def render_wrist(self) -> np.ndarray:
         """(N, H, W, 3) uint8: every env's wrist-camera frame now, at `image_size`, rendered on

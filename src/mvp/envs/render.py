@@ -66,6 +66,43 @@ def configure_backend() -> str | None:
     return backend
 
 
+_GL_INFO: dict[str, str] = {}
+NVIDIA_EGL_VENDOR = "/usr/share/glvnd/egl_vendor.d/10_nvidia.json"
+
+
+def gl_info() -> dict[str, str]:
+    """The OpenGL vendor, renderer and version of this process's contexts ({} before the first
+    renderer is made), e.g. {"renderer": "llvmpipe (LLVM 15.0.6, 256 bits)", ...}."""
+    return dict(_GL_INFO)
+
+
+def _read_gl_info() -> None:
+    """Read the GL strings once, with a fresh context current on this thread; warn when a
+    machine with an NVIDIA driver renders on Mesa's CPU rasteriser."""
+    if _GL_INFO:
+        return
+    try:
+        from OpenGL import GL
+
+        for key, name in (("vendor", GL.GL_VENDOR), ("renderer", GL.GL_RENDERER)):
+            _GL_INFO[key] = (GL.glGetString(name) or b"").decode(errors="replace")
+        _GL_INFO["version"] = (GL.glGetString(GL.GL_VERSION) or b"").decode(errors="replace")
+    except Exception as err:  # PyOpenGL without a matching platform: not worth failing a run
+        _GL_INFO["renderer"] = f"unknown ({type(err).__name__})"
+        return
+    software = "llvmpipe" in _GL_INFO["renderer"] or "softpipe" in _GL_INFO["renderer"]
+    if software and os.path.exists("/proc/driver/nvidia/version"):
+        import warnings
+
+        warnings.warn(
+            f"this machine has an NVIDIA driver but OpenGL renders on the CPU "
+            f"({_GL_INFO['renderer']}): glvnd found no NVIDIA EGL vendor file. Point "
+            f"__EGL_VENDOR_LIBRARY_FILENAMES at it (e.g. {NVIDIA_EGL_VENDOR}, shipped with the "
+            "driver's libEGL_nvidia) and choose the GPU with MUJOCO_EGL_DEVICE_ID=N.",
+            stacklevel=3,
+        )
+
+
 def make_renderer(model: Any, height: int, width: int) -> Any:
     """A `mujoco.Renderer`, or a RenderBackendError that names the system packages to install."""
     import mujoco
@@ -83,12 +120,14 @@ def make_renderer(model: Any, height: int, width: int) -> Any:
     import torch._dynamo  # noqa: F401
 
     try:
-        return mujoco.Renderer(model, height, width)
+        renderer = mujoco.Renderer(model, height, width)
     except Exception as err:  # the GL stack reports failures with assorted exception types
         raise RenderBackendError(
             f"could not create a {backend} OpenGL context ({type(err).__name__}: {err}). Install "
             f"{GL_PACKAGES}, or choose the other backend with MUJOCO_GL=egl / MUJOCO_GL=osmesa."
         ) from err
+    _read_gl_info()  # the new context is current on this thread
+    return renderer
 
 
 def _bind_backend(backend: str) -> None:

@@ -734,6 +734,7 @@ class Runner:
             **{f"final_criterion/{k}": row.get(f"criterion/{k}") for k in self.env.criteria_names},
             "wall_clock_s": self.train_time_s,
             "world_size": self.dist.world_size,
+            "gl_renderer": self.env.gl_renderer,  # None for state runs: nothing rendered
             "init_from": self.init_source,
         }
         if self.dist.is_main:
