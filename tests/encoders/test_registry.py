@@ -90,3 +90,32 @@ def test_encoders_list_cli(capsys):
         line = next(x for x in out.splitlines() if x.startswith(spec.name + " "))
         assert spec.source_text in line
         assert line.split()[-2:] == [str(spec.input_size), str(spec.feature_dim)]
+
+
+PACKAGE = [n for n in NAMES if WEIGHTS[n].source == "package"]
+
+
+@pytest.mark.parametrize("name", PACKAGE)
+def test_shipped_weights_load_and_are_checked(name, tmp_path, monkeypatch):
+    """A `package` entry loads offline from the file shipped in the package, whose SHA-256 must
+    be the registered one: a changed file is refused with the rebuild command."""
+    import shutil
+
+    from mvp.encoders import loading
+    from mvp.encoders.loading import EncoderWeightsError
+
+    spec = WEIGHTS[name]
+    encoder = load_encoder(name)
+    frames = torch.randint(0, 256, (2, 3, spec.input_size, spec.input_size), dtype=torch.uint8)
+    assert encoder(frames).shape == (2, spec.feature_dim)
+    damaged = tmp_path / "released"
+    shutil.copytree(loading.RELEASED_DIR, damaged)
+    with open(damaged / spec.file_name, "r+b") as f:
+        f.seek(-4, 2)
+        f.write(b"\0\0\0\0")
+    monkeypatch.setattr(loading, "RELEASED_DIR", str(damaged))
+    with pytest.raises(EncoderWeightsError, match="SHA-256 .* not the released .*release_mae"):
+        load_encoder(name)
+    (damaged / spec.file_name).unlink()
+    with pytest.raises(EncoderWeightsError, match="is missing"):
+        load_encoder(name)

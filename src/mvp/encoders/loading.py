@@ -57,6 +57,7 @@ from mvp.encoders.vit import (
 from mvp.encoders.weights import (
     IMAGENET_MEAN,
     IMAGENET_STD,
+    RELEASED_DIR,
     WEIGHTS,
     WEIGHTS_DIR_ENV,
     WeightSpec,
@@ -374,6 +375,8 @@ def _local_file(spec: WeightSpec, path: str | os.PathLike | None) -> str | None:
         if not os.path.isfile(path):
             raise EncoderWeightsError(f"no such weights file for {spec.name}: {os.fspath(path)}")
         return os.fspath(path)
+    if spec.source == "package":
+        return _package_file(spec)
     names = [spec.local_file_name, safetensors_twin(spec.local_file_name)]
     for folder in weights_dirs():
         for name in names:
@@ -391,6 +394,24 @@ def _local_file(spec: WeightSpec, path: str | os.PathLike | None) -> str | None:
         f"found ({looked}). Pass its path (load_encoder({spec.name!r}, path=...), or --path), "
         f"or set {WEIGHTS_DIR_ENV} to the folder that holds it."
     )
+
+
+def _package_file(spec: WeightSpec) -> str:
+    """The shipped file of a `package` spec, after checking its SHA-256."""
+    import hashlib
+
+    file = os.path.join(RELEASED_DIR, spec.file_name)
+    rebuild = "rebuild it with `bash benchmarks/release_mae_pixmc.sh` (docs/encoders.md)"
+    if not os.path.isfile(file):
+        raise EncoderWeightsError(f"{spec.name}: the shipped file {file} is missing; {rebuild}")
+    with open(file, "rb") as f:
+        digest = hashlib.sha256(f.read()).hexdigest()
+    if digest != spec.sha256:
+        raise EncoderWeightsError(
+            f"{spec.name}: {file} has SHA-256 {digest}, not the released {spec.sha256}: the "
+            f"file was changed or damaged; restore it from the repository or {rebuild}"
+        )
+    return file
 
 
 def _hub_file(spec: WeightSpec) -> str:

@@ -8,6 +8,8 @@ Sources:
 - `hub`: a timm checkpoint on the Hugging Face hub, downloaded only when it is asked for and no
   local file is found first (`$MVP_WEIGHTS_DIR/<timm name>.safetensors`, or `path`).
 - `random`: timm's initialisation from a seed; a baseline, and what benchmarks use.
+- `package`: a small file shipped inside this package (`mvp/encoders/released/`), checked
+  against its SHA-256 when loaded; each one's rebuild command is in docs/encoders.md.
 
 Registering is data, not code: add a `WeightSpec` to `WEIGHTS` with `register_weights`.
 """
@@ -29,7 +31,9 @@ CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 
 WEIGHTS_DIR_ENV = "MVP_WEIGHTS_DIR"
 
-SourceKind = Literal["file", "hub", "random"]
+SourceKind = Literal["file", "hub", "random", "package"]
+RELEASED_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "released")
+"""Where the `package` weights are."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +62,8 @@ class WeightSpec:
     """timm's `model.tag` for the same weights (an alias of `name`)."""
     description: str = ""
     """Where the weights come from, in a few words."""
+    sha256: str = ""
+    """SHA-256 of a `package` file, checked when it is loaded."""
 
     def __post_init__(self) -> None:
         parse_arch(self.arch)  # fail at registration, not at first use
@@ -90,7 +96,9 @@ class WeightSpec:
         """The source as `mvp encoders list` prints it."""
         if self.source == "hub":
             return f"hub:{self.hub_repo}"
-        return f"file:{self.file_name}" if self.source == "file" else "random"
+        if self.source in ("file", "package"):
+            return f"{self.source}:{self.file_name}"
+        return "random"
 
     @property
     def architecture_text(self) -> str:
@@ -205,6 +213,16 @@ register_weights(
         _MVP_SMALL,
         file_name="mae_own_vit_small_patch16.safetensors",
         description="our MAE pretraining (mvp.pretrain, preset vit_small)",
+    ),
+    # -- shipped with the package --------------------------------------------------------------
+    WeightSpec(
+        "vit_patch8.mae_pixmc_cpu_tiny",
+        "package",
+        {"embed_dim": 128, "depth": 4, "num_heads": 4},
+        input_size=64,
+        file_name="mae_pixmc_cpu_tiny.safetensors",
+        sha256="c85963ab39e1d0e80e76fb9b641005118667ee101d1487bd5ec266e8f3f08f50",
+        description="our MAE (cpu_tiny, 64 px) on 7,680 PixMC wrist frames",
     ),
     # -- timm checkpoints on the Hugging Face hub ------------------------------------------------
     WeightSpec(
