@@ -63,7 +63,7 @@ class TrainConfig:
     device: str = "cpu"
     """Torch device of the networks (`cuda` uses the rank's local GPU)."""
     run_dir: str = ""
-    """Run folder; default runs/<task>-<obs>-s<seed>-<time>."""
+    """Run folder; default runs/<task>-v<version>-<obs>-s<seed>-<time>."""
     resume: str = ""
     """A run folder to continue from its last checkpoint (its config is reused)."""
     init_from: str = ""
@@ -366,7 +366,8 @@ class Runner:
         cfg.ppo = dataclasses.replace(cfg.ppo, learning_rate=cfg.lr)
         if not cfg.run_dir:
             stamp = time.strftime("%Y%m%d-%H%M%S")
-            cfg.run_dir = os.path.join("runs", f"{cfg.task}-{cfg.obs}-s{cfg.seed}-{stamp}")
+            name = f"{cfg.task}-v{cfg.task_version}-{cfg.obs}-s{cfg.seed}-{stamp}"
+            cfg.run_dir = os.path.join("runs", name)
         self.cfg = cfg
         # --init-from's checkpoint, read before any env is built (as --resume's is): a missing or
         # unreadable file, or the run's own folder, fails at once.
