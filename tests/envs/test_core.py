@@ -138,7 +138,12 @@ def test_reset_follows_spec(shared_env, task: str) -> None:
     """q = clip(default + U(-0.125, 0.125)), qd = 0, target = q; proprio scaled by the limits."""
     env = shared_env(task, num_envs=2, obs=("proprio", "state"))
     lo, hi = joint_limits(env)
-    default = np.clip(np.asarray(env.robot.default_q), lo, hi)
+    # The task's start pose: the robot's default (Reach under v1: its lookout pose, whose own
+    # test is in test_reach.py), clipped to the limits.
+    pose = np.asarray(env.robot.default_q, dtype=float)
+    if env.task.start_arm_pose is not None:
+        pose[: env.robot.arm_actions] = env.task.start_arm_pose
+    default = np.clip(pose, lo, hi)
     cols = action_joint_cols(env)
     seen = []
     for seed in range(3):
