@@ -30,8 +30,7 @@ import os
 from mvp.envs.tasks import VERSION
 from mvp.rl.plots import plot_success
 from mvp.rl.ppo import PPOConfig
-from mvp.rl.records import load_record, make_record, record_rows, write_record
-from mvp.rl.runner import migrate_config
+from mvp.rl.records import load_record, make_record, migrate_config, record_rows, write_record
 
 
 def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:

@@ -185,8 +185,7 @@ class PixMCEnv:
         self._success = Latch(num_envs)
         self._criteria = {k: Latch(num_envs) for k in self.task.criteria_names}
         self._criteria[ONCE] = Latch(num_envs, steps=1)
-        if "pixels" in self.obs_keys:
-            self._pixels = np.zeros((num_envs, image_size, image_size, 3), dtype=np.uint8)
+        self._pixels = np.zeros((num_envs, image_size, image_size, 3), dtype=np.uint8)
         self._rng = np.random.default_rng(seed)
         # The first reset() after construction replays the construction-time reset, so that
         # `PixMCEnv(seed=s).reset()` equals `env.reset(seed=s)`.
@@ -474,9 +473,6 @@ class PixMCEnv:
     def render_wrist(self) -> np.ndarray:
         """(N, H, W, 3) uint8: every env's wrist-camera frame now, at `image_size`, rendered on
         the worker threads as the pixel observation is (for an env made without `pixels`)."""
-        if not hasattr(self, "_pixels"):
-            size = self.image_size
-            self._pixels = np.zeros((self.num_envs, size, size, 3), dtype=np.uint8)
         self._pool.run(self._render, self._chunks)
         return self._pixels.copy()
 

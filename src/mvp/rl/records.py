@@ -42,13 +42,27 @@ def read_metrics(path: str) -> list[dict[str, Any]]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def migrate_config(d: dict[str, Any]) -> dict[str, Any]:
+    """A stored run config (config.json, a checkpoint's or a record's) in today's fields: runs
+    from before task versions were version 0, and their env option `arm_target_lead` is the task
+    option `arm_target_bound`."""
+    d = dict(d)
+    d.setdefault("task_version", 0)
+    options = list(d.get("task_options", ()))  # runs before task options had none
+    lead = d.pop("arm_target_lead", 0.0)
+    if lead:
+        options.append(f"arm_target_bound={lead:g}")
+    d["task_options"] = tuple(options)
+    return d
+
+
 def run_version(path: str) -> int:
     """The task version of a run folder or record file (0: from before versions were stored)."""
     if path.endswith(".json") and os.path.isfile(path):
         config = load_record(path)["config"]
     else:
         config = _json_or_none(os.path.join(path, "config.json")) or {}
-    return int(config.get("task_version", 0))
+    return int(migrate_config(config)["task_version"])
 
 
 def _json_or_none(path: str) -> dict[str, Any] | None:

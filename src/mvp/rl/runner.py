@@ -32,6 +32,7 @@ from mvp.rl.gae import compute_gae
 from mvp.rl.networks import ActorCritic, StateInput
 from mvp.rl.ppo import PPO, NonFiniteLossError, PPOConfig
 from mvp.rl.presets import preset_iterations, preset_learning_rate
+from mvp.rl.records import migrate_config
 from mvp.rl.storage import RolloutStorage
 
 CHECKPOINT = "checkpoint.pt"
@@ -115,25 +116,6 @@ class TrainConfig:
     @property
     def lr(self) -> float:
         return self.learning_rate or preset_learning_rate(self.task)
-
-
-def migrate_config(d: dict[str, Any]) -> dict[str, Any]:
-    """A stored run config (config.json, a checkpoint's or a record's) in today's fields: runs
-    from before task versions were version 0, and their env option `arm_target_lead` is the task
-    option `arm_target_bound`."""
-    d = dict(d)
-    d.setdefault("task_version", 0)
-    options = list(d.get("task_options", ()))  # runs before task options had none
-    lead = d.pop("arm_target_lead", 0.0)
-    if lead:
-        options.append(f"arm_target_bound={lead:g}")
-    d["task_options"] = tuple(options)
-    return d
-
-
-def checkpoint_version(ckpt: dict[str, Any]) -> int:
-    """The task version a PPO checkpoint was trained under (0 before versions were stored)."""
-    return int(ckpt.get("task_version", migrate_config(ckpt["config"])["task_version"]))
 
 
 def _config_from_dict(d: dict[str, Any]) -> TrainConfig:
@@ -500,7 +482,7 @@ class Runner:
                 f"checkpoint is for {ckpt['task']} ({ckpt['obs']}), "
                 f"not {self.cfg.task} ({self.cfg.obs})"
             )
-        version = checkpoint_version(ckpt)
+        version = migrate_config(ckpt["config"])["task_version"]
         if version != self.cfg.task_version:
             raise CheckpointError(
                 f"checkpoint was trained under {ckpt['task']}-v{version}'s rules, and this run is "
@@ -735,7 +717,8 @@ class Runner:
             **{f"final_criterion/{k}": row.get(f"criterion/{k}") for k in self.env.criteria_names},
             "wall_clock_s": self.train_time_s,
             "world_size": self.dist.world_size,
-            "gl_renderer": self.env.gl_renderer,  # None for state runs: nothing rendered
+            # The process's OpenGL renderer, which drew this run's frames; state runs draw none.
+            "gl_renderer": self.env.gl_renderer if cfg.obs == "pixels" else None,
             "init_from": self.init_source,
         }
         if self.dist.is_main:
