@@ -40,9 +40,13 @@ def readings(task: Pick, points: dict[str, np.ndarray], obj: np.ndarray) -> Read
     )
 
 
-def expected_terms(robot: str, points, obj, z0, goal=None, gate=False) -> dict[str, np.ndarray]:
+def expected_terms(
+    robot: str, points, obj, z0, goal=None, gate=False, start_distance=None
+) -> dict[str, np.ndarray]:
     """The spec's Pick / Move reward, written out independently of the task code; `gate`: v1's
-    held gate (the lift and goal terms only with a finger point within 8 cm of the object)."""
+    held gate (the lift and goal terms only with a finger point within 8 cm of the object);
+    `start_distance`: v1's Move `carry` term, 4.0 * clip(1 - og_d / og_d0, 0, 1) while held
+    (a finger point within 8 cm) and lifted."""
     if robot == "franka":
         weights, d_min = {"lf": 0.08, "rf": 0.08}, 0.02
     else:
@@ -60,6 +64,10 @@ def expected_terms(robot: str, points, obj, z0, goal=None, gate=False) -> dict[s
     terms["lift_bonus"] = 4.0 * np.where(above, 0.5, 0.0)
     terms["goal_distance"] = 1.28 * np.where(above, 1.0 / (0.04 + og_d), 0.0)
     terms["goal_bonus"] = 4.0 * np.where(bonus, 0.5, 0.0)
+    if start_distance is not None:
+        near = np.min([np.linalg.norm(obj - points[k], axis=-1) for k in weights], axis=0)
+        held = (obj[:, 2] - z0 > ABOVE[robot]) & (near <= 0.08)
+        terms["carry"] = 4.0 * np.clip(1.0 - og_d / start_distance, 0.0, 1.0) * held
     return terms
 
 
@@ -134,7 +142,7 @@ def test_held_reward_pays_lift_and_goal_terms_only_with_the_object_in_the_hand(n
     for t in (spec, task):
         t.num_envs, t.start_height = 2, 0.4 + SIDE[robot] / 2
         if is_move(name):
-            t.goal = np.tile([0.5, 0.0, 0.8], (2, 1))
+            t.goal, t.start_distance = np.tile([0.5, 0.0, 0.8], (2, 1)), np.full(2, 0.3)
     obj = np.tile([0.5, 0.0, 0.8], (2, 1))  # at the goal, both envs
     pts = finger_points(robot, obj, np.random.default_rng(1))
     pts = {k: v + [[0.0, 0.0, 0.0], [0.0, 0.0, 0.5]] for k, v in pts.items()}  # env 1: 0.5 m off
@@ -143,7 +151,9 @@ def test_held_reward_pays_lift_and_goal_terms_only_with_the_object_in_the_hand(n
     lift_and_goal = ("lift_bonus", "goal_distance", "goal_bonus")
     for key in plain:
         np.testing.assert_array_equal(gated[key][0], plain[key][0], err_msg=key)
-        if key in lift_and_goal:
+        if key == "carry":  # held in its own right (v1 Move), gate or not
+            assert gated[key].tolist() == plain[key].tolist() == [4.0, 0.0]
+        elif key in lift_and_goal:
             assert plain[key][1] > 0 and gated[key][1] == 0, key
         else:
             assert gated[key][1] == plain[key][1] > 0, key
@@ -161,6 +171,66 @@ def test_held_reward_pays_lift_and_goal_terms_only_with_the_object_in_the_hand(n
 
 def object_body(env: PixMCEnv, name: str = "object") -> int:
     return mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, name)
+
+
+@pytest.mark.parametrize("name", ["FrankaMove", "KukaMove"])
+def test_carry_term_pays_progress_to_the_goal_while_held(name: str) -> None:
+    """v1's Move shaping: `carry` = 4.0 * clip(1 - og_d / og_d0, 0, 1), paid only with the object
+    lifted and a finger point within 8 cm of it; v0 has no such term unless asked."""
+    task = make_task(name)
+    robot = task.robot.name
+    n = 6
+    task.num_envs = n
+    task.start_height = z0 = 0.4 + SIDE[robot] / 2
+    task.start_distance = np.full(n, 0.3)
+    obj = np.c_[np.full(n, 0.5), np.zeros(n), np.full(n, z0 + 0.1)]
+    obj[5, 2] = z0  # resting on the table: not lifted
+    og_d = np.array([0.3, 0.15, 0.0, 0.4, 0.15, 0.15])
+    task.goal = obj + np.c_[og_d, np.zeros(n), np.zeros(n)]
+    names = ("lf", "rf") if robot == "franka" else TIPS
+    pts = {k: obj + [0.0, 0.0, 0.03] for k in names}  # every finger point 3 cm above the centre
+    pts = {k: v + [[0.0, 0.0, 0.3 * (i == 4)] for i in range(n)] for k, v in pts.items()}
+    if robot == "kuka":
+        pts["palm"] = obj + [0.05, 0.0, 0.08]
+    terms = task.reward_terms(readings(task, pts, obj))
+    # at its start distance, half way, at the goal, farther than at the start, out of the hand,
+    # on the table
+    np.testing.assert_allclose(terms["carry"], [0.0, 2.0, 4.0, 0.0, 0.0, 0.0], atol=1e-12)
+    expected = expected_terms(robot, pts, obj, z0, task.goal, task.held_reward, 0.3)
+    np.testing.assert_allclose(terms["carry"], expected["carry"], atol=1e-12)
+    v0 = make_task(name, version=0)
+    for k in ("num_envs", "start_height", "goal", "start_distance"):
+        setattr(v0, k, getattr(task, k))
+    assert "carry" not in v0.reward_terms(readings(v0, pts, obj))
+    assert make_task(name, version=0, carry_reward=True).carry_reward
+    assert not make_task(name, carry_reward=False).carry_reward
+    for bad in ("yes", 1):
+        with pytest.raises(ValueError, match="carry_reward must be true, false or none"):
+            make_task(name, carry_reward=bad)
+
+
+@pytest.mark.parametrize("name", ["FrankaMove", "KukaMove"])
+def test_move_start_distance_and_env_state(make_env, name: str) -> None:
+    """og_d0 is the goal distance of the object's centre at reset; the goal, the object's start
+    and og_d0 travel with the env state, so a restored env steps as the original."""
+    env = make_env(name, num_envs=3)
+    env.reset(seed=5)
+    obj = env.task.object_pos(env.readings)
+    np.testing.assert_allclose(
+        env.task.start_distance, np.linalg.norm(env.task.goal - obj, axis=-1), atol=1e-9
+    )
+    for _ in range(3):
+        env.step(np.zeros((3, env.action_dim)))
+    saved = env.get_state()
+    other = make_env(name, num_envs=3)
+    other.reset(seed=6)
+    other.set_state(saved)
+    for k in ("goal", "object_start", "start_distance"):
+        np.testing.assert_array_equal(getattr(other.task, k), getattr(env.task, k), err_msg=k)
+    actions = np.random.default_rng(0).uniform(-1, 1, (3, env.action_dim))
+    a, b = env.step(actions), other.step(actions)
+    np.testing.assert_array_equal(a[0]["state"].numpy(), b[0]["state"].numpy())
+    np.testing.assert_array_equal(a[1].numpy(), b[1].numpy())
 
 
 @pytest.mark.parametrize("name", PICK_MOVE)
@@ -223,7 +293,8 @@ def test_reward_in_env_with_the_object_lifted(make_env, name: str) -> None:
     points = {k: r.points[k] for k in names}
     gate = env.task.held_reward  # v1: the Kuka's lift and goal terms
     assert gate == (robot == "kuka")
-    expected = expected_terms(robot, points, obj, start[:, 2], goal, gate)
+    d0 = np.linalg.norm(goal - start, axis=-1) if is_move(name) else None  # v1's carry term
+    expected = expected_terms(robot, points, obj, start[:, 2], goal, gate, d0)
     expected["action_penalty"] = np.zeros(2)
     assert set(info["reward_terms"]) == set(expected)
     for key, value in expected.items():

@@ -50,7 +50,13 @@ def task_options(name: str) -> dict[str, Any]:
     """The options of a registered task with their defaults, e.g. {"object": "box", ...}; None
     means the task version's rule. The version itself is not an option (`make_task`'s
     `version`)."""
-    return {**_defaults(TASKS[name]), **_defaults(Task.__init__)}
+    entry = TASKS[name]
+    task_class = entry.func if isinstance(entry, partial) else entry
+    options: dict[str, Any] = {}
+    for klass in reversed(inspect.getmro(task_class)):  # a subclass's options after its base's
+        if issubclass(klass, Task) and klass is not Task and "__init__" in vars(klass):
+            options.update(_defaults(klass.__init__))
+    return {**options, **_defaults(Task.__init__)}
 
 
 def parse_task_options(name: str, items: Sequence[str]) -> dict[str, Any]:

@@ -5,30 +5,54 @@ visual-only sphere (r = 0.04, on a mocap body) reset at (0.5, 0, 0.7) + U(-(0.1,
 og_d = ||goal - obj||; the goal bonus holds within 0.04 (Franka) / 0.06 (Kuka), success within
 0.04 (Franka) / 0.0675 (Kuka). Features: Pick's finger features, then goal and goal - obj in
 place of Pick's height to go (Franka 21, Kuka 36, as in the spec's sizes).
+
+Option `carry_reward`, version 1's Move shaping (docs/tasks.md, "Versions"; the runs behind it:
+docs/notes/move-shaping.md): a term `carry = CARRY_WEIGHT * clip(1 - og_d / og_d0, 0, 1)`, paid
+while the object is held (a finger point within HELD_DIST of its centre) and lifted, og_d0
+being the goal distance at the episode's start. Why: the paper's goal term, 1.28 / (0.04 + og_d),
+is flat far from the goal (its slope at 0.3 m is a tenth of its slope at 0.05 m), so a policy
+that has learned to lift the box earns almost as much holding it where it was lifted as carrying
+it part way; every early-lifting FrankaMove run stopped there ("parked"). The carry term pays
+the first centimetres toward the goal as much as the last. Written once for both robots; None
+(the default) is the version's rule (v0 none, v1 on); `carry_reward=true` / `false` sets it.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import mujoco
 import numpy as np
 
-from mvp.envs.tasks.base import Readings
+from mvp.envs.robots import Robot
+from mvp.envs.tasks.base import Readings, check_flag
 from mvp.envs.tasks.goal import GoalSphere
-from mvp.envs.tasks.pick import Pick
+from mvp.envs.tasks.pick import Pick, in_hand
 
 GOAL_CENTER = (0.5, 0.0, 0.7)
 GOAL_RANGE = (0.1, 0.2, 0.1)
 """Goal reset: centre + U(-range, range) per axis."""
 GOAL_BONUS_DIST = {"franka": 0.04, "kuka": 0.06}  # goal bonus within this distance
 SUCCESS_DIST = {"franka": 0.04, "kuka": 0.0675}
+CARRY_WEIGHT = 4.0
+"""v1: `carry` pays up to this per step (at the goal), the paper's lift and goal bonus weight."""
 
 
 class Move(GoalSphere, Pick):
-    """Bring the object to the goal sphere. Options as Pick."""
+    """Bring the object to the goal sphere. Options as Pick, and `carry_reward`."""
 
+    state_arrays = ("goal", "object_start", "start_distance")
     success_dist = SUCCESS_DIST
     goal_bonus_dist = GOAL_BONUS_DIST
     goal_feature_dim = 6  # goal, goal - obj (in place of Pick's height to go): Franka 21, Kuka 36
+
+    def __init__(self, robot: Robot, carry_reward: bool | None = None, **options: Any):
+        super().__init__(robot, **options)
+        check_flag("carry_reward", carry_reward)
+        if carry_reward is None:  # the version's rule
+            carry_reward = self.version >= 1
+        self.carry_reward = bool(carry_reward)
+        """Whether the reward has the `carry` term (v1's Move shaping)."""
 
     def build(self, spec: mujoco.MjSpec) -> None:
         super().build(spec)
@@ -37,6 +61,8 @@ class Move(GoalSphere, Pick):
     def bind(self, model: mujoco.MjModel, num_envs: int) -> None:
         super().bind(model, num_envs)
         self.bind_goal(model, num_envs)
+        self.start_distance = np.ones(num_envs)
+        """(N,) og_d0: the goal distance of the object's centre of mass at the episode's start."""
 
     def reset(
         self, env_ids: np.ndarray, rng: np.random.Generator, datas: list[mujoco.MjData]
@@ -44,6 +70,8 @@ class Move(GoalSphere, Pick):
         super().reset(env_ids, rng, datas)
         goal = np.asarray(GOAL_CENTER) + rng.uniform(-1, 1, (len(env_ids), 3)) * GOAL_RANGE
         self.set_goal(env_ids, goal, datas)
+        start = self.object_start[env_ids] + self.com_offset  # upright at reset
+        self.start_distance[env_ids] = np.linalg.norm(goal - start, axis=-1)
 
     def goal_distance(self, r: Readings) -> np.ndarray:
         return np.linalg.norm(self.goal - self.object_pos(r), axis=-1)
@@ -51,3 +79,11 @@ class Move(GoalSphere, Pick):
     def to_goal_features(self, r: Readings) -> np.ndarray:
         obj = self.object_pos(r)
         return np.concatenate([self.goal, self.goal - obj], axis=-1)
+
+    def reward_terms(self, r: Readings) -> dict[str, np.ndarray]:
+        terms = super().reward_terms(r)
+        if self.carry_reward:
+            held = self.lifted(r) & in_hand(self.robot, r, self.object_pos(r))
+            progress = 1.0 - self.goal_distance(r) / np.maximum(self.start_distance, 1e-6)
+            terms["carry"] = CARRY_WEIGHT * np.clip(progress, 0.0, 1.0) * held
+        return terms

@@ -119,6 +119,7 @@ class Pick(Task):
     `held_reward`."""
 
     episode_length = 500
+    state_arrays = ("object_start",)
     criteria_names = ("held",)
     """`held`: success with the object in the hand (a finger point within HELD_DIST of it), for
     10 steps like success. The spec's success asks only where the object is, so an object batted
@@ -215,7 +216,9 @@ class Pick(Task):
             bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
             self._rest_z[name] = TABLE_TOP - _lowest_point(model, bid)
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
-        self.start_height = self._rest_z["object"] + float(model.body_ipos[bid, 2])
+        self.com_offset = model.body_ipos[bid].copy()
+        """The object's centre of mass in its body frame."""
+        self.start_height = self._rest_z["object"] + float(self.com_offset[2])
         """Height of the object's centre of mass resting on the table."""
         self.object_start = np.zeros((num_envs, 3))
 
@@ -285,7 +288,7 @@ class Pick(Task):
         og_d = self.goal_distance(r)
         bonus = og_d <= self.goal_bonus_dist[robot]
         if self.held_reward:
-            hand = _in_hand(dist)
+            hand = _nearest(dist) <= HELD_DIST
             above, bonus = above & hand, bonus & hand
         terms["lift_bonus"] = LIFT_WEIGHT * 0.5 * above
         terms["goal_distance"] = GOAL_DIST_WEIGHT * inverse_distance(og_d, GOAL_DIST_EPS) * above
@@ -301,7 +304,7 @@ class Pick(Task):
 
     def criteria(self, r: Readings) -> dict[str, np.ndarray]:
         dist = finger_distances(self.robot, r, self.object_pos(r))
-        return {"held": self.success(r) & _in_hand(dist)}
+        return {"held": self.success(r) & (_nearest(dist) <= HELD_DIST)}
 
     def terminated(self, r: Readings) -> np.ndarray:
         return self.object_pos(r)[:, 2] < self.start_height - DROP[self.robot.name]
@@ -311,9 +314,10 @@ def _nearest(dist: dict[str, np.ndarray]) -> np.ndarray:
     return np.min(list(dist.values()), axis=0)
 
 
-def _in_hand(dist: dict[str, np.ndarray]) -> np.ndarray:
-    """The hand condition of `held` and `held_reward`: a finger point within HELD_DIST."""
-    return _nearest(dist) <= HELD_DIST
+def in_hand(robot: Robot, r: Readings, point: np.ndarray) -> np.ndarray:
+    """(N,) the hand condition of `held`, `held_reward` and Move's `carry`: a finger point
+    within HELD_DIST of `point`."""
+    return _nearest(finger_distances(robot, r, point)) <= HELD_DIST
 
 
 def _lowest_point(model: mujoco.MjModel, body: int) -> float:
