@@ -9,12 +9,13 @@ place of Pick's height to go (Franka 21, Kuka 36, as in the spec's sizes).
 Option `carry_reward`, version 1's Move shaping (docs/tasks.md, "Versions"; the runs behind it:
 docs/notes/move-shaping.md): a term `carry = CARRY_WEIGHT * clip(1 - og_d / og_d0, 0, 1)`, paid
 while the object is held (a finger point within HELD_DIST of its centre) and lifted, og_d0
-being the goal distance at the episode's start. Why: the paper's goal term, 1.28 / (0.04 + og_d),
-is flat far from the goal (its slope at 0.3 m is a tenth of its slope at 0.05 m), so a policy
-that has learned to lift the box earns almost as much holding it where it was lifted as carrying
-it part way; every early-lifting FrankaMove run stopped there ("parked"). The carry term pays
-the first centimetres toward the goal as much as the last. Written once for both robots; None
-(the default) is the version's rule (v0 none, v1 on); `carry_reward=true` / `false` sets it.
+being the goal distance at the episode's start. Why: the paper's goal term, 1.28 / (0.04 +
+og_d), is nearly flat far from the goal (its slope at 0.3 m is a fourteenth of its slope at
+0.05 m), so a policy that has learned to lift the box earns almost as much holding it where it
+was lifted as carrying it part way; every early-lifting FrankaMove run stopped there
+("parked"). The carry term pays the first centimetres toward the goal as much as the last.
+Written once for both robots; None (the default) is the version's rule (v0 none, v1 on);
+`carry_reward=true` / `false` sets it.
 """
 
 from __future__ import annotations
