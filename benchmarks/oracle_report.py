@@ -53,12 +53,13 @@ def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
 
 
 def _ppo_overrides(ppo: dict) -> list[tuple[str, str]]:
-    """(label, command-line flag) of each PPO setting that differs from the paper's default;
-    the learning rate is left out: the task preset sets it and `--learning-rate` overrides it."""
+    """(label, command-line flag) of each PPO setting that differs from the paper's default
+    (the learning rate is not a PPO setting: the task preset sets it, `--learning-rate`
+    overrides it)."""
     out = []
     for field in dataclasses.fields(PPOConfig):
         name, default = field.name, field.default
-        if name == "learning_rate" or name not in ppo:
+        if name not in ppo:
             continue
         value = ppo[name]
         if isinstance(default, tuple):

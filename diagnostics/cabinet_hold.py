@@ -16,7 +16,8 @@ import numpy as np
 import torch
 
 from mvp.envs.tasks.cabinet import SUCCESS_OPEN
-from mvp.rl.runner import load_policy, model_obs
+from mvp.rl.build import model_obs
+from mvp.rl.evaluate import load_policy
 
 STEPS = 300  # within every env's first episode (500 steps) unless it ends early
 

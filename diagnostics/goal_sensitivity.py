@@ -22,7 +22,7 @@ import argparse
 import numpy as np
 import torch
 
-from mvp.rl.runner import load_policy
+from mvp.rl.evaluate import load_policy
 
 
 def group_sensitivity(jacobians: torch.Tensor, std: torch.Tensor, groups: dict[str, slice]):

@@ -22,7 +22,8 @@ import torch
 
 from mvp.envs.core import SUCCESS_STEPS
 from mvp.envs.tasks.pick import HELD_DIST
-from mvp.rl.runner import load_policy, model_obs
+from mvp.rl.build import model_obs
+from mvp.rl.evaluate import load_policy
 
 STILL_TARGET = 0.01  # rad: each arm target's range over the tail
 STILL_MOVE = 0.005  # m: the object's path over the tail fits in a box this wide on every axis

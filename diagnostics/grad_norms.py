@@ -25,7 +25,9 @@ import tempfile
 
 import torch
 
-from mvp.rl.runner import CHECKPOINT, Runner, TrainConfig
+from mvp.rl.config import TrainConfig
+from mvp.rl.runner import Runner
+from mvp.runs import CHECKPOINT
 
 
 def _norm(params) -> float:

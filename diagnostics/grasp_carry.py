@@ -24,7 +24,8 @@ import torch
 
 from mvp.envs.scripted import Command, MoveSolver
 from mvp.envs.tasks.pick import GOAL_HEIGHT, HELD_DIST
-from mvp.rl.runner import load_policy, model_obs
+from mvp.rl.build import model_obs
+from mvp.rl.evaluate import load_policy
 
 MOVES = ("goal", "up", "side", "still")
 

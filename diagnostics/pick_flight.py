@@ -19,7 +19,8 @@ import torch
 from mvp.envs.core import POLICY_DT
 from mvp.envs.tasks.fingers import finger_points
 from mvp.envs.tasks.pick import HELD_DIST
-from mvp.rl.runner import load_policy, model_obs
+from mvp.rl.build import model_obs
+from mvp.rl.evaluate import load_policy
 
 
 def main() -> None:

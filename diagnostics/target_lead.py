@@ -19,7 +19,8 @@ import mujoco
 import numpy as np
 import torch
 
-from mvp.rl.runner import load_policy, model_obs
+from mvp.rl.build import model_obs
+from mvp.rl.evaluate import load_policy
 
 WOUND = 0.1
 """A target at a limit counts as wound up when its joint is more than this (rad) from it."""

@@ -32,7 +32,7 @@ def test_the_quota_rounds_up_and_refuses_nothing_to_count() -> None:
 def test_evaluations_refuse_zero_envs_instead_of_running_one(tmp_path) -> None:
     from mvp.cli.solve import SolveConfig
     from mvp.cli.solve import main as solve
-    from mvp.rl.runner import evaluate
+    from mvp.rl.evaluate import evaluate
 
     with pytest.raises(ValueError, match="num_envs=0"):
         solve(SolveConfig(task="FrankaReach", episodes=2, num_envs=0))

@@ -19,7 +19,6 @@ from timm.models.vision_transformer import VisionTransformer
 
 from mvp.cli import main
 from mvp.pretrain.engine import (
-    NonFiniteLossError,
     PretrainConfig,
     Pretrainer,
     lr_at,
@@ -27,7 +26,8 @@ from mvp.pretrain.engine import (
     use_bf16,
 )
 from mvp.pretrain.mae import build_mae, read_encoder_metadata
-from mvp.rl.checkpoint import load_checkpoint
+from mvp.runs import NonFiniteLossError
+from mvp.runs.checkpoint import load_checkpoint
 
 
 def tiny_config(data: pathlib.Path, run_dir: pathlib.Path, **kwargs) -> PretrainConfig:
@@ -94,11 +94,15 @@ def test_resume_reproduces_the_uninterrupted_run(images: pathlib.Path, tmp_path)
     part = Pretrainer(tiny_config(images, tmp_path / "part", steps=6))
     part.train(until_step=2)
     assert load_checkpoint(tmp_path / "part" / "checkpoint.pt", "mae")["step"] == 2
+    # A kill after the checkpoint: rows of steps the resumed run logs again, a half-written line.
+    with open(tmp_path / "part" / "metrics.jsonl", "a") as f:
+        f.write(json.dumps({"step": 3, "loss": 9.0}) + '\n{"step": 4, "lo')
     resumed = Pretrainer(PretrainConfig(resume=str(tmp_path / "part"), progress=False))
     assert resumed.step == 2 and resumed.cfg.steps == 6
     resumed.train()
     expected = [r["loss"] for r in rows(tmp_path / "full")]
     got = [r["loss"] for r in rows(tmp_path / "part")]
+    assert [r["step"] for r in rows(tmp_path / "part")] == [1, 2, 3, 4, 5, 6]
     assert len(expected) == len(got) == 6
     assert got == expected  # the same masks, crops, order and optimizer state: bit for bit
     assert expected[0] != expected[1]

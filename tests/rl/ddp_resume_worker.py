@@ -8,8 +8,9 @@ import sys
 
 import torch
 
+from mvp.rl.config import TrainConfig
 from mvp.rl.ppo import PPOConfig
-from mvp.rl.runner import Runner, TrainConfig
+from mvp.rl.runner import Runner
 
 out = sys.argv[1]
 rank = int(os.environ["RANK"])

@@ -8,9 +8,10 @@ import sys
 
 import torch
 
-from mvp.rl.distributed import all_mean_dict
+from mvp.rl.config import TrainConfig
 from mvp.rl.ppo import PPOConfig
-from mvp.rl.runner import Runner, TrainConfig
+from mvp.rl.runner import Runner
+from mvp.runs.distributed import all_mean_dict
 
 out = sys.argv[1]
 rank = int(os.environ["RANK"])

@@ -9,8 +9,9 @@ import torch
 
 from mvp.rl.gae import compute_gae
 from mvp.rl.networks import SELU, ActorCritic, RunningNorm, StateInput, mlp
-from mvp.rl.ppo import PPO, NonFiniteLossError, PPOConfig, cosine_lr, policy_loss, value_loss
+from mvp.rl.ppo import PPO, PPOConfig, cosine_lr, policy_loss, value_loss
 from mvp.rl.storage import RolloutStorage
+from mvp.runs import NonFiniteLossError
 
 
 def test_gae_hand_computed() -> None:
@@ -181,8 +182,8 @@ def test_value_normalisation_fits_the_critic_in_standardised_units() -> None:
     model = ActorCritic(StateInput(3), action_dim=2, normalize_value=True)
     assert model.value_norm is not None
     storage = _value_rollout(model)
-    cfg = PPOConfig(epochs=1, num_minibatches=1, learning_rate=0.0)  # value clip on
-    stats = PPO(model, cfg, total_iterations=1).update(storage)
+    cfg = PPOConfig(epochs=1, num_minibatches=1)  # value clip on
+    stats = PPO(model, cfg, total_iterations=1, learning_rate=0.0).update(storage)
     returns = storage.returns.reshape(-1).double()
     assert model.value_norm.count.item() == 32  # merged before the update
     torch.testing.assert_close(model.value_norm.mean, returns.mean().reshape(1))
@@ -213,8 +214,8 @@ def test_value_normalisation_lets_the_critic_reach_returns_in_the_thousands(
 ) -> None:
     torch.manual_seed(0)
     model = ActorCritic(StateInput(3), 2, hidden=(32, 32), normalize_value=normalize_value)
-    cfg = PPOConfig(epochs=5, num_minibatches=2, learning_rate=3e-3)
-    ppo = PPO(model, cfg, total_iterations=40)
+    cfg = PPOConfig(epochs=5, num_minibatches=2)
+    ppo = PPO(model, cfg, total_iterations=40, learning_rate=3e-3)
     for _ in range(40):
         storage = _value_rollout(model, steps=8, envs=16)
         ppo.update(storage)

@@ -8,8 +8,8 @@ pytest.importorskip("rsl_rl")
 
 from rsl_rl.runners import OnPolicyRunner  # noqa: E402
 
-from mvp.envs.rsl_rl import RslRlEnv, rsl_rl_config  # noqa: E402
 from mvp.rl.ppo import PPOConfig  # noqa: E402
+from mvp.rl.rsl_rl import RslRlEnv, rsl_rl_config  # noqa: E402
 
 
 def test_on_policy_runner_two_iterations(tmp_path) -> None:

@@ -13,19 +13,14 @@ import torch
 import tyro
 
 from mvp.cli import main
-from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from mvp.rl.ppo import NonFiniteLossError, PPOConfig
-from mvp.rl.runner import (
-    Runner,
-    TrainConfig,
-    _config_from_dict,
-    evaluate,
-    load_policy,
-    make_run_env,
-    run_task,
-    train,
-    wilson_interval,
-)
+from mvp.envs import PixMCEnv
+from mvp.rl.build import make_run_env
+from mvp.rl.config import TrainConfig, config_from_dict, run_task
+from mvp.rl.evaluate import evaluate, load_policy, wilson_interval
+from mvp.rl.ppo import PPOConfig
+from mvp.rl.runner import Runner, train
+from mvp.runs import NonFiniteLossError
+from mvp.runs.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 
 def small(run_dir: str, **kw) -> TrainConfig:
@@ -64,7 +59,8 @@ def test_two_iterations_write_logs_and_checkpoint(tmp_path) -> None:
     assert (tmp_path / "metrics.csv").read_text().startswith("iteration,env_steps")
     assert list((tmp_path / "tb").iterdir())
     config = json.loads(pathlib.Path(tmp_path / "config.json").read_text())
-    assert config["ppo"]["learning_rate"] == pytest.approx(1e-3)  # FrankaReach preset
+    assert config["learning_rate"] == 0.0  # as given: the preset's, chosen once by the run
+    assert rows[0]["learning_rate"] < 1e-3 == summary["learning_rate"]  # FrankaReach preset
     ckpt = load_checkpoint(tmp_path / "checkpoint.pt", "ppo")
     assert ckpt["iteration"] == 2 and ckpt["task"] == "FrankaReach" and ckpt["kind"] == "ppo"
 
@@ -190,12 +186,12 @@ def test_the_task_version_reaches_the_env_and_stays_with_the_run(tmp_path) -> No
 
 def test_a_config_from_before_versions_is_v0_with_its_bound_as_a_task_option() -> None:
     old = {"task": "FrankaMove", "task_options": ["held_reward=true"], "arm_target_lead": 0.3}
-    cfg = _config_from_dict(old)
+    cfg = config_from_dict(old)
     assert cfg.task_version == 0
     assert cfg.task_options == ("held_reward=true", "arm_target_bound=0.3")
     task = run_task(cfg)
     assert task.id == "FrankaMove-v0" and task.arm_target_bound == 0.3 and task.held_reward
-    plain = _config_from_dict({"task": "FrankaMove", "arm_target_lead": 0.0})
+    plain = config_from_dict({"task": "FrankaMove", "arm_target_lead": 0.0})
     assert plain.task_options == () and run_task(plain).arm_target_bound is None
 
 
@@ -269,8 +265,8 @@ def test_init_from_refuses_another_task_a_missing_run_and_its_own_folder(
             Runner(small(kuka, task="KukaReach", init_from=kuka))
     # This one is found after the env is built: the env is closed on the way out.
     closed = []
-    close = runner_module.PixMCEnv.close
-    monkeypatch.setattr(runner_module.PixMCEnv, "close", lambda env: closed.append(close(env)))
+    close = PixMCEnv.close
+    monkeypatch.setattr(PixMCEnv, "close", lambda env: closed.append(close(env)))
     wider = small(str(tmp_path / "wide"), task="KukaReach", ppo=PPOConfig(hidden=(32,)))
     with pytest.raises(CheckpointError, match="does not fit this model"):
         Runner(dataclasses.replace(wider, init_from=str(tmp_path / "kuka")))
@@ -324,27 +320,6 @@ def test_bad_checkpoints(tmp_path) -> None:
     save_checkpoint(tmp_path / "kuka" / "checkpoint.pt", ckpt, "ppo")
     with pytest.raises(CheckpointError, match="KukaReach"):
         Runner(TrainConfig(resume=str(tmp_path / "kuka"), progress=False))
-
-
-def test_checkpoint_kinds_are_checked(tmp_path) -> None:
-    path = tmp_path / "checkpoint.pt"
-    save_checkpoint(path, {"model": {}, "step": 3}, "mae")
-    with pytest.raises(
-        CheckpointError, match=r"from MAE pre-training \(mvp pretrain\), not from a PPO"
-    ):
-        load_checkpoint(path, "ppo")
-    assert load_checkpoint(path, "mae")["step"] == 3
-    # Checkpoints written before kinds were recorded are told apart by their "task".
-    torch.save({"model": {}, "task": "mae_pretrain"}, path)
-    assert load_checkpoint(path, "mae")["task"] == "mae_pretrain"
-    torch.save({"model": {}, "task": "FrankaReach"}, path)
-    with pytest.raises(CheckpointError, match="from a PPO training run"):
-        load_checkpoint(path, "mae")
-    torch.save({"weights": 1}, path)
-    with pytest.raises(CheckpointError, match="not an mvp training checkpoint"):
-        load_checkpoint(path, "ppo")
-    with pytest.raises(ValueError, match="unknown checkpoint kind"):
-        save_checkpoint(path, {"model": {}}, "dqn")
 
 
 def test_unknown_task(tmp_path) -> None:
@@ -594,3 +569,28 @@ def test_rollout_runs_the_policy_on_one_thread_and_restores_the_count(
     assert set(seen) == {1} and torch.get_num_threads() == before
     with runner_module.torch_threads(0):  # 0 leaves the count alone
         assert torch.get_num_threads() == before
+
+
+def test_command_line_flags_reach_what_they_configure(tmp_path, capsys) -> None:
+    """One learning rate: `--learning-rate` (else the task preset) is Adam's initial rate; there
+    is no second copy under --ppo, and the config is not rewritten after parsing."""
+    with pytest.raises(SystemExit):
+        tyro.cli(TrainConfig, args=["--help"])
+    help_text = capsys.readouterr().out
+    assert "--learning-rate" in help_text and "--ppo.learning-rate" not in help_text
+    args = ["--task", "KukaReach", "--num-envs", "8", "--iterations", "3", "--no-progress"]
+    args += ["--ppo.num-steps", "16", "--ppo.clip-coef", "0.2", "--run-dir", str(tmp_path / "a")]
+    cfg = tyro.cli(TrainConfig, args=[*args, "--learning-rate", "3e-4"])
+    runner = Runner(cfg)
+    try:
+        assert runner.ppo.optimizer.param_groups[0]["lr"] == runner.ppo.base_lr == 3e-4
+        assert runner.env.num_envs == 8 and runner.env.task.name == "KukaReach"
+        assert runner.ppo.cfg.clip_coef == 0.2 and runner.storage.num_steps == 16
+        assert runner.cfg.total_iterations == 3 and runner.cfg == cfg  # nothing rewritten
+    finally:
+        runner.close()
+    preset = Runner(tyro.cli(TrainConfig, args=[*args[:-2], "--run-dir", str(tmp_path / "b")]))
+    try:
+        assert preset.ppo.base_lr == 1.5e-3 and preset.cfg.learning_rate == 0.0  # KukaReach's
+    finally:
+        preset.close()

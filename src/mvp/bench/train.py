@@ -18,8 +18,9 @@ import torch
 
 from mvp.bench.common import machine, peak_rss_mib, sync, write_result
 from mvp.envs import PixMCEnv
+from mvp.rl.config import TrainConfig, obs_keys
 from mvp.rl.ppo import PPOConfig
-from mvp.rl.runner import Runner, TrainConfig, obs_keys
+from mvp.rl.runner import Runner
 
 
 @dataclass

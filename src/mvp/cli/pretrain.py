@@ -7,8 +7,8 @@ import os
 import sys
 from dataclasses import dataclass
 
-from mvp.pretrain.engine import NonFiniteLossError, PretrainConfig, pretrain
-from mvp.rl.checkpoint import CheckpointError
+from mvp.pretrain.engine import PretrainConfig, pretrain
+from mvp.runs import CheckpointError, NonFiniteLossError
 
 
 def main_train(cfg: PretrainConfig) -> None:

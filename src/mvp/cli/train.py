@@ -7,9 +7,10 @@ import os
 import sys
 from dataclasses import dataclass
 
-from mvp.rl.checkpoint import CheckpointError
-from mvp.rl.ppo import NonFiniteLossError
-from mvp.rl.runner import TrainConfig, evaluate, train
+from mvp.rl.config import TrainConfig
+from mvp.rl.evaluate import evaluate
+from mvp.rl.runner import train
+from mvp.runs import CheckpointError, NonFiniteLossError
 
 
 def main_train(cfg: TrainConfig) -> None:

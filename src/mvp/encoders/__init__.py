@@ -1,10 +1,11 @@
 """Visual encoders: ViT builders, named weight sources, safe loading, the frozen encoder.
 
-from mvp.encoders import load_encoder, PixelInput
+from mvp.encoders import load_encoder
 
 encoder = load_encoder("vit_small_patch16.mae_hoi", image_size=64)  # $MVP_WEIGHTS_DIR
 features = encoder(obs["pixels"])  # uint8 (N, 3, H, W) → (N, 384), once per env step
-policy_input = PixelInput.from_encoder(encoder, proprio_dim)  # trainable LayerNorm + Linears
+
+The policy's trainable input layers over these features are `mvp.rl.pixel_input.PixelInput`.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from mvp.encoders.loading import (
     read_checkpoint,
     save_encoder_weights,
 )
-from mvp.encoders.pixel_input import EncoderPixelInput, PixelInput
 from mvp.encoders.vit import VIT_BUILDERS, build_vit, register_vit
 from mvp.encoders.weights import (
     WEIGHTS,
@@ -34,11 +34,9 @@ __all__ = [
     "WEIGHTS",
     "WEIGHTS_DIR_ENV",
     "Checkpoint",
-    "EncoderPixelInput",
     "EncoderWeightsError",
     "FrozenEncoder",
     "LoadReport",
-    "PixelInput",
     "WeightSpec",
     "bf16_native",
     "build_vit",

@@ -4,7 +4,6 @@ data parallel through torchrun, logs."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import sys
@@ -29,10 +28,21 @@ from mvp.pretrain.data import (
     train_transform,
 )
 from mvp.pretrain.mae import MAE_PRESETS, MaskedAutoencoderViT, build_mae, save_encoder
-from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from mvp.rl.distributed import Dist, init_distributed
+from mvp.runs import (
+    CHECKPOINT,
+    CONFIG,
+    SUMMARY,
+    CheckpointError,
+    MetricsLog,
+    NonFiniteLossError,
+    choose_device,
+    default_run_dir,
+    progress_bar,
+    read_checkpoint,
+    save_checkpoint,
+    write_json,
+)
 
-CHECKPOINT = "checkpoint.pt"
 ENCODER = "encoder.safetensors"
 
 
@@ -101,7 +111,9 @@ class PretrainConfig:
     checkpoint_every: int = 500
     """Optimizer steps between checkpoints (one is always written at the end)."""
     log_every: int = 20
-    """Optimizer steps between log rows in metrics.jsonl."""
+    """Optimizer steps between log rows in metrics.jsonl and metrics.csv."""
+    tensorboard: bool = True
+    """Also log to TensorBoard (run_dir/tb)."""
     progress: bool = True
     """Show a progress bar."""
 
@@ -117,10 +129,6 @@ def config_from_dict(d: dict[str, Any]) -> PretrainConfig:
     names = {f.name for f in dataclasses.fields(PretrainConfig)}
     d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
     return PretrainConfig(**d)
-
-
-class NonFiniteLossError(RuntimeError):
-    """The MAE loss became NaN or infinite; training stops and the last checkpoint is kept."""
 
 
 def lr_at(step: int, base_lr: float, min_lr: float, warmup_steps: int, total_steps: int) -> float:
@@ -174,7 +182,7 @@ class Pretrainer:
     def __init__(self, cfg: PretrainConfig):
         checkpoint = None
         if cfg.resume:
-            checkpoint = load_checkpoint(os.path.join(cfg.resume, CHECKPOINT), "mae")
+            checkpoint = read_checkpoint(cfg.resume, "mae")
             cfg = dataclasses.replace(
                 config_from_dict(checkpoint["config"]),
                 resume=cfg.resume,
@@ -191,18 +199,11 @@ class Pretrainer:
             raise ValueError(f"unknown crop '{cfg.crop}'; choose one of: {', '.join(CROP_SCALES)}")
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
-        device = cfg.device
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        self.dist: Dist = init_distributed(device)
-        if device.startswith("cuda") and self.dist.world_size > 1:
-            device = f"cuda:{self.dist.local_rank}"
-        self.device = torch.device(device)
+        self.dist, self.device = choose_device(cfg.device)
         if self.device.type == "cuda":
             torch.backends.cudnn.benchmark = True
         if not cfg.run_dir:
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            cfg = dataclasses.replace(cfg, run_dir=os.path.join("runs", f"mae-{cfg.model}-{stamp}"))
+            cfg = dataclasses.replace(cfg, run_dir=default_run_dir(f"mae-{cfg.model}"))
         self.cfg = cfg
         self.bf16 = use_bf16(cfg.precision, self.device, MAE_PRESETS[cfg.model].embed_dim)
 
@@ -268,9 +269,7 @@ class Pretrainer:
             self._restore(checkpoint)
             self.saved_step = self.step
         if self.dist.is_main:
-            os.makedirs(cfg.run_dir, exist_ok=True)
-            with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
-                json.dump(dataclasses.asdict(cfg), f, indent=2)
+            write_json(cfg.run_dir, CONFIG, cfg)
 
     # -- checkpoints -------------------------------------------------------------------------------
     def _payload(self) -> dict[str, Any]:
@@ -442,13 +441,14 @@ class Pretrainer:
         cfg = self.cfg
         stop = self.total_steps if until_step is None else min(until_step, self.total_steps)
         is_main = self.dist.is_main
-        jsonl = open(os.path.join(cfg.run_dir, "metrics.jsonl"), "a") if is_main else None  # noqa: SIM115
+        resume_from = (self.step, self.step) if cfg.resume else None
+        log = (
+            MetricsLog(cfg.run_dir, "step", "step", cfg.tensorboard, resume_from)
+            if is_main
+            else None
+        )
         bad_log = os.path.join(cfg.run_dir, "bad_images.txt")
-        bar = None
-        if cfg.progress and is_main:
-            from tqdm import tqdm
-
-            bar = tqdm(total=self.total_steps, initial=self.step, unit="step", desc="MAE")
+        bar = progress_bar(cfg.progress and is_main, self.total_steps, self.step, "step", "MAE")
         window: list[float] = []
         last_row: dict[str, Any] = {}
         t_log = time.perf_counter()
@@ -477,9 +477,8 @@ class Pretrainer:
                 }
                 window.clear()
                 t_log, images_at_log = now, self.images_seen
-                if jsonl:
-                    jsonl.write(json.dumps(last_row) + "\n")
-                    jsonl.flush()
+                if log:
+                    log.log(last_row)
                 if bad and is_main:
                     with open(bad_log, "a") as f:
                         f.writelines(f"{path}\t{reason}\n" for path, reason in bad)
@@ -498,8 +497,8 @@ class Pretrainer:
         finally:
             if bar:
                 bar.close()
-            if jsonl:
-                jsonl.close()
+            if log:
+                log.close()
         summary = {
             "model": cfg.model,
             "steps": self.step,
@@ -518,8 +517,7 @@ class Pretrainer:
             "run_dir": cfg.run_dir,
         }
         if is_main:
-            with open(os.path.join(cfg.run_dir, "summary.json"), "w") as f:
-                json.dump(summary, f, indent=2)
+            write_json(cfg.run_dir, SUMMARY, summary)
         return summary
 
 

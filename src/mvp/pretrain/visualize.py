@@ -12,9 +12,9 @@ import torch
 from PIL import Image, ImageDraw, ImageFont
 
 from mvp.pretrain.data import ImageFiles, build_dataset, eval_transform
-from mvp.pretrain.engine import CHECKPOINT
 from mvp.pretrain.mae import IMAGENET_MEAN, IMAGENET_STD, MAEArch, MaskedAutoencoderViT
-from mvp.rl.checkpoint import load_checkpoint
+from mvp.runs import CHECKPOINT
+from mvp.runs.checkpoint import load_checkpoint
 
 
 def load_mae(run_dir: str, device: str = "cpu") -> MaskedAutoencoderViT:

@@ -11,6 +11,7 @@ import torch.distributed as dist
 
 from mvp.rl.networks import ActorCritic
 from mvp.rl.storage import RolloutStorage
+from mvp.runs.errors import NonFiniteLossError
 
 
 @dataclass
@@ -37,8 +38,6 @@ class PPOConfig:
     """Clip the value update around the rollout's values, as the original PixMC PPO did."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip."""
-    learning_rate: float = 1e-3
-    """Initial Adam learning rate (per-task presets override it)."""
     cosine_lr: bool = True
     """Cosine decay of the learning rate to 0 over the run, updated every epoch."""
     init_std: float = 1.0
@@ -93,17 +92,23 @@ class MinibatchLoss(NamedTuple):
     """(B,) log-probabilities of the minibatch's actions under the current policy."""
 
 
-class NonFiniteLossError(RuntimeError):
-    """A PPO loss became NaN or infinite; training stops without writing a checkpoint."""
-
-
 class PPO:
     """Runs the update epochs on a filled RolloutStorage."""
 
-    def __init__(self, model: ActorCritic, cfg: PPOConfig, total_iterations: int, seed: int = 0):
+    def __init__(
+        self,
+        model: ActorCritic,
+        cfg: PPOConfig,
+        total_iterations: int,
+        learning_rate: float = 1e-3,
+        seed: int = 0,
+    ):
+        """`learning_rate`: Adam's initial rate (a run takes it from `--learning-rate` or the
+        task preset: mvp.rl.presets); the cosine schedule decays it over `total_iterations`."""
         self.model = model
         self.cfg = cfg
-        self.optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+        self.base_lr = float(learning_rate)
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=self.base_lr)
         self.total_epochs = max(1, total_iterations * cfg.epochs)
         self.epoch = 0
         self.generator = torch.Generator().manual_seed(seed)
@@ -114,9 +119,9 @@ class PPO:
 
     def _set_lr(self) -> None:
         lr = (
-            cosine_lr(self.cfg.learning_rate, self.epoch, self.total_epochs)
+            cosine_lr(self.base_lr, self.epoch, self.total_epochs)
             if self.cfg.cosine_lr
-            else self.cfg.learning_rate
+            else self.base_lr
         )
         for group in self.optimizer.param_groups:
             group["lr"] = lr

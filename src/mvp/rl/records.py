@@ -44,10 +44,14 @@ def read_metrics(path: str) -> list[dict[str, Any]]:
 
 def migrate_config(d: dict[str, Any]) -> dict[str, Any]:
     """A stored run config (config.json, a checkpoint's or a record's) in today's fields: runs
-    from before task versions were version 0, and their env option `arm_target_lead` is the task
-    option `arm_target_bound`."""
+    from before task versions were version 0, their env option `arm_target_lead` is the task
+    option `arm_target_bound`, and the copy of the learning rate they kept under `ppo` (the
+    preset's or `--learning-rate`, which `learning_rate` and the task still give) is dropped."""
     d = dict(d)
     d.setdefault("task_version", 0)
+    if "learning_rate" in d.get("ppo", {}):
+        d["ppo"] = dict(d["ppo"])
+        del d["ppo"]["learning_rate"]
     options = list(d.get("task_options", ()))  # runs before task options had none
     lead = d.pop("arm_target_lead", 0.0)
     if lead:

@@ -1,332 +1,46 @@
-"""The PPO training loop: rollouts, updates, logging, checkpoints, resume; and evaluation."""
+"""The PPO training loop: rollouts, updates, logging, checkpoints, resume (one rank of it under
+torchrun). Its config is `mvp.rl.config.TrainConfig`; evaluation is `mvp.rl.evaluate`."""
 
 from __future__ import annotations
 
 import collections
-import contextlib
-import csv
 import dataclasses
-import io
-import json
-import math
 import os
 import random
 import time
-from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple
+from typing import Any
 
 import numpy as np
 import torch
 
-from mvp.envs import EpisodeQuota, PixMCEnv
-from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
-from mvp.files import write_text_atomic
-from mvp.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, to_numpy
-from mvp.rl.distributed import (
-    Dist,
-    all_mean_dict,
-    broadcast_parameters,
-    init_distributed,
-)
+from mvp.rl.build import build_model, check_encoder, encoder_identity, make_run_env, model_obs
+from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.gae import compute_gae
-from mvp.rl.networks import ActorCritic, StateInput
-from mvp.rl.ppo import PPO, NonFiniteLossError, PPOConfig
-from mvp.rl.presets import preset_iterations, preset_learning_rate
+from mvp.rl.ppo import PPO
 from mvp.rl.records import migrate_config
 from mvp.rl.storage import RolloutStorage
-
-CHECKPOINT = "checkpoint.pt"
-
-
-@dataclass
-class TrainConfig:
-    """Train a PPO controller on a PixMC task."""
-
-    task: str = "FrankaReach"
-    """Registered task name (see `mvp tasks`)."""
-    task_version: int = VERSION
-    """Version of the task's rules (docs/tasks.md, "Versions"): 1, the benchmark; 0, the first
-    draft's, for comparison. Part of the run's identity: `--resume`, `--init-from` and `mvp eval`
-    keep a run under its own version."""
-    task_options: tuple[str, ...] = ()
-    """Task options as KEY=VALUE (see `mvp tasks`), e.g. `object=sphere distractor=colour` for
-    Pick, `pull=false` to drop one of version 1's rules; none: the benchmark task."""
-    obs: Literal["state", "pixels"] = "state"
-    """Observation: oracle `state`, or `pixels` through a frozen encoder."""
-    num_envs: int = 256
-    """Envs per process (rank)."""
-    iterations: int = 0
-    """PPO iterations; 0 takes the task preset (Reach 500, Cabinet 1000, Pick/Move 2000)."""
-    learning_rate: float = 0.0
-    """Initial learning rate; 0 takes the task preset."""
-    seed: int = 0
-    """Seed of the networks, the PPO minibatches and (plus the rank) the envs."""
-    device: str = "cpu"
-    """Torch device of the networks (`cuda` uses the rank's local GPU)."""
-    run_dir: str = ""
-    """Run folder; default runs/<task>-v<version>-<obs>-s<seed>-<time>."""
-    resume: str = ""
-    """A run folder to continue from its last checkpoint (its config is reused)."""
-    init_from: str = ""
-    """A run folder whose last checkpoint starts this new run: its networks (with their
-    normalisers) and Adam's moments, for training on with a new budget or learning rate. The
-    iteration count, the learning-rate schedule, the envs and the logs start afresh; the task and
-    observation must match; env steps count on from the source's (the policy's experience), so the
-    curves continue its, and the logged success, return and criteria start from the source's last
-    episode windows (the same policy's episodes) until this run's own episodes replace them. Not
-    --resume, which continues the same run."""
-    checkpoint_every: int = 25
-    """Iterations between checkpoints (one is always written at the end)."""
-    tensorboard: bool = True
-    """Also log to TensorBoard (run_dir/tb)."""
-    progress: bool = True
-    """Show a progress bar with ETA."""
-    image_size: int = 64
-    """Wrist-camera image side for `--obs pixels`."""
-    visual: str = "fast"
-    """Visual mode of the env (`fast` or `full`)."""
-    encoder: str = ""
-    """Frozen encoder for `--obs pixels`: a registered name (`mvp encoders list`) or a checkpoint
-    file (MVP .pth, MoCo-v3, our MAE .safetensors)."""
-    encoder_path: str = ""
-    """Local weights file of a registered encoder name (else $MVP_WEIGHTS_DIR, else the hub)."""
-    encoder_random: bool = False
-    """Keep --encoder's architecture but initialise it at random (seeded by --seed): the paper's
-    random-weights ablation, e.g. for our own MAE's architecture."""
-    encoder_dtype: str = "auto"
-    """Frozen-encoder precision: `auto` (bf16 where the hardware has it), `fp32` or `bf16`."""
-    unfreeze: bool = False
-    """Train the encoder end to end with the policy (the paper's ablation; pixels only). The
-    rollout then stores uint8 images (T x N x 3 x H x W bytes: 1.2 GB for 256 envs at 224 px)
-    instead of features, and each PPO minibatch runs the ViT forward and backward, keeping its
-    activations (docs/benchmarks.md has measured figures)."""
-    rollout_threads: int = 1
-    """torch threads for the policy's forward passes in the rollout on a CPU (0: torch's
-    default). One: a batch of num_envs through small MLPs is slower on two threads than on one,
-    and the env's own worker threads need the cores (docs/benchmarks.md). The frozen encoder and
-    the update keep torch's default."""
-    success_window: int = 0
-    """Success rate = mean over this many most recent finished episodes (0: num_envs)."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-
-    @property
-    def total_iterations(self) -> int:
-        return self.iterations or preset_iterations(self.task)
-
-    @property
-    def lr(self) -> float:
-        return self.learning_rate or preset_learning_rate(self.task)
-
-
-def _config_from_dict(d: dict[str, Any]) -> TrainConfig:
-    d = migrate_config(d)
-    ppo = dict(d.pop("ppo", {}))
-    if "hidden" in ppo:
-        ppo["hidden"] = tuple(ppo["hidden"])
-    return TrainConfig(**d, ppo=PPOConfig(**ppo))
-
-
-def run_task(cfg: TrainConfig) -> Task:
-    """The task of a run: its name under its rule version, with its options."""
-    options = parse_task_options(cfg.task, cfg.task_options)
-    return make_task(cfg.task, cfg.task_version, **options)
-
-
-def build_model(
-    cfg: TrainConfig, env: PixMCEnv, device: torch.device | str = "cpu"
-) -> tuple[ActorCritic, torch.nn.Module | None]:
-    """The actor-critic for `cfg.obs`, and the encoder for pixels (None for state).
-
-    With pixels the frozen encoder is not part of the model: it runs once per env step and the
-    rollout stores its features (spec section 4); the model starts at the trainable LayerNorm.
-    With `unfreeze` the encoder is the model's first layer, trained with it, and the rollout
-    stores images.
-    """
-    hidden, std, norm_value = cfg.ppo.hidden, cfg.ppo.init_std, cfg.ppo.normalize_value
-    if cfg.obs == "state":
-        for flag, on in (("--unfreeze", cfg.unfreeze), ("--encoder-random", cfg.encoder_random)):
-            if on:
-                raise ValueError(f"{flag} is about the pixel encoder: it needs --obs pixels")
-        state_input = StateInput(env.state_dim, normalize=cfg.ppo.normalize_obs)
-        return ActorCritic(state_input, env.action_dim, hidden, std, norm_value).to(device), None
-    if cfg.ppo.normalize_obs:
-        raise ValueError(
-            "--ppo.normalize-obs standardises the oracle state: it needs --obs state (the pixel "
-            "features go through their own trainable LayerNorm)"
-        )
-    if not cfg.encoder:
-        raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
-    from mvp.encoders import EncoderPixelInput, PixelInput, load_encoder
-
-    encoder = load_encoder(
-        cfg.encoder,
-        image_size=cfg.image_size,
-        path=cfg.encoder_path or None,
-        dtype=cfg.encoder_dtype,
-        device=device,
-        seed=cfg.seed,
-        random_weights=cfg.encoder_random,
-    )
-    if cfg.unfreeze:
-        pixel_input = EncoderPixelInput(encoder, env.proprio_dim)
-    else:
-        pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
-    return ActorCritic(pixel_input, env.action_dim, hidden, std, norm_value).to(device), encoder
-
-
-def make_run_env(cfg: TrainConfig, num_envs: int, seed: int, device: Any = "cpu") -> PixMCEnv:
-    """The env of a run: its task with its options, its observations, image size and visuals."""
-    return PixMCEnv(
-        run_task(cfg),
-        num_envs,
-        obs=obs_keys(cfg),
-        image_size=cfg.image_size,
-        device=device,
-        seed=seed,
-        visual=cfg.visual,
-    )
-
-
-def obs_keys(cfg: TrainConfig) -> tuple[str, ...]:
-    """What the env must return for `cfg.obs`."""
-    return ("state",) if cfg.obs == "state" else ("pixels", "proprio")
-
-
-@contextlib.contextmanager
-def torch_threads(n: int):
-    """Run the block with `n` torch intra-op threads (0: as they are)."""
-    old = torch.get_num_threads()
-    if n <= 0 or n == old:
-        yield
-        return
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
-
-
-def encoder_identity(encoder: Any) -> dict[str, Any] | None:
-    """What a checkpoint records of its encoder: name, source, weights hash, trained or not."""
-    if encoder is None:
-        return None
-    report = encoder.load_report
-    return {
-        "name": encoder.name,
-        "source": report.source if report else "",
-        "sha256": encoder.fingerprint(),
-        "trained": encoder.trainable,
-    }
-
-
-def check_encoder(
-    saved: dict[str, Any] | None, current: dict[str, Any] | None, cfg: TrainConfig
-) -> None:
-    """Refuse a frozen encoder whose weights differ from those the policy was trained on.
-
-    `saved` and `current` are `encoder_identity` records (the checkpoint's, the rebuilt
-    encoder's). A moved or rewritten weights file, a changed hub file or timm init would
-    otherwise give a policy features it has never seen. Unfrozen encoders are restored from the
-    checkpoint.
-    """
-    if saved is None or current is None or saved["trained"]:
-        return
-    now = current["sha256"]
-    if now != saved["sha256"]:
-        raise CheckpointError(
-            f"--encoder {cfg.encoder!r} now loads other weights (sha256 {now[:12]}) than the "
-            f"policy was trained on ({saved['name']} from {saved['source']}, sha256 "
-            f"{saved['sha256'][:12]}); point --encoder / --encoder-path at the original file"
-        )
-
-
-def model_obs(
-    obs: dict[str, torch.Tensor], encoder: torch.nn.Module | None
-) -> dict[str, torch.Tensor]:
-    """The env's observation as the model's input: frozen features replace the pixels."""
-    if encoder is None:
-        return {"state": obs["state"].float()}
-    if encoder.trainable:  # --unfreeze: the model runs the encoder itself
-        return {"pixels": obs["pixels"], "proprio": obs["proprio"].float()}
-    return {"features": encoder(obs["pixels"]), "proprio": obs["proprio"].float()}
-
-
-class Logger:
-    """metrics.jsonl and metrics.csv in the run folder, and TensorBoard when available.
-
-    `resume_from` (a resumed run's checkpoint iteration and env steps): rows logged after the
-    checkpoint by the killed run are dropped, since the resumed run logs those iterations again.
-    """
-
-    def __init__(self, run_dir: str, tensorboard: bool, resume_from: tuple[int, int] | None = None):
-        if resume_from is not None:
-            _drop_rows_after(run_dir, resume_from[0])
-        self.jsonl = open(os.path.join(run_dir, "metrics.jsonl"), "a")  # noqa: SIM115  (closed in close())
-        self.csv_path = os.path.join(run_dir, "metrics.csv")
-        self.csv_fields: list[str] | None = None
-        self.tb = None
-        if tensorboard:
-            try:
-                from torch.utils.tensorboard import SummaryWriter
-
-                purge = None if resume_from is None else resume_from[1] + 1
-                self.tb = SummaryWriter(os.path.join(run_dir, "tb"), purge_step=purge)
-            except ImportError:
-                self.tb = None
-
-    def log(self, row: dict[str, float]) -> None:
-        self.jsonl.write(json.dumps(row) + "\n")
-        self.jsonl.flush()
-        new = not os.path.exists(self.csv_path) or os.path.getsize(self.csv_path) == 0
-        if self.csv_fields is None:
-            # A resumed run keeps the columns of the file it appends to (metrics.jsonl has all).
-            self.csv_fields = list(row) if new else _csv_header(self.csv_path)
-        with open(self.csv_path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.csv_fields, extrasaction="ignore")
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-        if self.tb is not None:
-            for k, v in row.items():
-                if k != "iteration":
-                    self.tb.add_scalar(k, v, int(row["env_steps"]))
-
-    def close(self) -> None:
-        self.jsonl.close()
-        if self.tb is not None:
-            self.tb.close()
+from mvp.runs import (
+    SUMMARY,
+    CheckpointError,
+    MetricsLog,
+    NonFiniteLossError,
+    all_mean_dict,
+    broadcast_parameters,
+    choose_device,
+    default_run_dir,
+    progress_bar,
+    read_checkpoint,
+    save_checkpoint,
+    to_numpy,
+    torch_threads,
+    write_json,
+)
+from mvp.runs.folder import CHECKPOINT, CONFIG
 
 
 def _mean(values: collections.deque) -> float:
     """Mean of the window's episodes; 0 before any episode ended."""
     return float(np.mean(values)) if values else 0.0
-
-
-def _csv_header(path: str) -> list[str]:
-    with open(path, newline="") as f:
-        return next(csv.reader(f))
-
-
-def _drop_rows_after(run_dir: str, iteration: int) -> None:
-    """Keep only the metrics rows of iterations <= `iteration` (rewritten atomically)."""
-    jsonl_path = os.path.join(run_dir, "metrics.jsonl")
-    if os.path.exists(jsonl_path):
-        with open(jsonl_path) as f:
-            lines = [line for line in f if line.strip()]
-        kept = [line for line in lines if json.loads(line)["iteration"] <= iteration]
-        if len(kept) < len(lines):
-            write_text_atomic(jsonl_path, "".join(kept))
-    csv_path = os.path.join(run_dir, "metrics.csv")
-    if os.path.exists(csv_path):
-        with open(csv_path, newline="") as f:
-            rows = list(csv.reader(f))
-        if len(rows) > 1:
-            column = rows[0].index("iteration")
-            kept_rows = [rows[0]] + [r for r in rows[1:] if int(r[column]) <= iteration]
-            if len(kept_rows) < len(rows):
-                buffer = io.StringIO()
-                csv.writer(buffer).writerows(kept_rows)
-                write_text_atomic(csv_path, buffer.getvalue())
 
 
 class Runner:
@@ -335,21 +49,15 @@ class Runner:
     def __init__(self, cfg: TrainConfig):
         checkpoint = None
         if cfg.resume:
-            checkpoint = load_checkpoint(os.path.join(cfg.resume, CHECKPOINT), "ppo")
-            resumed = _config_from_dict(checkpoint["config"])
+            checkpoint = read_checkpoint(cfg.resume, "ppo")
+            resumed = config_from_dict(checkpoint["config"])
             cfg = dataclasses.replace(
                 resumed, resume=cfg.resume, run_dir=cfg.resume, progress=cfg.progress
             )
-        self.dist: Dist = init_distributed(cfg.device)
-        device = cfg.device
-        if device.startswith("cuda") and self.dist.world_size > 1:
-            device = f"cuda:{self.dist.local_rank}"
-        self.device = torch.device(device)
-        cfg.ppo = dataclasses.replace(cfg.ppo, learning_rate=cfg.lr)
+        self.dist, self.device = choose_device(cfg.device)
         if not cfg.run_dir:
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            name = f"{cfg.task}-v{cfg.task_version}-{cfg.obs}-s{cfg.seed}-{stamp}"
-            cfg.run_dir = os.path.join("runs", name)
+            name = f"{cfg.task}-v{cfg.task_version}-{cfg.obs}-s{cfg.seed}"
+            cfg = dataclasses.replace(cfg, run_dir=default_run_dir(name))
         self.cfg = cfg
         # --init-from's checkpoint, read before any env is built (as --resume's is): a missing or
         # unreadable file, or the run's own folder, fails at once.
@@ -388,7 +96,9 @@ class Runner:
             # Every rank built the same networks from one seed; from here on each draws its own
             # exploration noise (rank 0 keeps the single-process sequence).
             torch.manual_seed(cfg.seed + 10007 * self.dist.rank)
-        self.ppo = PPO(self.model, cfg.ppo, cfg.total_iterations, seed=cfg.seed + self.dist.rank)
+        self.ppo = PPO(
+            self.model, cfg.ppo, cfg.total_iterations, cfg.lr, seed=cfg.seed + self.dist.rank
+        )
         self.obs = self.env.reset(seed=cfg.seed + 10007 * self.dist.rank)
         example = self._model_obs(self.obs)
         self.storage = RolloutStorage(
@@ -414,9 +124,7 @@ class Runner:
         elif source is not None:
             self._init_from(cfg.init_from, source)
         if self.dist.is_main:
-            os.makedirs(cfg.run_dir, exist_ok=True)
-            with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
-                json.dump(dataclasses.asdict(cfg), f, indent=2)
+            write_json(cfg.run_dir, CONFIG, cfg)
 
     def _model_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         return model_obs(obs, self.encoder)
@@ -471,7 +179,8 @@ class Runner:
             ranks = [None] * self.dist.world_size
             torch.distributed.all_gather_object(ranks, self._rank_state())
         if self.dist.is_main:
-            save_checkpoint(os.path.join(self.cfg.run_dir, CHECKPOINT), self._payload(ranks), "ppo")
+            path = os.path.join(self.cfg.run_dir, CHECKPOINT)
+            save_checkpoint(path, self._payload(ranks), "ppo")
         if ranks is not None:
             torch.distributed.barrier()  # no rank goes on before the file is whole
 
@@ -505,7 +214,7 @@ class Runner:
                 f"--init-from {cfg.init_from} is this run's own folder; give the new run another "
                 "--run-dir (or continue that run with --resume)"
             )
-        return load_checkpoint(os.path.join(cfg.init_from, CHECKPOINT), "ppo")
+        return read_checkpoint(cfg.init_from, "ppo")
 
     def _init_from(self, run_dir: str, ckpt: dict[str, Any]) -> None:
         """Start this run from another run's checkpoint `ckpt`: its networks and Adam moments
@@ -672,17 +381,14 @@ class Runner:
     def train(self) -> dict[str, Any]:
         cfg = self.cfg
         resume_from = (self.iteration, self.env_steps) if cfg.resume else None
-        logger = Logger(cfg.run_dir, cfg.tensorboard, resume_from) if self.dist.is_main else None
-        bar = None
-        if cfg.progress and self.dist.is_main:
-            from tqdm import tqdm
-
-            bar = tqdm(
-                total=cfg.total_iterations,
-                initial=self.iteration,
-                unit="it",
-                desc=f"{cfg.task} ({cfg.obs})",
-            )
+        main = self.dist.is_main
+        logger = (
+            MetricsLog(cfg.run_dir, "iteration", "env_steps", cfg.tensorboard, resume_from)
+            if main
+            else None
+        )
+        desc = f"{cfg.task} ({cfg.obs})"
+        bar = progress_bar(cfg.progress and main, cfg.total_iterations, self.iteration, "it", desc)
         start, before = time.perf_counter(), self.train_time_s
         row: dict[str, float] = {}
         try:
@@ -712,6 +418,7 @@ class Runner:
             "obs": cfg.obs,
             "iterations": self.iteration,
             "env_steps": self.env_steps,
+            "learning_rate": cfg.lr,  # the initial rate: the preset's or --learning-rate
             "final_success_rate": row.get("success_rate"),
             "final_episode_return": row.get("episode_return"),
             **{f"final_criterion/{k}": row.get(f"criterion/{k}") for k in self.env.criteria_names},
@@ -721,9 +428,8 @@ class Runner:
             "gl_renderer": self.env.gl_renderer if cfg.obs == "pixels" else None,
             "init_from": self.init_source,
         }
-        if self.dist.is_main:
-            with open(os.path.join(cfg.run_dir, "summary.json"), "w") as f:
-                json.dump(summary, f, indent=2)
+        if main:
+            write_json(cfg.run_dir, SUMMARY, summary)
         return summary
 
     def close(self) -> None:
@@ -736,140 +442,3 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         return runner.train()
     finally:
         runner.close()
-
-
-# -- evaluation ----------------------------------------------------------------------------------
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
-class Policy(NamedTuple):
-    """A trained run's policy, ready to act: its checkpoint, config, a fresh env and the model."""
-
-    checkpoint: dict[str, Any]
-    cfg: TrainConfig
-    env: PixMCEnv
-    model: ActorCritic
-    encoder: Any
-
-
-def load_policy(run_dir: str, num_envs: int, seed: int) -> Policy:
-    """The run's checkpointed policy (in eval mode) on a new env of `num_envs`; the caller closes
-    `env`. A frozen encoder whose weights changed, or a checkpoint that does not fit, is refused."""
-    ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT), "ppo")
-    cfg = _config_from_dict(ckpt["config"])
-    env = make_run_env(cfg, num_envs, seed)
-    try:
-        model, encoder = build_model(cfg, env)
-        check_encoder(ckpt.get("encoder"), encoder_identity(encoder), cfg)
-        try:
-            model.load_state_dict(ckpt["model"])
-        except RuntimeError as err:
-            raise CheckpointError(f"checkpoint does not fit the {cfg.task} model: {err}") from err
-    except BaseException:
-        env.close()
-        raise
-    model.eval()
-    return Policy(ckpt, cfg, env, model, encoder)
-
-
-@torch.no_grad()
-def evaluate(
-    run_dir: str,
-    episodes: int = 200,
-    num_envs: int = 50,
-    seed: int = 12345,
-    video_episodes: int = 3,
-    video_size: int = 256,
-    sample: bool = False,
-) -> dict[str, Any]:
-    """Deterministic (mean) actions over at least `episodes` episodes; writes eval.json, eval.mp4.
-
-    Every env counts its first ceil(episodes / num_envs) episodes (num_envs is cut to `episodes`
-    if larger), so that long and short episodes count alike: the first `episodes` episodes to end
-    would over-represent the short ones, which end early by a termination and are mostly failures.
-
-    `sample=True` draws the actions from the policy's Gaussian instead, as in training (torch's
-    generator seeded with `seed`), and writes eval-sampled.json / .mp4: a diagnostic beside the
-    benchmark's deterministic result, which it leaves in place. The caller's torch generator is
-    left as it was."""
-    with torch.random.fork_rng():
-        torch.manual_seed(seed)
-        return _evaluate(run_dir, episodes, num_envs, seed, video_episodes, video_size, sample)
-
-
-def _evaluate(
-    run_dir: str,
-    episodes: int,
-    num_envs: int,
-    seed: int,
-    video_episodes: int,
-    video_size: int,
-    sample: bool,
-) -> dict[str, Any]:
-    quota = EpisodeQuota(num_envs, episodes)
-    ckpt, cfg, env, model, encoder = load_policy(run_dir, quota.num_envs, seed)
-    try:
-        obs = env.reset(seed=seed)
-        successes: list[float] = []
-        criteria: dict[str, list[float]] = {k: [] for k in env.criteria_names}
-        returns: list[float] = []
-        frames: list[np.ndarray] = []
-        video_done = 0
-        while not quota.complete:
-            if video_done < video_episodes:
-                third_w = (video_size * 4 // 3) // 16 * 16
-                frames.append(
-                    np.concatenate(
-                        [
-                            env.render_camera(0, "wrist", (video_size, video_size)),
-                            env.render_camera(0, "third", (video_size, third_w)),
-                        ],
-                        1,
-                    )
-                )
-            actions, _, _ = model.act(model_obs(obs, encoder), deterministic=not sample)
-            obs, _, _, _, info = env.step(actions)
-            done = info["done"].cpu()
-            if bool(done[0]):
-                video_done += 1
-            counted = quota.count(done)
-            successes.extend(info["success"].cpu()[counted].tolist())
-            for k, v in info["criteria"].items():
-                criteria[k].extend(v.cpu()[counted].tolist())
-            returns.extend(info["episode_return"].cpu()[counted].tolist())
-    finally:
-        env.close()
-    n, k = len(successes), int(sum(successes))
-    lo, hi = wilson_interval(k, n)
-    result = {
-        "task": cfg.task,
-        "task_version": cfg.task_version,
-        "task_options": list(cfg.task_options),
-        "actions": "sampled" if sample else "mean",
-        "episodes": n,
-        "episodes_per_env": quota.per_env,
-        "success_rate": k / n,
-        "success_ci95": [lo, hi],
-        "mean_return": float(np.mean(returns)),
-        "criteria": {
-            k: {"rate": sum(v) / n, "ci95": list(wilson_interval(int(sum(v)), n))}
-            for k, v in criteria.items()
-        },
-        "iteration": ckpt["iteration"],
-        "env_steps": ckpt["env_steps"],
-    }
-    stem = os.path.join(run_dir, "eval-sampled" if sample else "eval")
-    write_text_atomic(stem + ".json", json.dumps(result, indent=2) + "\n")
-    if frames:
-        import imageio.v3 as iio
-
-        iio.imwrite(stem + ".mp4", np.stack(frames), fps=30, codec="libx264")
-    return result

@@ -1,7 +1,7 @@
 """rsl_rl (`rsl-rl-lib`) interop: a PixMC env as an rsl_rl `VecEnv`, and a matching config.
 
     from rsl_rl.runners import OnPolicyRunner
-    from mvp.envs.rsl_rl import RslRlEnv, rsl_rl_config
+    from mvp.rl.rsl_rl import RslRlEnv, rsl_rl_config
 
     env = RslRlEnv("FrankaReach", num_envs=256)
     runner = OnPolicyRunner(env, rsl_rl_config(), log_dir="runs/rsl", device="cpu")
@@ -80,8 +80,11 @@ class RslRlEnv(VecEnv):
         self.env.close()
 
 
-def rsl_rl_config(ppo: PPOConfig | None = None, obs_group: str = "state") -> dict[str, Any]:
-    """An OnPolicyRunner config with the PixMC PPO settings (rsl_rl's own PPO implementation)."""
+def rsl_rl_config(
+    ppo: PPOConfig | None = None, obs_group: str = "state", learning_rate: float = 1e-3
+) -> dict[str, Any]:
+    """An OnPolicyRunner config with the PixMC PPO settings (rsl_rl's own PPO implementation);
+    `learning_rate` as `mvp train --learning-rate` (the task presets: mvp.rl.presets)."""
     ppo = ppo or PPOConfig()
     if ppo.normalize_value:
         raise ValueError(
@@ -113,7 +116,7 @@ def rsl_rl_config(ppo: PPOConfig | None = None, obs_group: str = "state") -> dic
             "lam": ppo.gae_lambda,
             "value_loss_coef": ppo.value_coef,
             "entropy_coef": ppo.entropy_coef,
-            "learning_rate": ppo.learning_rate,
+            "learning_rate": learning_rate,
             "max_grad_norm": ppo.max_grad_norm,
             "use_clipped_value_loss": ppo.clip_value_loss,
             "schedule": "fixed",

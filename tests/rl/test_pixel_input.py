@@ -2,15 +2,32 @@
 
 from __future__ import annotations
 
-import torch
-from conftest import make_timm_vit
+from functools import partial
 
-from mvp.encoders import FrozenEncoder, PixelInput
+import torch
+from timm.models.vision_transformer import VisionTransformer
+from torch import nn
+
+from mvp.encoders import FrozenEncoder
 from mvp.rl.networks import ActorCritic
+from mvp.rl.pixel_input import PixelInput
 
 
 def _encoder() -> FrozenEncoder:
-    return FrozenEncoder(make_timm_vit(), (0.5,) * 3, (0.5,) * 3, dtype="fp32")
+    torch.manual_seed(0)
+    vit = VisionTransformer(
+        img_size=32,
+        patch_size=8,
+        embed_dim=32,
+        depth=2,
+        num_heads=2,
+        num_classes=0,
+        norm_layer=partial(nn.LayerNorm, eps=1e-6),
+    )
+    with torch.no_grad():  # a final norm that is not the identity, so its copy can be checked
+        vit.norm.weight.uniform_(0.5, 1.5)
+        vit.norm.bias.uniform_(-0.5, 0.5)
+    return FrozenEncoder(vit, (0.5,) * 3, (0.5,) * 3, dtype="fp32")
 
 
 def test_shapes_and_keys():

@@ -45,15 +45,6 @@ def to_numpy(x: Any) -> Any:
 KINDS = {"ppo": "a PPO training run (mvp train)", "mae": "MAE pre-training (mvp pretrain)"}
 
 
-def _kind_of(payload: dict[str, Any]) -> str | None:
-    if "kind" in payload:
-        return payload["kind"]
-    # Checkpoints written before kinds were recorded: MAE runs had task "mae_pretrain".
-    if "task" in payload:
-        return "mae" if payload["task"] == "mae_pretrain" else "ppo"
-    return None
-
-
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any], kind: str) -> None:
     """Write to a temporary file in the same folder, then rename: the old file survives a crash."""
     if kind not in KINDS:
@@ -74,9 +65,12 @@ def load_checkpoint(path: str | os.PathLike, kind: str) -> dict[str, Any]:
             f"{path} is not a readable mvp checkpoint ({type(err).__name__}: {err}); it may be "
             "truncated or from another program"
         ) from err
-    found = _kind_of(payload) if isinstance(payload, dict) and "model" in payload else None
+    found = payload.get("kind") if isinstance(payload, dict) and "model" in payload else None
     if found not in KINDS:
-        raise CheckpointError(f"{path} is a torch file but not an mvp training checkpoint")
+        raise CheckpointError(
+            f"{path} is a torch file but not an mvp training checkpoint (it names no kind of "
+            f"run: one of {', '.join(KINDS)}); if an older mvp wrote it, train the run afresh"
+        )
     if found != kind:
         raise CheckpointError(f"{path} is from {KINDS[found]}, not from {KINDS[kind]}")
     return payload

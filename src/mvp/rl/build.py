@@ -1,0 +1,115 @@
+"""What a PPO run builds from its config: the env, the actor-critic (with the frozen encoder for
+pixels), the model's input from an observation, and the check that a frozen encoder still loads
+the weights a policy was trained on."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from mvp.envs import PixMCEnv
+from mvp.rl.config import TrainConfig, obs_keys, run_task
+from mvp.rl.networks import ActorCritic, StateInput
+from mvp.runs.checkpoint import CheckpointError
+
+
+def build_model(
+    cfg: TrainConfig, env: PixMCEnv, device: torch.device | str = "cpu"
+) -> tuple[ActorCritic, torch.nn.Module | None]:
+    """The actor-critic for `cfg.obs`, and the encoder for pixels (None for state).
+
+    With pixels the frozen encoder is not part of the model: it runs once per env step and the
+    rollout stores its features (spec section 4); the model starts at the trainable LayerNorm.
+    With `unfreeze` the encoder is the model's first layer, trained with it, and the rollout
+    stores images.
+    """
+    hidden, std, norm_value = cfg.ppo.hidden, cfg.ppo.init_std, cfg.ppo.normalize_value
+    if cfg.obs == "state":
+        for flag, on in (("--unfreeze", cfg.unfreeze), ("--encoder-random", cfg.encoder_random)):
+            if on:
+                raise ValueError(f"{flag} is about the pixel encoder: it needs --obs pixels")
+        state_input = StateInput(env.state_dim, normalize=cfg.ppo.normalize_obs)
+        return ActorCritic(state_input, env.action_dim, hidden, std, norm_value).to(device), None
+    if cfg.ppo.normalize_obs:
+        raise ValueError(
+            "--ppo.normalize-obs standardises the oracle state: it needs --obs state (the pixel "
+            "features go through their own trainable LayerNorm)"
+        )
+    if not cfg.encoder:
+        raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
+    from mvp.encoders import load_encoder
+    from mvp.rl.pixel_input import EncoderPixelInput, PixelInput
+
+    encoder = load_encoder(
+        cfg.encoder,
+        image_size=cfg.image_size,
+        path=cfg.encoder_path or None,
+        dtype=cfg.encoder_dtype,
+        device=device,
+        seed=cfg.seed,
+        random_weights=cfg.encoder_random,
+    )
+    if cfg.unfreeze:
+        pixel_input = EncoderPixelInput(encoder, env.proprio_dim)
+    else:
+        pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
+    return ActorCritic(pixel_input, env.action_dim, hidden, std, norm_value).to(device), encoder
+
+
+def make_run_env(cfg: TrainConfig, num_envs: int, seed: int, device: Any = "cpu") -> PixMCEnv:
+    """The env of a run: its task with its options, its observations, image size and visuals."""
+    return PixMCEnv(
+        run_task(cfg),
+        num_envs,
+        obs=obs_keys(cfg),
+        image_size=cfg.image_size,
+        device=device,
+        seed=seed,
+        visual=cfg.visual,
+    )
+
+
+def encoder_identity(encoder: Any) -> dict[str, Any] | None:
+    """What a checkpoint records of its encoder: name, source, weights hash, trained or not."""
+    if encoder is None:
+        return None
+    report = encoder.load_report
+    return {
+        "name": encoder.name,
+        "source": report.source if report else "",
+        "sha256": encoder.fingerprint(),
+        "trained": encoder.trainable,
+    }
+
+
+def check_encoder(
+    saved: dict[str, Any] | None, current: dict[str, Any] | None, cfg: TrainConfig
+) -> None:
+    """Refuse a frozen encoder whose weights differ from those the policy was trained on.
+
+    `saved` and `current` are `encoder_identity` records (the checkpoint's, the rebuilt
+    encoder's). A moved or rewritten weights file, a changed hub file or timm init would
+    otherwise give a policy features it has never seen. Unfrozen encoders are restored from the
+    checkpoint.
+    """
+    if saved is None or current is None or saved["trained"]:
+        return
+    now = current["sha256"]
+    if now != saved["sha256"]:
+        raise CheckpointError(
+            f"--encoder {cfg.encoder!r} now loads other weights (sha256 {now[:12]}) than the "
+            f"policy was trained on ({saved['name']} from {saved['source']}, sha256 "
+            f"{saved['sha256'][:12]}); point --encoder / --encoder-path at the original file"
+        )
+
+
+def model_obs(
+    obs: dict[str, torch.Tensor], encoder: torch.nn.Module | None
+) -> dict[str, torch.Tensor]:
+    """The env's observation as the model's input: frozen features replace the pixels."""
+    if encoder is None:
+        return {"state": obs["state"].float()}
+    if encoder.trainable:  # --unfreeze: the model runs the encoder itself
+        return {"pixels": obs["pixels"], "proprio": obs["proprio"].float()}
+    return {"features": encoder(obs["pixels"]), "proprio": obs["proprio"].float()}

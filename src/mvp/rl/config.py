@@ -1,0 +1,110 @@
+"""A PPO run's configuration (`mvp train`'s flags) and the task it names."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
+from mvp.rl.ppo import PPOConfig
+from mvp.rl.presets import preset_iterations, preset_learning_rate
+from mvp.rl.records import migrate_config
+
+
+@dataclass
+class TrainConfig:
+    """Train a PPO controller on a PixMC task."""
+
+    task: str = "FrankaReach"
+    """Registered task name (see `mvp tasks`)."""
+    task_version: int = VERSION
+    """Version of the task's rules (docs/tasks.md, "Versions"): 1, the benchmark; 0, the first
+    draft's, for comparison. Part of the run's identity: `--resume`, `--init-from` and `mvp eval`
+    keep a run under its own version."""
+    task_options: tuple[str, ...] = ()
+    """Task options as KEY=VALUE (see `mvp tasks`), e.g. `object=sphere distractor=colour` for
+    Pick, `pull=false` to drop one of version 1's rules; none: the benchmark task."""
+    obs: Literal["state", "pixels"] = "state"
+    """Observation: oracle `state`, or `pixels` through a frozen encoder."""
+    num_envs: int = 256
+    """Envs per process (rank)."""
+    iterations: int = 0
+    """PPO iterations; 0 takes the task preset (Reach 500, Cabinet 1000, Pick/Move 2000)."""
+    learning_rate: float = 0.0
+    """Initial learning rate; 0 takes the task preset."""
+    seed: int = 0
+    """Seed of the networks, the PPO minibatches and (plus the rank) the envs."""
+    device: str = "cpu"
+    """Torch device of the networks (`cuda` uses the rank's local GPU)."""
+    run_dir: str = ""
+    """Run folder; default runs/<task>-v<version>-<obs>-s<seed>-<time>."""
+    resume: str = ""
+    """A run folder to continue from its last checkpoint (its config is reused)."""
+    init_from: str = ""
+    """A run folder whose last checkpoint starts this new run: its networks (with their
+    normalisers) and Adam's moments, for training on with a new budget or learning rate. The
+    iteration count, the learning-rate schedule, the envs and the logs start afresh; the task and
+    observation must match; env steps count on from the source's (the policy's experience), so the
+    curves continue its, and the logged success, return and criteria start from the source's last
+    episode windows (the same policy's episodes) until this run's own episodes replace them. Not
+    --resume, which continues the same run."""
+    checkpoint_every: int = 25
+    """Iterations between checkpoints (one is always written at the end)."""
+    tensorboard: bool = True
+    """Also log to TensorBoard (run_dir/tb)."""
+    progress: bool = True
+    """Show a progress bar with ETA."""
+    image_size: int = 64
+    """Wrist-camera image side for `--obs pixels`."""
+    visual: str = "fast"
+    """Visual mode of the env (`fast` or `full`)."""
+    encoder: str = ""
+    """Frozen encoder for `--obs pixels`: a registered name (`mvp encoders list`) or a checkpoint
+    file (MVP .pth, MoCo-v3, our MAE .safetensors)."""
+    encoder_path: str = ""
+    """Local weights file of a registered encoder name (else $MVP_WEIGHTS_DIR, else the hub)."""
+    encoder_random: bool = False
+    """Keep --encoder's architecture but initialise it at random (seeded by --seed): the paper's
+    random-weights ablation, e.g. for our own MAE's architecture."""
+    encoder_dtype: str = "auto"
+    """Frozen-encoder precision: `auto` (bf16 where the hardware has it), `fp32` or `bf16`."""
+    unfreeze: bool = False
+    """Train the encoder end to end with the policy (the paper's ablation; pixels only). The
+    rollout then stores uint8 images (T x N x 3 x H x W bytes: 1.2 GB for 256 envs at 224 px)
+    instead of features, and each PPO minibatch runs the ViT forward and backward, keeping its
+    activations (docs/benchmarks.md has measured figures)."""
+    rollout_threads: int = 1
+    """torch threads for the policy's forward passes in the rollout on a CPU (0: torch's
+    default). One: a batch of num_envs through small MLPs is slower on two threads than on one,
+    and the env's own worker threads need the cores (docs/benchmarks.md). The frozen encoder and
+    the update keep torch's default."""
+    success_window: int = 0
+    """Success rate = mean over this many most recent finished episodes (0: num_envs)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    @property
+    def total_iterations(self) -> int:
+        return self.iterations or preset_iterations(self.task)
+
+    @property
+    def lr(self) -> float:
+        return self.learning_rate or preset_learning_rate(self.task)
+
+
+def config_from_dict(d: dict[str, Any]) -> TrainConfig:
+    d = migrate_config(d)
+    ppo = dict(d.pop("ppo", {}))
+    if "hidden" in ppo:
+        ppo["hidden"] = tuple(ppo["hidden"])
+    return TrainConfig(**d, ppo=PPOConfig(**ppo))
+
+
+def run_task(cfg: TrainConfig) -> Task:
+    """The task of a run: its name under its rule version, with its options."""
+    options = parse_task_options(cfg.task, cfg.task_options)
+    return make_task(cfg.task, cfg.task_version, **options)
+
+
+def obs_keys(cfg: TrainConfig) -> tuple[str, ...]:
+    """What the env must return for `cfg.obs`."""
+    return ("state",) if cfg.obs == "state" else ("pixels", "proprio")
