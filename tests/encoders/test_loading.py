@@ -23,6 +23,7 @@ from mvp.encoders import (
     load_vit,
     loading,
     read_checkpoint,
+    read_encoder_metadata,
     save_encoder_weights,
 )
 from mvp.encoders.weights import IMAGENET_MEAN, IMAGENET_STD, WEIGHTS
@@ -158,6 +159,24 @@ def test_safetensors_without_metadata(tmp_path):
     torch.testing.assert_close(loaded.cls_token, vit.cls_token)
 
 
+def test_a_safetensors_header_length_that_starts_like_a_pickle_is_still_safetensors(tmp_path):
+    """The file starts with its header length, little-endian: 0x80 first for a header of 128,
+    384, ... bytes, the byte that opens a pickle too. Read as a pickle, the file loaded without
+    its metadata, and the architecture it states (the head count) was guessed instead."""
+    vit = make_timm_vit()
+    path = tmp_path / "header80.safetensors"
+    for pad in range(512):  # some length of extra metadata gives a header of 128 mod 256 bytes
+        save_encoder_weights(path, vit.state_dict(), _tiny_spec(), note="x" * pad)
+        if path.read_bytes()[0] == 0x80:
+            break
+    assert path.read_bytes()[0] == 0x80
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "head count cannot be read" guess
+        loaded, spec, _ = load_vit(path)
+    assert loaded.blocks[0].attn.num_heads == HEADS != 1 and spec.input_size == 32
+    torch.testing.assert_close(loaded.cls_token, vit.cls_token)
+
+
 def test_mae_encoder_export_of_mvp_pretrain_loads(tmp_path):
     """The same metadata keys as mvp.pretrain writes for its encoder.safetensors."""
     mae = pytest.importorskip("mvp.pretrain.mae")
@@ -175,15 +194,19 @@ def test_mae_encoder_export_of_mvp_pretrain_loads(tmp_path):
     encoder = load_encoder(tmp_path / "encoder.safetensors", dtype="fp32")
     assert encoder.vit.blocks[0].attn.num_heads == 4
     torch.testing.assert_close(encoder.vit.pos_embed, model.pos_embed)
-    # One format tag for both writers; files with the export's earlier tag still load.
+    # One format and one writer for both: the export's file converts to the same bytes of weights.
     with safe_open(tmp_path / "encoder.safetensors", framework="pt") as f:
         meta, weights = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
     assert json.loads(meta["format"]) == "mvp.vit_encoder.v1"
+    convert_checkpoint(tmp_path / "encoder.safetensors", tmp_path / "converted.safetensors")
+    converted = load_encoder(tmp_path / "converted.safetensors", dtype="fp32")
+    assert converted.fingerprint() == encoder.fingerprint()
+    assert read_encoder_metadata(tmp_path / "converted.safetensors")["depth"] == 2
+    # A file of another tag (or none) has no architecture to read: it is not ours.
     meta["format"] = json.dumps("mvp.mae_encoder.v1")
-    safetensors.torch.save_file(weights, tmp_path / "legacy.safetensors", meta)
-    legacy = load_encoder(tmp_path / "legacy.safetensors", dtype="fp32")
-    assert legacy.fingerprint() == encoder.fingerprint()
-    assert mae.read_encoder_metadata(tmp_path / "legacy.safetensors")["depth"] == 2
+    safetensors.torch.save_file(weights, tmp_path / "other.safetensors", meta)
+    with pytest.raises(EncoderWeightsError, match="has no mvp.vit_encoder.v1 metadata"):
+        read_encoder_metadata(tmp_path / "other.safetensors")
 
 
 def test_random_weights_keep_the_architecture_of_a_file(tmp_path):

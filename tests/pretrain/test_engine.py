@@ -18,6 +18,7 @@ from safetensors.torch import load_file
 from timm.models.vision_transformer import VisionTransformer
 
 from mvp.cli import main
+from mvp.encoders import read_encoder_metadata
 from mvp.pretrain.engine import (
     PretrainConfig,
     Pretrainer,
@@ -25,7 +26,7 @@ from mvp.pretrain.engine import (
     param_groups,
     use_bf16,
 )
-from mvp.pretrain.mae import build_mae, read_encoder_metadata
+from mvp.pretrain.mae import build_mae
 from mvp.runs import NonFiniteLossError
 from mvp.runs.checkpoint import load_checkpoint
 

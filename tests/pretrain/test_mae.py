@@ -7,12 +7,12 @@ import pytest
 import torch
 from timm.models.vision_transformer import VisionTransformer
 
+from mvp.encoders import read_encoder_metadata
 from mvp.pretrain.mae import (
     MAE_PRESETS,
     MaskedAutoencoderViT,
     build_mae,
     get_2d_sincos_pos_embed,
-    read_encoder_metadata,
     save_encoder,
 )
 

@@ -18,6 +18,7 @@ from mvp.encoders.loading import (
     convert_checkpoint,
     load_vit,
     read_checkpoint,
+    read_encoder_metadata,
     save_encoder_weights,
 )
 from mvp.encoders.vit import VIT_BUILDERS, build_vit, register_vit
@@ -45,6 +46,7 @@ __all__ = [
     "load_encoder",
     "load_vit",
     "read_checkpoint",
+    "read_encoder_metadata",
     "register_vit",
     "register_weights",
     "save_encoder_weights",

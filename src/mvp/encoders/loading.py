@@ -66,7 +66,7 @@ from mvp.encoders.weights import (
     spec_for_file_name,
     weights_dirs,
 )
-from mvp.files import torch_load_weights_only
+from mvp.files import torch_load_weights_only, write_atomic
 
 log = logging.getLogger(__name__)
 
@@ -77,11 +77,9 @@ _MOCO_ENCODER = re.compile(r"^(module\.)?base_encoder\.")
 # Objects MAE's `save_model` stores beside the weights; safe to rebuild (plain attributes only).
 _SAFE_GLOBALS = [argparse.Namespace]
 _CHECKPOINT_SUFFIXES = (".pth", ".pt", ".tar", ".bin", ".ckpt", ".safetensors")
-# The safetensors metadata format that states the architecture, written by `mvp encoders convert`
-# and by `mvp pretrain`'s encoder export; "mvp.mae_encoder.v1" is the same keys under the name
-# earlier versions of the export used, still read.
+# The safetensors metadata format that states the architecture: this module writes and reads it,
+# for `mvp encoders convert` and for `mvp pretrain`'s encoder export alike.
 METADATA_FORMAT = "mvp.vit_encoder.v1"
-METADATA_FORMATS = (METADATA_FORMAT, "mvp.mae_encoder.v1")
 
 
 class EncoderWeightsError(RuntimeError):
@@ -141,11 +139,13 @@ def _sniff(path: str) -> str:
         head = f.read(16)
     if head.startswith(b"PK\x03\x04"):
         return "torch-zip"
-    if head[:1] == b"\x80":  # pickle protocol >= 2: torch's legacy (pre-1.6) format
-        return "torch-legacy"
+    # safetensors first: its 8-byte header length may well start with 0x80 (a header of 128,
+    # 384, ... bytes), which alone would read as a pickle's first byte.
     header_len = int.from_bytes(head[:8], "little") if len(head) >= 9 else 0
     if head[8:9] == b"{" and 8 + header_len <= os.path.getsize(path):
         return "safetensors"
+    if head[:1] == b"\x80":  # pickle protocol >= 2: torch's legacy (pre-1.6) format
+        return "torch-legacy"
     raise EncoderWeightsError(
         f"{path}: neither a torch checkpoint nor a safetensors file (corrupt or truncated?)"
     )
@@ -299,8 +299,9 @@ _VIT_PARAMS = inspect.signature(vit).parameters  # the generic builder: every kw
 _VIT_DEFAULTS = {k: p.default for k, p in _VIT_PARAMS.items() if p.default is not p.empty}
 
 
-def encode_metadata(spec: WeightSpec) -> dict[str, str]:
-    """Flat keys of the generic `vit` builder (as mvp.pretrain writes them), plus mean/std."""
+def encode_metadata(spec: WeightSpec, **extra: Any) -> dict[str, str]:
+    """Flat keys of the generic `vit` builder, mean/std, and `extra` (e.g. the MAE export's
+    preset, step and mask ratio); safetensors metadata holds strings, so each value is JSON."""
     m = meta_vit(spec.arch, img_size=spec.input_size, **spec.arch_kwargs)
     facts = arch_facts(m.state_dict())
     meta = {
@@ -324,6 +325,7 @@ def encode_metadata(spec: WeightSpec) -> dict[str, str]:
         "mean": list(spec.mean),
         "std": list(spec.std),
         "description": spec.description,
+        **extra,
     }
     return {k: json.dumps(v) for k, v in meta.items()}
 
@@ -333,7 +335,7 @@ def _decode_metadata(raw: Mapping[str, str], path: str) -> dict[str, Any]:
         meta = {k: json.loads(v) for k, v in raw.items()}
     except json.JSONDecodeError:
         return {}  # someone else's metadata: the architecture is read from the weights
-    if meta.get("format") not in METADATA_FORMATS:
+    if meta.get("format") != METADATA_FORMAT:
         return {}
     if meta.get("in_chans", 3) != 3 or not meta.get("class_token", True):
         raise EncoderWeightsError(f"{path}: the encoder needs 3 input channels and a class token")
@@ -583,9 +585,10 @@ def load_vit(
 
 # -- writing --------------------------------------------------------------------------------------
 def save_encoder_weights(
-    path: str | os.PathLike, state: Mapping[str, torch.Tensor], spec: WeightSpec
+    path: str | os.PathLike, state: Mapping[str, torch.Tensor], spec: WeightSpec, **extra: Any
 ) -> None:
-    """Write an encoder state dict as safetensors, with `spec`'s architecture and mean/std.
+    """Write an encoder state dict as safetensors with `spec`'s architecture and mean/std (and
+    `extra` metadata), atomically: a temporary file, then a rename.
 
     Keys the encoder does not use (MAE decoder, heads) are left out; the rest must fit `spec`.
     """
@@ -593,8 +596,22 @@ def save_encoder_weights(
         skeleton = build_for_spec(spec)
     ckpt = Checkpoint(os.fspath(path), "state", {k: v for k, v in state.items()})
     fitted, _ = fit_state_dict(skeleton, ckpt, spec.name)
-    tensors = {k: v.detach().to("cpu").contiguous() for k, v in fitted.items()}
-    safetensors.torch.save_file(tensors, os.fspath(path), encode_metadata(spec))
+    tensors = {k: v.detach().to("cpu").contiguous().clone() for k, v in fitted.items()}
+    data = safetensors.torch.save(tensors, metadata=encode_metadata(spec, **extra))
+    write_atomic(path, lambda f: f.write(data))
+
+
+def read_encoder_metadata(path: str | os.PathLike) -> dict[str, Any]:
+    """The decoded metadata of an encoder file this module wrote (`save_encoder_weights`)."""
+    with safetensors.safe_open(os.fspath(path), framework="pt") as f:
+        raw = f.metadata() or {}
+    meta = _decode_metadata(raw, os.fspath(path))
+    if not meta:
+        raise EncoderWeightsError(
+            f"{path} has no {METADATA_FORMAT} metadata: it was not written by mvp (load it by "
+            "path or name all the same; the architecture is then read from its weights)"
+        )
+    return meta
 
 
 def convert_checkpoint(

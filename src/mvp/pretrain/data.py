@@ -28,7 +28,7 @@ from PIL import Image, ImageDraw, ImageFilter
 from torch.utils.data import Dataset, IterableDataset, Sampler, get_worker_info
 from torchvision import transforms
 
-from mvp.pretrain.mae import IMAGENET_MEAN, IMAGENET_STD
+from mvp.encoders.weights import IMAGENET_MEAN, IMAGENET_STD
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".ppm", ".tif", ".tiff")
 VIDEO_EXTENSIONS = (".mp4", ".mkv", ".avi", ".webm", ".mov", ".m4v")

@@ -8,7 +8,6 @@ only the pre-training needs is named `mask_token` or `decoder_*`.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass
@@ -19,10 +18,8 @@ import torch
 import torch.nn as nn
 from timm.models.vision_transformer import Block, PatchEmbed
 
-from mvp.files import write_atomic
-
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
+from mvp.encoders.loading import save_encoder_weights, spec_from_metadata
+from mvp.encoders.weights import IMAGENET_MEAN, IMAGENET_STD, WeightSpec
 
 
 @dataclass(frozen=True)
@@ -345,63 +342,30 @@ def build_mae(
 
 
 # -- encoder export --------------------------------------------------------------------------------
-# One format with `mvp encoders convert` (mvp.encoders.loading reads both).
-ENCODER_FORMAT = "mvp.vit_encoder.v1"
-LEGACY_FORMATS = ("mvp.mae_encoder.v1",)
-
-
-def encoder_metadata(
-    model: MaskedAutoencoderViT,
-    mean: tuple[float, ...] = IMAGENET_MEAN,
-    std: tuple[float, ...] = IMAGENET_STD,
-    **extra: Any,
-) -> dict[str, str]:
-    """What is needed to rebuild the encoder as a timm ViT and feed it images (safetensors
-    metadata holds strings only, so every value is JSON)."""
+def encoder_spec(model: MaskedAutoencoderViT, mean=IMAGENET_MEAN, std=IMAGENET_STD) -> WeightSpec:
+    """The encoder of `model` as a weights spec: the generic timm ViT of its sizes, its mean/std."""
     a = model.arch
-    meta: dict[str, Any] = {
-        "format": ENCODER_FORMAT,
-        "arch": "vit",
+    meta = {
         "img_size": a.img_size,
         "patch_size": a.patch_size,
-        "in_chans": model.in_chans,
         "embed_dim": a.embed_dim,
         "depth": a.depth,
         "num_heads": a.num_heads,
         "mlp_ratio": a.mlp_ratio,
-        "qkv_bias": True,
-        "norm_eps": 1e-6,
-        "class_token": True,
         "mean": list(mean),
         "std": list(std),
-        **extra,
+        "description": "MAE encoder (mvp pretrain)",
     }
-    return {k: json.dumps(v) for k, v in meta.items()}
+    return spec_from_metadata(meta, "mae", "encoder.safetensors")
 
 
 def save_encoder(
     path: str | os.PathLike,
     model: MaskedAutoencoderViT,
-    mean: tuple[float, ...] = IMAGENET_MEAN,
-    std: tuple[float, ...] = IMAGENET_STD,
+    mean: tuple[float, float, float] = IMAGENET_MEAN,
+    std: tuple[float, float, float] = IMAGENET_STD,
     **extra: Any,
 ) -> None:
-    """Write the encoder as safetensors, atomically (temporary file, then rename)."""
-    from safetensors.torch import save
-
-    tensors = {
-        k: v.detach().cpu().contiguous().clone() for k, v in model.encoder_state_dict().items()
-    }
-    data = save(tensors, metadata=encoder_metadata(model, mean, std, **extra))
-    write_atomic(path, lambda f: f.write(data))
-
-
-def read_encoder_metadata(path: str | os.PathLike) -> dict[str, Any]:
-    """The decoded metadata of an encoder file written by save_encoder."""
-    from safetensors import safe_open
-
-    with safe_open(os.fspath(path), framework="pt") as f:
-        raw = f.metadata() or {}
-    if raw.get("format") not in [json.dumps(f) for f in (ENCODER_FORMAT, *LEGACY_FORMATS)]:
-        raise ValueError(f"{path} is not an MAE encoder file written by mvp")
-    return {k: json.loads(v) for k, v in raw.items()}
+    """Write the encoder as safetensors in the encoders' one file format (architecture, mean/std
+    and `extra`, e.g. the preset and step, in its metadata), atomically."""
+    save_encoder_weights(path, model.encoder_state_dict(), encoder_spec(model, mean, std), **extra)

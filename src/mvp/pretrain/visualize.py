@@ -11,8 +11,9 @@ import os
 import torch
 from PIL import Image, ImageDraw, ImageFont
 
+from mvp.encoders.weights import IMAGENET_MEAN, IMAGENET_STD
 from mvp.pretrain.data import ImageFiles, build_dataset, eval_transform
-from mvp.pretrain.mae import IMAGENET_MEAN, IMAGENET_STD, MAEArch, MaskedAutoencoderViT
+from mvp.pretrain.mae import MAEArch, MaskedAutoencoderViT
 from mvp.runs import CHECKPOINT
 from mvp.runs.checkpoint import load_checkpoint
 
