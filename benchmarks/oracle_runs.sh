@@ -16,6 +16,6 @@ for task in "$@"; do
       mvp train --task "$task" --obs state --seed "$seed" --run-dir "$run" --no-progress
     fi
     [ -f "$run/eval.json" ] || mvp eval --run "$run" --episodes 200
-    python benchmarks/oracle_report.py "$out" docs/figures --records docs/runs > /dev/null
+    mvp report oracle "$out" docs/figures --records docs/runs > /dev/null
   done
 done

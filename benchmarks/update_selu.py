@@ -1,7 +1,7 @@
 """Time one PPO update (the paper's: 10 epochs x 4 minibatches of 2,048) with torch's SELU and
 with mvp's, alternating in one process, on a synthetic 256-env x 32-step rollout of 40-d state.
 
-Usage: python benchmarks/update_selu.py [--repeats 3] [--out docs/bench_update_selu.json]
+Usage: python benchmarks/update_selu.py [--repeats 3] [--out docs/bench/bench_update_selu.json]
 """
 
 from __future__ import annotations

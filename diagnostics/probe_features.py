@@ -1,6 +1,6 @@
 """How much of the task a frozen encoder's features hold: a linear probe on wrist-camera frames.
 
-    python diagnostics/probe_features.py ENCODER.safetensors [--out docs/probe_features.json]
+    python diagnostics/probe_features.py ENCODER.safetensors [--out docs/bench/probe_features.json]
 
 For FrankaReach and KukaReach, collects 64 px wrist frames from seeded episodes driven by random
 actions (so the arm pose and the goal both vary), with the goal's offset from the robot's reach

@@ -1,4 +1,4 @@
-"""FrankaCabinet / KukaCabinet against the task contract (shared/spec/pixmc.md, Cabinet): the
+"""FrankaCabinet / KukaCabinet against the task contract (docs/tasks.md, Cabinet): the
 reward terms, success and oracle features at constructed states, then the same in the env with the
 drawer opened through its joint and the handle read back through its sensor."""
 

@@ -1,5 +1,5 @@
 """The batched env contract, for every registered task: spaces, resets, control, episode ends,
-determinism and input checking (task contract: shared/spec/pixmc.md section 1)."""
+determinism and input checking (task contract: docs/tasks.md, "Common to all tasks")."""
 
 from __future__ import annotations
 

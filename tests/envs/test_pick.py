@@ -1,4 +1,4 @@
-"""FrankaPick / KukaPick / FrankaMove / KukaMove against the task contract (shared/spec/pixmc.md,
+"""FrankaPick / KukaPick / FrankaMove / KukaMove against the task contract (docs/tasks.md,
 Pick and Move): reward terms, success, the object-dropped termination and oracle features at
 constructed states and in the env, the object options and distractors, and bad options."""
 

@@ -1,4 +1,4 @@
-"""FrankaReach / KukaReach against the task contract (shared/spec/pixmc.md, Reach):
+"""FrankaReach / KukaReach against the task contract (docs/tasks.md, Reach):
 reward 0.08 / (0.04 + d) + 0.4 * (0.5 if d <= 0.04) - 0.01 sum(a^2), success d <= 0.04 held for
 10 consecutive steps and latched, features (p, goal, goal - p)."""
 

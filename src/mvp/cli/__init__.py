@@ -33,6 +33,14 @@ COMMANDS: dict[str, Any] = {
     ),
     "train": ("train", "TrainConfig", "main_train", "Train a PPO controller on a task."),
     "eval": ("train", "EvalConfig", "main_eval", "Evaluate a run's last checkpoint."),
+    "report": {
+        "oracle": (
+            "report",
+            "OracleReportConfig",
+            "main_oracle",
+            "Results table and per-task figures of oracle-state runs.",
+        ),
+    },
     "encoders": {
         "list": ("encoders", "ListConfig", "main_list", "List the registered encoder weights."),
         "convert": (

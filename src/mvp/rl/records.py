@@ -118,7 +118,7 @@ def load_record(path: str) -> dict[str, Any]:
     except json.JSONDecodeError as err:
         raise RecordError(
             f"{path} is not a run record (bad JSON: {err}); remake it with "
-            "benchmarks/oracle_report.py RUNS_DIR FIG_DIR --records DIR"
+            "mvp report oracle RUNS_DIR FIG_DIR --records DIR"
         ) from err
     if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
         raise RecordError(

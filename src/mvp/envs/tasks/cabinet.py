@@ -58,7 +58,7 @@ PROP_SPACING = 0.045
 PROP_CENTER = (0.11, 0.0, 0.3105)
 """Centre of the 2 x 2 prop grid in the root frame (resting on the drawer bottom, +0.5 mm)."""
 
-# Reward weights (shared/spec/pixmc.md, Cabinet).
+# Reward weights (docs/tasks.md, Cabinet).
 FINGER_WEIGHTS = {
     "franka": {"lf": 0.06, "rf": 0.06},  # pull each finger point toward the handle
     "kuka": {"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08},  # thumb counts double

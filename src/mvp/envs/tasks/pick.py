@@ -90,7 +90,7 @@ ABOVE = {"franka": 0.015, "kuka": 0.02}
 DROP = {"franka": 0.04, "kuka": 0.06}
 """Terminated when the object is this far below its start height."""
 
-# Reward weights (shared/spec/pixmc.md, Pick).
+# Reward weights (docs/tasks.md, Pick).
 FINGER_WEIGHTS = {
     "franka": {"lf": 0.08, "rf": 0.08},  # pull each finger point toward the object
     "kuka": {"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08},  # thumb counts double

@@ -1,18 +1,14 @@
-"""benchmarks/oracle_report.py: the results table and figures of docs/results.md."""
+"""mvp.rl.report (`mvp report oracle`): the results table and figures of docs/results.md."""
 
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import os
 
+from mvp.cli import main as cli_main
+from mvp.rl import report as oracle_report
 from mvp.rl.ppo import PPOConfig
-
-_PATH = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "oracle_report.py")
-_spec = importlib.util.spec_from_file_location("oracle_report", _PATH)
-oracle_report = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(oracle_report)
 
 
 def _run(root, name: str, task: str, evaluated: bool, **config) -> None:
@@ -52,7 +48,7 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     )
     _run(runs, "FrankaMove-v1-state-s0", "FrankaMove", evaluated=True, task_version=1)
     # Runs from before versions were stored (the first two) are v0: reported without the v1 run.
-    oracle_report.main(str(runs), str(figs), str(records), version=0)
+    oracle_report.oracle_report(str(runs), str(figs), str(records), version=0)
     table = capsys.readouterr().out.splitlines()
     assert len(table) == 4
     assert table[2].startswith(
@@ -78,7 +74,7 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
         "FrankaMove-v1-state-s0.json",
         "FrankaMove-x-state-s0.json",
     ]
-    oracle_report.main(str(runs), str(figs), str(records))  # the benchmark's version: v1 alone
+    oracle_report.oracle_report(str(runs), str(figs), str(records))  # the benchmark's: v1 alone
     (v1_row,) = capsys.readouterr().out.splitlines()[2:]
     assert v1_row.startswith("| FrankaMove | v1 | 2 |") and "--task-version 1 " in v1_row
     assert (figs / "oracle_FrankaMove-v1.png").exists()
@@ -87,6 +83,8 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     empty = tmp_path / "empty"
     empty.mkdir()
     os.remove(figs / "oracle_FrankaMove-v0.png")
-    oracle_report.main(str(empty), str(figs), str(records), version=0)
+    cli_main(
+        ["report", "oracle", str(empty), str(figs), "--records", str(records), "--version", "0"]
+    )
     assert capsys.readouterr().out.splitlines() == table
     assert (figs / "oracle_FrankaMove-v0.png").exists()

@@ -1,6 +1,6 @@
 """Success curves and the results table of oracle-state runs, for docs/results.md.
 
-    python benchmarks/oracle_report.py RUNS_DIR docs/figures [--records docs/runs] [--version 1]
+    mvp report oracle RUNS_DIR docs/figures [--records docs/runs] [--version 1]
 
 Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
 summary.json, eval.json, eval-sampled.json) and prints a markdown table, one row per run. A run
@@ -22,7 +22,6 @@ folder is gone are reported and drawn too: the table and figures outlive the run
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import glob
 import os
@@ -80,9 +79,10 @@ def _rate(rate: float, ci95: list[float], extra: str = "") -> str:
     return f"{rate:.3f} ({ci95[0]:.2f}–{ci95[1]:.2f}{extra})"
 
 
-def main(
+def oracle_report(
     runs_dir: str, fig_dir: str, records_dir: str | None = None, version: int = VERSION
 ) -> None:
+    """Print the markdown table of the runs of `version` and write one figure per task."""
     print(
         "| task | version | iterations | env steps | train success (last window) "
         "| eval success (95 % CI) | wall-clock | command |"
@@ -130,13 +130,3 @@ def main(
     for task, runs in by_task.items():
         path = os.path.join(fig_dir, f"oracle_{task}-v{version}.png")
         plot_success(runs, path, title=f"{task}-v{version} (state)")
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs_dir", help="folder of run folders <Task>[-<variant>]-state-s<seed>")
-    parser.add_argument("fig_dir", help="where oracle_<Task>.png go")
-    parser.add_argument("--records", help="folder of run records to write and to read")
-    parser.add_argument("--version", type=int, default=VERSION, help="task version to report")
-    args = parser.parse_args()
-    main(args.runs_dir, args.fig_dir, args.records, args.version)

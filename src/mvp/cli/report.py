@@ -1,0 +1,31 @@
+"""`mvp report oracle`: the results table and per-task figures of oracle-state runs
+(docs/results.md), from run folders and the records that outlive them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tyro.conf import Positional
+
+from mvp.envs.tasks import VERSION
+
+
+@dataclass
+class OracleReportConfig:
+    """Print the markdown table of oracle-state runs and write oracle_<Task>-v<version>.png."""
+
+    runs_dir: Positional[str]
+    """Folder of run folders named <Task>[-<variant>]-state-s<seed>."""
+    fig_dir: Positional[str]
+    """Where the figures go (docs/figures for the results page)."""
+    records: str = ""
+    """Folder of run records to write (one per run folder) and to read (those whose run
+    folder is gone): the table and figures outlive the run folders."""
+    version: int = VERSION
+    """Task version to report; a table or figure never mixes two."""
+
+
+def main_oracle(cfg: OracleReportConfig) -> None:
+    from mvp.rl.report import oracle_report
+
+    oracle_report(cfg.runs_dir, cfg.fig_dir, cfg.records or None, cfg.version)
