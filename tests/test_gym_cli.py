@@ -108,6 +108,11 @@ def test_cli_render_writes_png_and_mp4(tmp_path) -> None:
     assert (tmp_path / "episode.mp4").stat().st_size > 1000
 
 
-def test_cli_render_unknown_task_lists_names() -> None:
-    with pytest.raises(KeyError, match="FrankaReach"):
+def test_cli_render_unknown_task_lists_names(capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
         main(["render", "--task", "FrankaRech", "--out", "unused"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 1 and "Traceback" not in err
+    assert err.startswith("mvp render: unknown task 'FrankaRech'; registered tasks: FrankaReach")
+    with pytest.raises(KeyError, match="FrankaReach"):  # --debug: the exception itself
+        main(["render", "--task", "FrankaRech", "--out", "unused", "--debug"])

@@ -72,5 +72,5 @@ def test_bad_collect_arguments(tmp_path, capsys) -> None:
         collect_frames(str(tmp_path), ["FrankaReach"], frames=4, scripted_fraction=2.0)
     with pytest.raises(SystemExit) as err:
         main(["data", "collect", "--out", str(tmp_path), "--frames", "0", "--no-progress"])
-    assert err.value.code == 2 and "at least 1" in capsys.readouterr().err
+    assert err.value.code == 2 and "--frames must be positive, got 0" in capsys.readouterr().err
     assert task_frames(7, ["a", "b", "c"]) == {"a": 3, "b": 2, "c": 2}

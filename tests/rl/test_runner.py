@@ -200,7 +200,7 @@ def test_resume_and_eval_keep_the_runs_own_version(tmp_path) -> None:
     says which; --init-from a run of another version is refused by name."""
     v0 = tmp_path / "v0"
     train(small(str(v0), iterations=1, task_version=0))
-    runner = Runner(TrainConfig(resume=str(v0), progress=False))
+    runner = Runner(TrainConfig(resume=str(v0), iterations=2, progress=False))  # trains on
     runner.close()
     assert runner.cfg.task_version == 0 and runner.env.task.id == "FrankaReach-v0"
     result = evaluate(str(v0), episodes=2, num_envs=2, video_episodes=0)
@@ -319,7 +319,7 @@ def test_bad_checkpoints(tmp_path) -> None:
     ckpt["config"]["task"] = "FrankaReach"
     save_checkpoint(tmp_path / "kuka" / "checkpoint.pt", ckpt, "ppo")
     with pytest.raises(CheckpointError, match="KukaReach"):
-        Runner(TrainConfig(resume=str(tmp_path / "kuka"), progress=False))
+        Runner(TrainConfig(resume=str(tmp_path / "kuka"), iterations=2, progress=False))
 
 
 def test_unknown_task(tmp_path) -> None:
@@ -441,7 +441,7 @@ def test_two_processes_resume_exactly(tmp_path, torchrun, capsys) -> None:
     assert len(ckpt["ranks"]) == 2 and ckpt["ranks"][0]["rng"]["ppo"].equal(ckpt["rng"]["ppo"])
     assert not ckpt["ranks"][0]["rng"]["torch"].equal(ckpt["ranks"][1]["rng"]["torch"])
     # On another number of processes the resume says it is not an exact continuation.
-    Runner(TrainConfig(resume=str(tmp_path / "part"), progress=False)).close()
+    Runner(TrainConfig(resume=str(tmp_path / "part"), iterations=4, progress=False)).close()
     assert "generators of 2 process(es) and this run has 1" in capsys.readouterr().out
 
 
@@ -529,7 +529,7 @@ def test_a_changed_encoder_file_is_refused_at_eval_and_resume(tmp_path) -> None:
     with pytest.raises(CheckpointError, match="other weights.*original file"):
         evaluate(str(tmp_path / "run"), episodes=1, num_envs=1, video_episodes=0)
     with pytest.raises(CheckpointError, match="other weights"):
-        Runner(TrainConfig(resume=str(tmp_path / "run"), progress=False))
+        Runner(TrainConfig(resume=str(tmp_path / "run"), iterations=2, progress=False))
 
 
 def test_minibatches_of_one_sample_are_refused(tmp_path) -> None:

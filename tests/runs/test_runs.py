@@ -13,6 +13,7 @@ import torch
 from mvp.runs import (
     CheckpointError,
     MetricsLog,
+    RunFolderError,
     choose_device,
     default_run_dir,
     load_checkpoint,
@@ -100,3 +101,84 @@ def test_checkpoint_kinds_are_checked(tmp_path) -> None:
         read_checkpoint(str(tmp_path / "missing"), "ppo")
     with pytest.raises(ValueError, match="unknown checkpoint kind"):
         save_checkpoint(path, {"model": {}}, "dqn")
+
+
+def test_a_new_run_never_overwrites_a_run_folder_and_a_resume_changes_only_what_it_may(
+    tmp_path,
+) -> None:
+    from mvp.rl.config import TrainConfig
+    from mvp.rl.ppo import PPOConfig
+    from mvp.rl.runner import Runner, train
+
+    run = str(tmp_path / "run")
+    ppo = PPOConfig(num_steps=8, epochs=1, num_minibatches=2)
+    small = dict(task="FrankaReach", num_envs=4, progress=False, tensorboard=False, ppo=ppo)
+    train(TrainConfig(run_dir=run, iterations=2, **small))
+    before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
+    with pytest.raises(RunFolderError, match=r"already holds a run .*--resume"):
+        Runner(TrainConfig(run_dir=run, iterations=2, **small))
+    assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before
+    summary = (tmp_path / "run" / "summary.json").read_text()
+    with pytest.raises(RunFolderError, match=r"iteration 2 of 2: finished already.*--iterations"):
+        Runner(TrainConfig(resume=run, progress=False))
+    assert (tmp_path / "run" / "summary.json").read_text() == summary  # not rewritten
+    for flags, named in (
+        (dict(num_envs=8), "--num-envs"),
+        (dict(ppo=PPOConfig(clip_coef=0.2)), "--ppo.clip-coef"),
+        (dict(num_envs=8, learning_rate=3e-4), "--num-envs, --learning-rate"),
+    ):
+        with pytest.raises(RunFolderError, match=f"{named} cannot change on resume"):
+            Runner(TrainConfig(resume=run, iterations=4, **flags))
+    runner = Runner(TrainConfig(resume=run, iterations=3, progress=False))  # a larger budget
+    try:
+        assert runner.iteration == 2 and runner.cfg.total_iterations == 3
+        assert runner.cfg.num_envs == 4 and runner.cfg.ppo == ppo  # the run's own settings
+        runner.train()
+    finally:
+        runner.close()
+    rows = _jsonl(tmp_path / "run" / "metrics.jsonl")
+    assert [r["iteration"] for r in rows] == [1, 2, 3]
+
+
+def test_eval_refuses_a_folder_it_cannot_write_before_it_runs_episodes(tmp_path) -> None:
+    from mvp.rl.config import TrainConfig
+    from mvp.rl.evaluate import evaluate
+    from mvp.rl.ppo import PPOConfig
+    from mvp.rl.runner import train
+
+    run = tmp_path / "run"
+    ppo = PPOConfig(num_steps=8, epochs=1, num_minibatches=2)
+    train(TrainConfig(run_dir=str(run), num_envs=4, iterations=1, progress=False, ppo=ppo))
+    (run / "eval.json").mkdir()  # in the way of the result
+    with pytest.raises(RunFolderError, match=r"eval\.json \(a folder of that name is in the way"):
+        evaluate(str(run), episodes=1000, num_envs=4, video_episodes=0)
+
+
+def test_numeric_settings_are_checked_when_parsed(capsys) -> None:
+    from mvp.cli import main
+    from mvp.pretrain.engine import PretrainConfig
+    from mvp.rl.config import TrainConfig
+    from mvp.rl.ppo import PPOConfig
+
+    for make, field, message in (
+        (TrainConfig, dict(iterations=-5), "--iterations must be >= 0, got -5"),
+        (TrainConfig, dict(checkpoint_every=0), "--checkpoint-every must be positive"),
+        (TrainConfig, dict(success_window=-1), "--success-window must be >= 0"),
+        (TrainConfig, dict(num_envs=0), "--num-envs must be positive"),
+        (PPOConfig, dict(num_minibatches=0), "--ppo.num-minibatches must be positive"),
+        (PPOConfig, dict(gamma=1.5), r"--ppo.gamma must be in \[0, 1\]"),
+        (PPOConfig, dict(clip_coef=float("nan")), "--ppo.clip-coef must be positive"),
+        (PretrainConfig, dict(batch_size=0), "--batch-size must be positive"),
+        (PretrainConfig, dict(accum_iter=-1), "--accum-iter must be positive"),
+        (PretrainConfig, dict(mask_ratio=1.0), r"--mask-ratio must be in \[0, 0.99\]"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            make(**field)
+    with pytest.raises(SystemExit):
+        main(["data", "frames", "videos", "--out", "frames", "--quality", "500"])
+    assert "--quality must be in [1, 100], got 500" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--task", "FrankaReech", "--iterations", "1"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 1 and "Traceback" not in err
+    assert err.startswith("mvp train: unknown task 'FrankaReech'; registered tasks: FrankaReach")

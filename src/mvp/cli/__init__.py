@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import tyro
+
+from mvp.errors import UserError
 
 # name -> (module, config class, main function, help), or a nested table. Modules are imported
 # only for the command that runs: `mvp tasks` must not pay for (or crash in) timm/torchvision.
@@ -103,6 +106,8 @@ def _usage(prog: str, table: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args or os.environ.get("MVP_DEBUG", "") not in ("", "0")
+    args = [a for a in args if a != "--debug"]
     table: Any = COMMANDS
     prog = "mvp"
     while isinstance(table, dict):
@@ -120,7 +125,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     module_name, config_name, main_name, doc = table
     module = importlib.import_module(f"mvp.cli.{module_name}")
     run: Callable[[Any], Any] = getattr(module, main_name)
-    run(tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc))
+    cfg = tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc)
+    try:
+        run(cfg)
+    except (UserError, ValueError, OSError) as err:
+        if debug:
+            raise
+        # A KeyError's str() is its repr: show the message itself.
+        message = err.args[0] if isinstance(err, KeyError) and err.args else err
+        print(f"{prog}: {message} (--debug for the traceback)", file=sys.stderr)
+        raise SystemExit(1) from err
 
 
 __all__ = ["main"]

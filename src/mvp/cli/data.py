@@ -10,6 +10,7 @@ from typing import Literal
 import tyro
 
 from mvp.pretrain.data import FRAME_RATES, make_synthetic_images, sample_frames
+from mvp.runs.checks import check_numbers
 
 
 @dataclass
@@ -28,6 +29,9 @@ class FramesConfig:
     """Shrink frames so their longer side is at most this (0 keeps the size)."""
     quality: int = 90
     """JPEG quality."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, non_negative=("fps", "max_side"), ranges={"quality": (1, 100)})
 
     @property
     def rate(self) -> float:
@@ -60,6 +64,9 @@ class SyntheticConfig:
     """Image side in pixels."""
     seed: int = 0
     """Seed of the generator."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, positive=("count",), ranges={"size": (16, 4096)})
 
 
 def main_synthetic(cfg: SyntheticConfig) -> None:
@@ -94,6 +101,14 @@ class CollectConfig:
     """Rule version of the tasks (-1: the benchmark's)."""
     progress: bool = True
     """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        check_numbers(
+            self,
+            positive=("frames", "num_envs", "every", "shard_size"),
+            fractions=("scripted_fraction",),
+            ranges={"image_size": (16, 4096)},
+        )
 
 
 def main_collect(cfg: CollectConfig) -> None:

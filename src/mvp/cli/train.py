@@ -11,6 +11,7 @@ from mvp.rl.config import TrainConfig
 from mvp.rl.evaluate import evaluate
 from mvp.rl.runner import train
 from mvp.runs import CheckpointError, NonFiniteLossError
+from mvp.runs.checks import check_numbers
 
 
 def main_train(cfg: TrainConfig) -> None:
@@ -40,6 +41,9 @@ class EvalConfig:
     sample: bool = False
     """Draw actions from the policy's Gaussian as in training, not its mean; writes
     eval-sampled.json/.mp4 and leaves the benchmark's deterministic eval.json alone."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, positive=("episodes", "num_envs"), non_negative=("video_episodes",))
 
 
 def main_eval(cfg: EvalConfig) -> None:

@@ -66,6 +66,7 @@ from mvp.encoders.weights import (
     spec_for_file_name,
     weights_dirs,
 )
+from mvp.errors import UserError
 from mvp.files import torch_load_weights_only, write_atomic
 
 log = logging.getLogger(__name__)
@@ -82,7 +83,7 @@ _CHECKPOINT_SUFFIXES = (".pth", ".pt", ".tar", ".bin", ".ckpt", ".safetensors")
 METADATA_FORMAT = "mvp.vit_encoder.v1"
 
 
-class EncoderWeightsError(RuntimeError):
+class EncoderWeightsError(UserError, RuntimeError):
     """Encoder weights that are missing, unreadable, unsafe to read, or of another architecture."""
 
 

@@ -35,13 +35,16 @@ from mvp.runs import (
     CheckpointError,
     MetricsLog,
     NonFiniteLossError,
+    check_new_run_dir,
     choose_device,
     default_run_dir,
     progress_bar,
     read_checkpoint,
+    resume_config,
     save_checkpoint,
     write_json,
 )
+from mvp.runs.checks import check_numbers
 
 ENCODER = "encoder.safetensors"
 
@@ -117,6 +120,19 @@ class PretrainConfig:
     progress: bool = True
     """Show a progress bar."""
 
+    def __post_init__(self) -> None:
+        check_numbers(
+            self,
+            positive=("batch_size", "accum_iter", "epochs", "shuffle_buffer", "checkpoint_every"),
+            non_negative=("warmup_epochs", "steps", "blr", "lr", "min_lr", "weight_decay"),
+        )
+        check_numbers(
+            self,
+            positive=("log_every",),
+            non_negative=("num_workers", "threads", "tar_images"),
+            ranges={"mask_ratio": (0.0, 0.99)},
+        )
+
     def base_lr(self, world_size: int) -> float:
         """The learning rate after warm-up for this many processes."""
         return self.lr or self.blr * self.eff_batch(world_size) / 256
@@ -183,14 +199,14 @@ class Pretrainer:
         checkpoint = None
         if cfg.resume:
             checkpoint = read_checkpoint(cfg.resume, "mae")
+            saved = config_from_dict(checkpoint["config"])
             cfg = dataclasses.replace(
-                config_from_dict(checkpoint["config"]),
+                resume_config(saved, cfg, ("device", "threads", "progress", "tensorboard")),
                 resume=cfg.resume,
                 run_dir=cfg.resume,
-                device=cfg.device,
-                threads=cfg.threads,
-                progress=cfg.progress,
             )
+        elif cfg.run_dir:
+            check_new_run_dir(cfg.run_dir)
         if cfg.model not in MAE_PRESETS:
             raise ValueError(
                 f"unknown model '{cfg.model}'; choose one of: {', '.join(MAE_PRESETS)}"

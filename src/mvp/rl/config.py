@@ -9,6 +9,7 @@ from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.presets import preset_iterations, preset_learning_rate
 from mvp.rl.records import migrate_config
+from mvp.runs.checks import check_numbers
 
 
 @dataclass
@@ -81,6 +82,13 @@ class TrainConfig:
     success_window: int = 0
     """Success rate = mean over this many most recent finished episodes (0: num_envs)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def __post_init__(self) -> None:
+        check_numbers(
+            self,
+            positive=("num_envs", "checkpoint_every", "image_size"),
+            non_negative=("iterations", "learning_rate", "success_window", "rollout_threads"),
+        )
 
     @property
     def total_iterations(self) -> int:

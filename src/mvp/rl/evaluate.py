@@ -17,7 +17,7 @@ from mvp.rl.build import build_model, check_encoder, encoder_identity, make_run_
 from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.networks import ActorCritic
 from mvp.runs.checkpoint import CheckpointError
-from mvp.runs.folder import read_checkpoint
+from mvp.runs.folder import check_writable, read_checkpoint
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -96,6 +96,9 @@ def _evaluate(
     sample: bool,
 ) -> dict[str, Any]:
     quota = EpisodeQuota(num_envs, episodes)
+    stem = os.path.join(run_dir, "eval-sampled" if sample else "eval")
+    if os.path.isdir(run_dir):  # (a missing folder: load_policy says there is no checkpoint)
+        check_writable(run_dir, os.path.basename(stem) + ".json")
     ckpt, cfg, env, model, encoder = load_policy(run_dir, quota.num_envs, seed)
     try:
         obs = env.reset(seed=seed)
@@ -147,7 +150,6 @@ def _evaluate(
         "iteration": ckpt["iteration"],
         "env_steps": ckpt["env_steps"],
     }
-    stem = os.path.join(run_dir, "eval-sampled" if sample else "eval")
     write_text_atomic(stem + ".json", json.dumps(result, indent=2) + "\n")
     if frames:
         import imageio.v3 as iio

@@ -11,6 +11,7 @@ import torch.distributed as dist
 
 from mvp.rl.networks import ActorCritic
 from mvp.rl.storage import RolloutStorage
+from mvp.runs.checks import check_numbers
 from mvp.runs.errors import NonFiniteLossError
 
 
@@ -52,6 +53,18 @@ class PPOConfig:
     """Fit the critic to returns standardised by their running mean and variance (updated with
     each rollout's returns before its update); the logged value loss is then in those units. Not
     in the paper, whose critic fit the raw returns."""
+
+    def __post_init__(self) -> None:
+        check_numbers(
+            self,
+            positive=("num_steps", "epochs", "num_minibatches", "clip_coef", "max_grad_norm"),
+            non_negative=("entropy_coef", "value_coef"),
+            fractions=("gamma", "gae_lambda"),
+            prefix="ppo.",
+        )
+        check_numbers(self, positive=("init_std",), prefix="ppo.")
+        if not self.hidden or any(not isinstance(h, int) or h <= 0 for h in self.hidden):
+            raise ValueError(f"--ppo.hidden must be positive layer sizes, got {self.hidden!r}")
 
 
 def cosine_lr(base_lr: float, epoch: int, total_epochs: int) -> float:

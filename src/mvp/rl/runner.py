@@ -24,12 +24,15 @@ from mvp.runs import (
     CheckpointError,
     MetricsLog,
     NonFiniteLossError,
+    RunFolderError,
     all_mean_dict,
     broadcast_parameters,
+    check_new_run_dir,
     choose_device,
     default_run_dir,
     progress_bar,
     read_checkpoint,
+    resume_config,
     save_checkpoint,
     to_numpy,
     torch_threads,
@@ -43,6 +46,12 @@ def _mean(values: collections.deque) -> float:
     return float(np.mean(values)) if values else 0.0
 
 
+RESUME_MAY_CHANGE = ("iterations", "progress", "checkpoint_every", "tensorboard", "device")
+"""What `--resume` may change: the budget (the cosine schedule then spans the new one, from
+where the run is), the progress bar, the checkpoint interval, TensorBoard logging and the
+device (on another device the continuation is not bit-exact: its random generators differ)."""
+
+
 class Runner:
     """One rank of PPO training; rank 0 writes logs and checkpoints."""
 
@@ -52,8 +61,18 @@ class Runner:
             checkpoint = read_checkpoint(cfg.resume, "ppo")
             resumed = config_from_dict(checkpoint["config"])
             cfg = dataclasses.replace(
-                resumed, resume=cfg.resume, run_dir=cfg.resume, progress=cfg.progress
+                resume_config(resumed, cfg, RESUME_MAY_CHANGE),
+                resume=cfg.resume,
+                run_dir=cfg.resume,
             )
+            done = checkpoint["iteration"]
+            if done >= cfg.total_iterations:
+                more = "pass --iterations M" if cfg.iterations == resumed.iterations else "raise it"
+                raise RunFolderError(
+                    f"{cfg.resume} is at iteration {done} of {cfg.total_iterations}: "
+                    f"{'finished already' if done == resumed.total_iterations else 'past that'}; "
+                    f"to train on, {more} (more than {done}) with --resume"
+                )
         self.dist, self.device = choose_device(cfg.device)
         if not cfg.run_dir:
             name = f"{cfg.task}-v{cfg.task_version}-{cfg.obs}-s{cfg.seed}"
@@ -62,6 +81,8 @@ class Runner:
         # --init-from's checkpoint, read before any env is built (as --resume's is): a missing or
         # unreadable file, or the run's own folder, fails at once.
         source = self._read_init_source(cfg) if checkpoint is None and cfg.init_from else None
+        if checkpoint is None:
+            check_new_run_dir(cfg.run_dir)
 
         if cfg.obs == "pixels":
             # Import timm (and through it triton) before the env starts its render threads: a

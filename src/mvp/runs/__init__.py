@@ -12,15 +12,18 @@ from __future__ import annotations
 
 from mvp.runs.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, to_numpy
 from mvp.runs.distributed import Dist, all_mean_dict, broadcast_parameters, init_distributed
-from mvp.runs.errors import NonFiniteLossError
+from mvp.runs.errors import NonFiniteLossError, RunFolderError
 from mvp.runs.folder import (
     CHECKPOINT,
     CONFIG,
     SUMMARY,
+    check_new_run_dir,
+    check_writable,
     choose_device,
     default_run_dir,
     progress_bar,
     read_checkpoint,
+    resume_config,
     torch_threads,
     write_json,
 )
@@ -34,14 +37,18 @@ __all__ = [
     "MetricsLog",
     "NonFiniteLossError",
     "SUMMARY",
+    "RunFolderError",
     "all_mean_dict",
     "broadcast_parameters",
+    "check_new_run_dir",
+    "check_writable",
     "choose_device",
     "default_run_dir",
     "init_distributed",
     "load_checkpoint",
     "progress_bar",
     "read_checkpoint",
+    "resume_config",
     "save_checkpoint",
     "to_numpy",
     "torch_threads",

@@ -13,10 +13,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from mvp.errors import UserError
 from mvp.files import torch_load_weights_only, write_atomic
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(UserError, RuntimeError):
     """A checkpoint is missing, unreadable, or belongs to another task or setup."""
 
 

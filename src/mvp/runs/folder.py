@@ -16,14 +16,18 @@ import contextlib
 import dataclasses
 import json
 import os
+import tempfile
 import time
+from collections.abc import Iterable
 from typing import Any
 
 import torch
 
 from mvp.files import write_text_atomic
 from mvp.runs.checkpoint import load_checkpoint
+from mvp.runs.checks import flag
 from mvp.runs.distributed import Dist, init_distributed
+from mvp.runs.errors import RunFolderError
 
 CHECKPOINT = "checkpoint.pt"
 CONFIG = "config.json"
@@ -33,6 +37,70 @@ SUMMARY = "summary.json"
 def default_run_dir(name: str) -> str:
     """runs/<name>-<time>: a new folder for each run started without --run-dir."""
     return os.path.join("runs", f"{name}-{time.strftime('%Y%m%d-%H%M%S')}")
+
+
+def check_new_run_dir(run_dir: str) -> None:
+    """Refuse to start a new run in a folder that holds one (its checkpoint or metrics would be
+    overwritten or mixed with the new run's)."""
+    held = [n for n in (CHECKPOINT, "metrics.jsonl") if os.path.exists(os.path.join(run_dir, n))]
+    if held:
+        raise RunFolderError(
+            f"{run_dir} already holds a run ({', '.join(held)}); continue it with --resume "
+            f"{run_dir}, or give the new run another --run-dir"
+        )
+
+
+def check_writable(run_dir: str, name: str) -> None:
+    """Refuse early, before any work, when run_dir/name could not be written: the folder does
+    not take a new file, or the name is taken by a folder."""
+    target = os.path.join(run_dir, name)
+    problem = "a folder of that name is in the way" if os.path.isdir(target) else None
+    if problem is None:
+        try:
+            with tempfile.NamedTemporaryFile(dir=run_dir, prefix=".write-check-"):
+                pass
+        except OSError as err:
+            problem = f"the folder is not writable: {err.strerror or err}"
+    if problem:
+        raise RunFolderError(
+            f"cannot write {target} ({problem}); copy the run folder somewhere writable, or "
+            "make room for the file"
+        )
+
+
+def resume_config(saved: Any, given: Any, may_change: Iterable[str], prefix: str = "") -> Any:
+    """The config a resumed run continues under: `saved` (the run's own), with the fields in
+    `may_change` taken from `given` (the command line) where it sets them. Any other setting on
+    the command line that differs from the run's is refused by its flag: a resume continues the
+    run as it was configured. `resume` and `run_dir` are the resume's own."""
+    defaults = type(given)()
+    may_change = set(may_change)
+    changes, refused = {}, []
+    for f in dataclasses.fields(given):
+        name = f.name
+        if name in ("resume", "run_dir"):
+            continue
+        mine, theirs, default = getattr(given, name), getattr(saved, name), getattr(defaults, name)
+        if dataclasses.is_dataclass(mine):  # nested settings (--ppo.*): field by field
+            nested = [
+                g.name
+                for g in dataclasses.fields(mine)
+                if getattr(mine, g.name) != getattr(default, g.name)
+                and getattr(mine, g.name) != getattr(theirs, g.name)
+            ]
+            refused += [flag(n, f"{prefix}{name}.") for n in nested]
+        elif mine != default and mine != theirs:
+            if name in may_change:
+                changes[name] = mine
+            else:
+                refused.append(flag(name, prefix))
+    if refused:
+        raise RunFolderError(
+            f"--resume continues a run as it was configured (its config.json); "
+            f"{', '.join(refused)} cannot change on resume: drop them, or start a new run "
+            f"(--init-from starts one from a run's networks)"
+        )
+    return dataclasses.replace(saved, **changes)
 
 
 def read_checkpoint(run_dir: str, kind: str) -> dict[str, Any]:

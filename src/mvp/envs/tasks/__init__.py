@@ -22,6 +22,7 @@ from mvp.envs.tasks.cabinet import Cabinet
 from mvp.envs.tasks.move import Move
 from mvp.envs.tasks.pick import Pick
 from mvp.envs.tasks.reach import Reach
+from mvp.errors import UserError
 
 TASKS: dict[str, Callable[..., Task]] = {
     "FrankaReach": partial(Reach, FRANKA),
@@ -35,7 +36,7 @@ TASKS: dict[str, Callable[..., Task]] = {
 }
 
 
-class UnknownTaskError(KeyError):
+class UnknownTaskError(UserError, KeyError):
     def __str__(self) -> str:
         return str(self.args[0])
 
