@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import pytest
 
 from mvp.files import write_atomic, write_text_atomic
@@ -30,3 +34,23 @@ def test_writes_make_the_folder_and_replace_the_file(tmp_path) -> None:
     plain = tmp_path / "plain"
     plain.write_text("")
     assert path.stat().st_mode == plain.stat().st_mode
+
+
+def test_a_writer_killed_mid_write_leaves_no_temporary_after_the_next_write(tmp_path) -> None:
+    path = tmp_path / "checkpoint.pt"
+    # A writer killed mid-write: its process is gone, its temporary file stays behind.
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        text=True,
+        capture_output=True,
+        check=True,
+    ).stdout.strip()
+    stale = tmp_path / f".checkpoint.pt.{dead}.0123abcd.tmp"
+    stale.write_bytes(b"half")
+    live = tmp_path / f".checkpoint.pt.{os.getpid()}.4567ef00.tmp"  # a writer still at work
+    live.write_bytes(b"busy")
+    other = tmp_path / f".config.json.{dead}.89ab.tmp"  # another file's: not this write's
+    other.write_bytes(b"x")
+    write_text_atomic(path, "whole")
+    assert path.read_text() == "whole"
+    assert not stale.exists() and live.exists() and other.exists()

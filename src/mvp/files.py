@@ -3,6 +3,8 @@ concurrent cache builder) never sees a half-written one. And torch's safe load, 
 
 from __future__ import annotations
 
+import contextlib
+import glob
 import os
 import pathlib
 import uuid
@@ -17,7 +19,7 @@ def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -
     file gets the mode a plain open() would give it (0666 less the umask; mkstemp's is 0600)."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the OS applies the umask
     try:
         with os.fdopen(fd, "wb") as f:
@@ -29,6 +31,28 @@ def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    _remove_stale_temps(path)
+
+
+def _remove_stale_temps(path: pathlib.Path) -> None:
+    """Remove the temporary files of `path` left by writers that were killed mid-write (their
+    process is gone); a live writer's (another process writing the same file now) is left."""
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        pid_text = tmp.name[len(path.name) + 2 :].split(".", 1)[0]
+        if not pid_text.isdigit() or _alive(int(pid_text)):
+            continue
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:

@@ -594,3 +594,27 @@ def test_command_line_flags_reach_what_they_configure(tmp_path, capsys) -> None:
         assert preset.ppo.base_lr == 1.5e-3 and preset.cfg.learning_rate == 0.0  # KukaReach's
     finally:
         preset.close()
+
+
+def test_a_fresh_run_starts_the_same_whatever_the_thread_count(tmp_path) -> None:
+    starts = []
+    for threads in (1, 2):
+        before = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            runner = Runner(small(str(tmp_path / f"t{threads}")))
+        finally:
+            torch.set_num_threads(before)
+        starts.append(runner.model.state_dict())
+        runner.close()
+    assert all(torch.equal(starts[0][k], starts[1][k]) for k in starts[0])
+
+
+def test_an_encoder_file_is_stored_absolute(tmp_path, monkeypatch) -> None:
+    (tmp_path / "enc.safetensors").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)
+    cfg = TrainConfig(obs="pixels", encoder="enc.safetensors", encoder_path="enc.safetensors")
+    assert cfg.encoder == cfg.encoder_path == str(tmp_path / "enc.safetensors")
+    assert TrainConfig(obs="pixels", encoder="vit_patch8.mae_pixmc_cpu_tiny").encoder == (
+        "vit_patch8.mae_pixmc_cpu_tiny"
+    )

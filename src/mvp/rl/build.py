@@ -12,6 +12,7 @@ from mvp.envs import PixMCEnv
 from mvp.rl.config import TrainConfig, obs_keys, run_task
 from mvp.rl.networks import ActorCritic, StateInput
 from mvp.runs.checkpoint import CheckpointError
+from mvp.runs.folder import torch_threads
 
 
 def build_model(
@@ -29,8 +30,10 @@ def build_model(
         for flag, on in (("--unfreeze", cfg.unfreeze), ("--encoder-random", cfg.encoder_random)):
             if on:
                 raise ValueError(f"{flag} is about the pixel encoder: it needs --obs pixels")
-        state_input = StateInput(env.state_dim, normalize=cfg.ppo.normalize_obs)
-        return ActorCritic(state_input, env.action_dim, hidden, std, norm_value).to(device), None
+        with torch_threads(1):  # orthogonal init is a QR: its result depends on the thread count
+            state_input = StateInput(env.state_dim, normalize=cfg.ppo.normalize_obs)
+            model = ActorCritic(state_input, env.action_dim, hidden, std, norm_value)
+        return model.to(device), None
     if cfg.ppo.normalize_obs:
         raise ValueError(
             "--ppo.normalize-obs standardises the oracle state: it needs --obs state (the pixel "
@@ -50,11 +53,13 @@ def build_model(
         seed=cfg.seed,
         random_weights=cfg.encoder_random,
     )
-    if cfg.unfreeze:
-        pixel_input = EncoderPixelInput(encoder, env.proprio_dim)
-    else:
-        pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
-    return ActorCritic(pixel_input, env.action_dim, hidden, std, norm_value).to(device), encoder
+    with torch_threads(1):  # as above: the same networks whatever the thread count
+        if cfg.unfreeze:
+            pixel_input = EncoderPixelInput(encoder, env.proprio_dim)
+        else:
+            pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
+        model = ActorCritic(pixel_input, env.action_dim, hidden, std, norm_value)
+    return model.to(device), encoder
 
 
 def make_run_env(cfg: TrainConfig, num_envs: int, seed: int, device: Any = "cpu") -> PixMCEnv:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -84,6 +85,12 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
+        # An encoder file named relative to here: stored absolute, so that `mvp eval` and
+        # --resume from another folder find it (registered names are left as they are).
+        for name in ("encoder", "encoder_path"):
+            value = getattr(self, name)
+            if value and os.path.isfile(value):
+                setattr(self, name, os.path.abspath(value))
         check_numbers(
             self,
             positive=("num_envs", "checkpoint_every", "image_size"),
