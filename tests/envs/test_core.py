@@ -473,3 +473,23 @@ def test_unclosed_env_does_not_block_exit() -> None:
     except subprocess.TimeoutExpired:
         pytest.fail("the interpreter did not exit within 60 s")
     assert proc.stdout.strip() == "built" and proc.returncode == 0, proc.stderr[-2000:]
+
+
+@pytest.mark.parametrize("task", ["FrankaPick", "KukaPick"])
+def test_the_robot_in_the_model_is_public(shared_env, task: str) -> None:
+    """What a controller acting through the action space needs (the scripted solvers use it):
+    joint addresses, the joint each action drives, actuators, the target step per action."""
+    env = shared_env(task)
+    env.reset(seed=0)
+    m, robot = env.model, env.robot
+    for k, name in enumerate(robot.joints):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        assert (
+            env.qpos_addresses[k] == m.jnt_qposadr[j] and env.qvel_addresses[k] == m.jnt_dofadr[j]
+        )
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in env.actuator_ids]
+    assert names == [a.actuator for a in robot.actions]
+    assert [robot.joints[j] for j in env.action_joints] == [a.joints[0] for a in robot.actions]
+    assert env.target_step.shape == (env.action_dim,) and (env.target_step > 0).all()
+    env.target_step[:] = 0  # a copy: the env keeps its own
+    assert (env.target_step > 0).all()

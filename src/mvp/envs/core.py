@@ -228,6 +228,35 @@ class PixMCEnv:
         (for a coupled action, its first joint), in the same columns as `targets`."""
         return self.readings.q[:, self._action_joint]
 
+    # -- the robot in the compiled model (for controllers that act through the action space,
+    #    such as the scripted solvers) ----------------------------------------------------------
+    @property
+    def qpos_addresses(self) -> np.ndarray:
+        """(dof,) qpos address of each robot joint, in `robot.joints` order."""
+        return self._qpos_adr.copy()
+
+    @property
+    def qvel_addresses(self) -> np.ndarray:
+        """(dof,) qvel (dof) address of each robot joint, in `robot.joints` order."""
+        return self._qvel_adr.copy()
+
+    @property
+    def action_joints(self) -> np.ndarray:
+        """(action_dim,) index into `robot.joints` of the joint each action's target drives
+        (for a coupled action, its first joint); the first `robot.arm_actions` are the arm's."""
+        return self._action_joint.copy()
+
+    @property
+    def actuator_ids(self) -> np.ndarray:
+        """(action_dim,) MuJoCo actuator id of each action dimension."""
+        return self._actuator_id.copy()
+
+    @property
+    def target_step(self) -> np.ndarray:
+        """(action_dim,) change of each target per step at action 1 (radians, or the actuator's
+        unit): targets += target_step * a, before the bounds."""
+        return self._target_step.copy()
+
     @property
     def episode_length(self) -> int:
         return self.task.episode_length

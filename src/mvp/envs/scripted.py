@@ -86,16 +86,20 @@ class Solver:
         self.body = int(m.site_bodyid[self.sites[0]])
         hand = "allegro/palm" if self.kuka else "hand"
         self.hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, hand)
-        self.arm_dofs = env._qvel_adr[:7]
-        self.arm_qpos = env._qpos_adr[:7]
+        self.arm = k = robot.arm_actions  # the first k actions drive the arm's k joints
+        joints = env.action_joints[:k]
+        self.arm_dofs = env.qvel_addresses[joints]
+        self.arm_qpos = env.qpos_addresses[joints]
+        self.step = env.target_step
         # Position servos: force = kp (target - q) - kv qd. Tracking q_des at velocity qd_des
         # against the bias force (gravity, Coriolis) needs target = q_des + (bias + kv qd_des) / kp.
-        self.arm_kp = m.actuator_gainprm[env._actuator_id[:7], 0]
-        self.arm_kv = -m.actuator_biasprm[env._actuator_id[:7], 2]
+        actuators = env.actuator_ids[:k]
+        self.arm_kp = m.actuator_gainprm[actuators, 0]
+        self.arm_kv = -m.actuator_biasprm[actuators, 2]
         self.phase = np.zeros(env.num_envs, dtype=np.int64)
         self.phase_step = np.zeros(env.num_envs, dtype=np.int64)
         self.offset = np.zeros((env.num_envs, 3))
-        self.q_des = np.zeros((env.num_envs, 7))
+        self.q_des = np.zeros((env.num_envs, k))
         """The arm configuration the IK plans on (the measured arm lags it)."""
         self._scratch = mujoco.MjData(m)
         self._jacp = np.zeros((3, m.nv))
@@ -148,7 +152,7 @@ class Solver:
             w = cmd.rot_weight
             jac = np.vstack([jac, w * self._jacr[:, self.arm_dofs]])
             err = np.concatenate([err_p, w * err_r])
-        lo, hi = env.target_lower[:7], env.target_upper[:7]
+        lo, hi = env.target_lower[: self.arm], env.target_upper[: self.arm]
         dq = dls(jac, err)
         dq *= min(1.0, MAX_JOINT_STEP / np.abs(dq).max(initial=1e-12))
         q_des = np.clip(self.q_des[i] + dq, lo, hi)
@@ -160,13 +164,13 @@ class Solver:
         """Actions that make the arm servos track `q_des` (at `qd_des`) and the hand `grip`."""
         env, d = self.env, self.env.datas[i]
         target = self.q_des[i] + (d.qfrc_bias[self.arm_dofs] + self.arm_kv * qd_des) / self.arm_kp
-        step = env._target_step
+        k, step = self.arm, self.step
         a = np.zeros(env.action_dim)
-        a[:7] = (target - env.targets[i, :7]) / step[:7]
-        if self.kuka:
-            a[7:] = (grip - env.targets[i, 7:]) / step[7:]
-        else:
-            a[7] = grip[0]
+        a[:k] = (target - env.targets[i, :k]) / step[:k]
+        if self.kuka:  # the hand's joints: targets, like the arm's
+            a[k:] = (grip - env.targets[i, k:]) / step[k:]
+        else:  # the gripper's one action: open or close
+            a[k] = grip[0]
         return a
 
     def advance(self, i: int, done: bool, timeout: int) -> None:
@@ -191,7 +195,7 @@ class ReachSolver(Solver):
 
     def command(self, i: int) -> Command:
         goal = self.env.task.goal[i]
-        return Command(goal, None, OPEN if not self.kuka else self.env.targets[i, 7:])
+        return Command(goal, None, OPEN if not self.kuka else self.env.targets[i, self.arm :])
 
 
 class PickSolver(Solver):
