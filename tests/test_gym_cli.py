@@ -116,3 +116,11 @@ def test_cli_render_unknown_task_lists_names(capsys) -> None:
     assert err.startswith("mvp render: unknown task 'FrankaRech'; registered tasks: FrankaReach")
     with pytest.raises(KeyError, match="FrankaReach"):  # --debug: the exception itself
         main(["render", "--task", "FrankaRech", "--out", "unused", "--debug"])
+
+
+def test_mvp_tasks_lists_each_option_with_its_type(capsys) -> None:
+    main(["tasks", "--options"])
+    out = capsys.readouterr().out
+    assert "    carry_reward      flag            default None (v1: True)" in out
+    assert "    mesh_scale        number          default 1.0" in out
+    assert "    arm_target_bound  number or none  default None (v1: 0.3)" in out

@@ -471,5 +471,18 @@ def test_command_line_task_options() -> None:
         parse_task_options("FrankaPick", ["sphere"])
     with pytest.raises(ValueError, match="FrankaReach's options: arm_target_bound"):
         parse_task_options("FrankaReach", ["=3"])
+    with pytest.raises(ValueError, match="'pul=true' is not an option of the task; KukaCabinet"):
+        parse_task_options("KukaCabinet", ["pul=true"])
     with pytest.raises(ValueError, match="has no option 'pul'; its options: pull"):
-        make_task("KukaCabinet", **parse_task_options("KukaCabinet", ["pul=true"]))
+        make_task("KukaCabinet", pul=True)
+    # Each value is parsed by its option's type (`mvp tasks --options`), not guessed.
+    assert parse_task_options("FrankaPick", ["object=1"]) == {"object": "1"}  # a text
+    assert parse_task_options("FrankaMove", ["arm_target_bound=none"]) == {"arm_target_bound": None}
+    for item, takes in (
+        ("pull=1", "pull takes true, false or none"),
+        ("arm_target_bound=wide", "arm_target_bound takes a number or none"),
+    ):
+        with pytest.raises(ValueError, match=f"KukaCabinet option {takes}"):
+            parse_task_options("KukaCabinet", [item])
+    with pytest.raises(ValueError, match="mesh_scale takes a number, got 'big'"):
+        parse_task_options("FrankaPick", ["mesh_scale=big"])

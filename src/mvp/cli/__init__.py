@@ -128,6 +128,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     cfg = tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc)
     try:
         run(cfg)
+    except BrokenPipeError:  # the reader went away (`mvp tasks | head`): nothing to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise SystemExit(1) from None
     except (UserError, ValueError, OSError) as err:
         if debug:
             raise

@@ -14,11 +14,14 @@ class TasksConfig:
     """Also build each task to print its action, proprio and state sizes (takes a few seconds)."""
     version: int = -1
     """Rule version to list (-1: the benchmark's; 0: the first draft's, for comparison)."""
+    options: bool = False
+    """Also list each task's options one per line: type, default, and the value the version
+    gives it (`--task-options NAME=VALUE` of mvp train, eval and data collect)."""
 
 
 def main(cfg: TasksConfig) -> None:
     from mvp.envs import TASKS, VERSION, PixMCEnv, make_task
-    from mvp.envs.tasks import task_options
+    from mvp.envs.tasks import task_option_specs, task_options
 
     version = VERSION if cfg.version == -1 else cfg.version
     for name in TASKS:
@@ -31,3 +34,10 @@ def main(cfg: TasksConfig) -> None:
             with PixMCEnv(task, 1, obs=("state",)) as env:
                 line += f" action={env.action_dim} proprio={env.proprio_dim} state={env.state_dim}"
         print(line)
+        if cfg.options:
+            for option in task_option_specs(name).values():
+                value = getattr(task, option.name, option.default)
+                print(
+                    f"    {option.name:<17} {option.type:<15} default {option.default!r}"
+                    + (f" (v{version}: {value!r})" if option.default is None else "")
+                )

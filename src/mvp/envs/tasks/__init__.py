@@ -12,7 +12,9 @@ A registry entry is a constructor that takes the rule version and the task optio
 from __future__ import annotations
 
 import inspect
+import typing
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
@@ -41,51 +43,100 @@ class UnknownTaskError(UserError, KeyError):
         return str(self.args[0])
 
 
-def _defaults(fn: Callable[..., Any]) -> dict[str, Any]:
+@dataclass(frozen=True)
+class TaskOption:
+    """One option of a task's constructor: its type (from the annotation) and default."""
+
+    name: str
+    type: str
+    """`flag` (true / false / none: the version's rule), `number`, `number or none`, `text` or
+    `text or none`."""
+    default: Any
+
+    def parse(self, task: str, text: str) -> Any:
+        """The value of `text` (from `--task-options NAME=TEXT`), or a ValueError that names
+        the option and the type it takes."""
+        word = text.lower()
+        if word == "none" and self.type in ("flag", "number or none", "text or none"):
+            return None
+        if self.type == "flag":
+            if word in ("true", "false"):
+                return word == "true"
+        elif self.type in ("number", "number or none"):
+            try:
+                return float(text)
+            except ValueError:
+                pass
+        else:
+            return text
+        raise ValueError(f"{task} option {self.name} takes {_TYPE_WORDS[self.type]}, got {text!r}")
+
+
+_TYPE_WORDS = {
+    "flag": "true, false or none (the version's rule)",
+    "number": "a number",
+    "number or none": "a number or none (the version's rule)",
+    "text": "a text",
+    "text or none": "a text or none",
+}
+
+
+def _option_type(hint: Any) -> str:
+    args = set(typing.get_args(hint)) or {hint}
+    if bool in args:
+        return "flag"
+    if args & {int, float}:
+        return "number or none" if type(None) in args else "number"
+    return "text or none" if type(None) in args else "text"
+
+
+def _options_of(fn: Callable[..., Any]) -> list[TaskOption]:
+    hints = typing.get_type_hints(fn)
     params = inspect.signature(fn).parameters.values()
     empty = inspect.Parameter.empty
-    return {p.name: p.default for p in params if p.default is not empty and p.name != "version"}
+    return [
+        TaskOption(p.name, _option_type(hints.get(p.name, str)), p.default)
+        for p in params
+        if p.default is not empty and p.name != "version"
+    ]
+
+
+def task_option_specs(name: str) -> dict[str, TaskOption]:
+    """name -> TaskOption for each option of a registered task (its own, then its bases', then
+    the rules every task has), in that order."""
+    entry = TASKS[name]
+    task_class = entry.func if isinstance(entry, partial) else entry
+    options: dict[str, TaskOption] = {}
+    for klass in reversed(inspect.getmro(task_class)):  # a subclass's options after its base's
+        if issubclass(klass, Task) and klass is not Task and "__init__" in vars(klass):
+            options.update({o.name: o for o in _options_of(klass.__init__)})
+    return {**options, **{o.name: o for o in _options_of(Task.__init__)}}
 
 
 def task_options(name: str) -> dict[str, Any]:
     """The options of a registered task with their defaults, e.g. {"object": "box", ...}; None
     means the task version's rule. The version itself is not an option (`make_task`'s
     `version`)."""
-    entry = TASKS[name]
-    task_class = entry.func if isinstance(entry, partial) else entry
-    options: dict[str, Any] = {}
-    for klass in reversed(inspect.getmro(task_class)):  # a subclass's options after its base's
-        if issubclass(klass, Task) and klass is not Task and "__init__" in vars(klass):
-            options.update(_defaults(klass.__init__))
-    return {**options, **_defaults(Task.__init__)}
+    return {k: o.default for k, o in task_option_specs(name).items()}
 
 
 def parse_task_options(name: str, items: Sequence[str]) -> dict[str, Any]:
-    """Command-line task options, `["object=sphere", "pull=true"]`, as make_task keywords:
-    `true`/`false`/`none` (any case), then integers, then numbers, else the text as it is.
-    A malformed item or an option the task does not have is an error that lists its options."""
+    """Command-line task options, `["object=sphere", "pull=true"]`, as make_task keywords,
+    each parsed by its option's type (`mvp tasks --options`). A malformed item, an option the
+    task does not have or a value of the wrong type is an error that says what it takes."""
+    if name not in TASKS:
+        raise UnknownTaskError(f"unknown task '{name}'; registered tasks: {', '.join(TASKS)}")
+    specs = task_option_specs(name)
     options: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep or not key:
-            valid = (
-                (", ".join(task_options(name)) or "none") if name in TASKS else "see `mvp tasks`"
+        if not sep or not key or key not in specs:
+            what = "is not KEY=VALUE" if not sep or not key else "is not an option of the task"
+            raise ValueError(
+                f"task option {item!r} {what}; {name}'s options: {', '.join(specs) or 'none'}"
             )
-            raise ValueError(f"task option {item!r} is not KEY=VALUE; {name}'s options: {valid}")
-        options[key] = _option_value(text)
+        options[key] = specs[key].parse(name, text)
     return options
-
-
-def _option_value(text: str) -> Any:
-    words = {"true": True, "false": False, "none": None}
-    if text.lower() in words:
-        return words[text.lower()]
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
 
 
 def make_task(name: str, version: int = VERSION, **options: Any) -> Task:
@@ -113,7 +164,9 @@ __all__ = [
     "Readings",
     "Task",
     "UnknownTaskError",
+    "TaskOption",
     "make_task",
     "parse_task_options",
+    "task_option_specs",
     "task_options",
 ]
