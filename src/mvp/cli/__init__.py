@@ -43,6 +43,12 @@ COMMANDS: dict[str, Any] = {
             "main_oracle",
             "Results table and per-task figures of oracle-state runs.",
         ),
+        "encoders": (
+            "report",
+            "EncoderReportConfig",
+            "main_encoders",
+            "Encoders ranked: pixel runs' success per seed, mean, bootstrap interval, curves.",
+        ),
     },
     "encoders": {
         "list": ("encoders", "ListConfig", "main_list", "List the registered encoder weights."),
