@@ -415,6 +415,28 @@ def test_wrong_action_shape(shared_env, task: str) -> None:
         np.testing.assert_array_equal(after[key], before[key], err_msg=key)
 
 
+def test_action_dtypes_torch_and_numpy(make_env) -> None:
+    """bf16 and other float tensors step like float64 ones; complex actions are refused, as is
+    anything that is not numbers, and the env state stays as it was."""
+    env, ref = make_env("FrankaReach"), make_env("FrankaReach")
+    env.reset(seed=0)
+    ref.reset(seed=0)
+    a = torch.full((2, env.action_dim), 0.5)  # exact in bf16
+    out, expected = env.step(a.to(torch.bfloat16)), ref.step(a.double().numpy())
+    np.testing.assert_array_equal(out[0]["state"].numpy(), expected[0]["state"].numpy())
+    before = snapshot(env)
+    for bad, match in (
+        (a.to(torch.complex64), "real numbers, got a complex tensor"),
+        (a.numpy().astype(np.complex128), "real numbers, got a complex array"),
+        ([["x"] * env.action_dim] * 2, "array of numbers"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            env.step(bad)
+    after = snapshot(env)
+    for key in before:
+        np.testing.assert_array_equal(after[key], before[key], err_msg=key)
+
+
 @pytest.mark.parametrize("task", ALL_TASKS)
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_nonfinite_actions_leave_state_untouched(make_env, task: str, bad: float) -> None:

@@ -195,6 +195,16 @@ def test_cli_run_with_unreadable_images_then_figure(images: pathlib.Path, tmp_pa
     encoder = load_encoder(run / "encoder.safetensors")
     assert encoder.load_report.loaded == len(weights) and not encoder.load_report.ignored
     assert encoder(torch.zeros(2, 3, 64, 64, dtype=torch.uint8)).shape == (2, 128)
+    # The run's checkpoint.pt records the architecture: loaded as an encoder, it has the MAE's
+    # head count (not a guess from the weights) and gives the exported encoder's features.
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        from_checkpoint = load_encoder(run / "checkpoint.pt")
+    assert from_checkpoint.vit.blocks[0].attn.num_heads == meta["num_heads"] == 4
+    images = torch.randint(0, 255, (2, 3, 64, 64), dtype=torch.uint8)
+    torch.testing.assert_close(from_checkpoint(images), encoder(images))
 
     fig = tmp_path / "fig.png"
     main(["pretrain", "visualize", "--run", str(run), "--images", str(data), "--out", str(fig)])

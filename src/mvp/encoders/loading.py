@@ -213,6 +213,24 @@ def _select_encoder(obj: Any, path: str) -> tuple[dict[str, Any], str, list[str]
     return state, fmt, dropped
 
 
+def _mvp_run_metadata(obj: Any) -> dict[str, Any]:
+    """The architecture an `mvp pretrain` checkpoint (checkpoint.pt, kind "mae") records, as
+    our file metadata, so that it loads with its own head count rather than a guess."""
+    if not (isinstance(obj, Mapping) and obj.get("kind") == "mae"):
+        return {}
+    arch = obj.get("arch")
+    keys = ("img_size", "patch_size", "embed_dim", "depth", "num_heads", "mlp_ratio")
+    if not isinstance(arch, Mapping) or not all(k in arch for k in keys):
+        return {}
+    return {
+        "format": METADATA_FORMAT,
+        **{k: arch[k] for k in keys},
+        "mean": list(IMAGENET_MEAN),
+        "std": list(IMAGENET_STD),
+        "description": "MAE encoder (mvp pretrain checkpoint)",
+    }
+
+
 def read_checkpoint(path: str | os.PathLike, trust: bool = False) -> Checkpoint:
     """Read the encoder state dict of any supported file (see the module docstring).
 
@@ -229,7 +247,9 @@ def read_checkpoint(path: str | os.PathLike, trust: bool = False) -> Checkpoint:
         metadata = _decode_metadata(raw_meta, path)
         fmt, dropped = "safetensors", []
     else:
-        state, fmt, dropped = _select_encoder(_torch_load(path, kind, trust), path)
+        obj = _torch_load(path, kind, trust)
+        state, fmt, dropped = _select_encoder(obj, path)
+        metadata = _mvp_run_metadata(obj)
     not_tensors = [k for k, v in state.items() if not isinstance(v, torch.Tensor)]
     if not_tensors:
         raise EncoderWeightsError(

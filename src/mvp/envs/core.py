@@ -423,8 +423,16 @@ class PixMCEnv:
         if self._closed:
             raise RuntimeError("step() on a closed env")
         if isinstance(actions, torch.Tensor):
-            actions = actions.detach().cpu().numpy()
-        a = np.asarray(actions, dtype=np.float64)
+            if actions.is_complex():
+                raise ValueError("actions must be real numbers, got a complex tensor")
+            # Through float64 on the CPU: numpy has no bf16 (or other torch-only dtypes).
+            actions = actions.detach().to("cpu", torch.float64).numpy()
+        elif np.iscomplexobj(actions):
+            raise ValueError("actions must be real numbers, got a complex array")
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"actions must be an array of numbers: {err}") from None
         if a.shape != (self.num_envs, self.action_dim):
             raise ValueError(
                 "actions must have shape (num_envs, action_dim) = "
