@@ -35,6 +35,15 @@ def test_no_backend_names_the_packages(monkeypatch) -> None:
     assert "MUJOCO_GL" in message
 
 
+def test_glfw_without_a_display_is_refused_not_left_to_hang(monkeypatch) -> None:
+    monkeypatch.setenv("MUJOCO_GL", "glfw")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    model = mujoco.MjModel.from_xml_string(TINY)
+    with pytest.raises(RenderBackendError, match="glfw needs a display.*MUJOCO_GL=egl"):
+        make_renderer(model, 32, 32)
+
+
 def test_user_backend_choice_wins(monkeypatch) -> None:
     monkeypatch.setenv("MUJOCO_GL", "OSMesa")
     assert select_backend() == "osmesa"

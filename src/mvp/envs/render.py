@@ -113,6 +113,13 @@ def make_renderer(model: Any, height: int, width: int) -> Any:
             f"no headless OpenGL backend found: install {GL_PACKAGES}, then set MUJOCO_GL=egl or "
             "MUJOCO_GL=osmesa (before mujoco is imported)"
         )
+    if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        # GLFW needs a window system; without one, worker threads creating contexts together
+        # have deadlocked in MuJoCo's context creation instead of failing.
+        raise RenderBackendError(
+            "MUJOCO_GL=glfw needs a display (DISPLAY or WAYLAND_DISPLAY is not set): on a "
+            "headless machine set MUJOCO_GL=egl (or osmesa), or unset it to let mvp choose"
+        )
     _bind_backend(backend)
     # Load torch's compiler stack (torch._dynamo, which loads triton and the CUDA bindings) before
     # the first GL context: imported later, beside a live EGL context, it crashes the process
