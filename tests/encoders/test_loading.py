@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import warnings
 
@@ -82,6 +83,21 @@ def test_other_python_objects_are_refused_with_the_convert_command(mvp_file):
     assert loaded.blocks[0].attn.num_heads == HEADS and spec2.mean == IMAGENET_MEAN
     for k, v in vit.state_dict().items():
         torch.testing.assert_close(loaded.state_dict()[k], v)
+
+
+class RunsAShellCommand:
+    """Unpickled, it would call os.system: torch's weights-only reader blocks its module."""
+
+    def __reduce__(self):
+        return (os.system, ("echo unpickled >&2",))
+
+
+def test_a_blocked_global_is_refused_as_code_not_called_corrupt(mvp_file):
+    path, _ = mvp_file(extra={"payload": RunsAShellCommand()})
+    with pytest.raises(EncoderWeightsError) as err:
+        load_vit(path, num_heads=HEADS)
+    message = str(err.value)
+    assert "system" in message and "run arbitrary code" in message and "corrupt" not in message
 
 
 def test_registered_mvp_name_from_a_path_and_from_the_weights_dir(tmp_path, monkeypatch):

@@ -164,7 +164,9 @@ def _torch_load(path: str, kind: str, trust: bool) -> Any:
         with torch.serialization.safe_globals(_SAFE_GLOBALS):
             return torch_load_weights_only(path, map_location="cpu", mmap=kind == "torch-zip")
     except pickle.UnpicklingError as err:
-        if "Unsupported global" not in str(err):
+        # torch names a global it does not allow "Unsupported global: GLOBAL x", and one of a
+        # module it blocks outright (os, subprocess, ...) "unsupported GLOBAL x ... is blocked".
+        if "GLOBAL" not in str(err):
             raise EncoderWeightsError(f"{path}: cannot unpickle it (corrupt?): {err}") from err
         if not trust:
             names = ", ".join(_unsafe_globals(path, err)) or "unknown"
