@@ -136,6 +136,16 @@ def test_tar_shards_cover_every_image_once_over_ranks_and_workers(
     assert len(skipped) == 1 and skipped[0][0].endswith("shard-000.tar/broken.jpg")
 
 
+def test_a_truncated_shard_still_counts_the_images_before_the_cut(
+    images: pathlib.Path, tmp_path
+) -> None:
+    (shard,) = _write_shards(tmp_path / "shards", images, 1)
+    data = pathlib.Path(shard).read_bytes()
+    pathlib.Path(shard).write_bytes(data[: len(data) // 2])  # a copy that stopped half way
+    ds = build_dataset([str(tmp_path / "shards")], "auto", eval_transform(32))
+    assert 4 <= ds.count_images() < 17  # of its 16 images and the broken one
+
+
 def test_tar_shuffle_changes_with_the_epoch(images: pathlib.Path, tmp_path) -> None:
     shards = _write_shards(tmp_path / "shards", images, 2)
     ds = TarShards(shards, eval_transform(32), shuffle_buffer=8)

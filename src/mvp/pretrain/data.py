@@ -260,11 +260,15 @@ class TarShards(IterableDataset):
         """Image members over all shards (reads the tar headers only)."""
         n = 0
         for shard in self.shards:
+            # Member by member, so that a shard cut short (a copy or a write that stopped)
+            # still counts the images before the cut; it is reported when read for training.
             try:
-                with tarfile.open(shard, "r:") as tar:
-                    n += sum(1 for m in tar if m.isfile() and is_image_name(m.name))
-            except (tarfile.TarError, OSError):
-                continue  # reported when it is read for training
+                with tarfile.open(shard, "r|*") as tar:
+                    for member in tar:
+                        if member.isfile() and is_image_name(member.name):
+                            n += 1
+            except (tarfile.TarError, OSError, EOFError):
+                continue
         return n
 
     def _members(self, stream: int, streams: int) -> Iterator[tuple[int, str, bytes | None, str]]:
