@@ -54,6 +54,17 @@ def test_folder_items_are_deterministic_per_epoch(images: pathlib.Path) -> None:
     assert not torch.equal(ds[5][0], x)
 
 
+def test_images_too_small_to_crop_are_skipped_like_unreadable_ones(
+    images: pathlib.Path, tmp_path
+) -> None:
+    tiny = tmp_path / "tiny.png"
+    Image.new("RGB", (1, 1), (200, 10, 10)).save(tiny)
+    good = find_images(images)[0]
+    x, skipped = ImageFiles([str(tiny), good], eval_transform(32))[0]
+    assert x.shape == (3, 32, 32)
+    assert skipped == [(str(tiny), "too small: 1 x 1 px (at least 8 a side)")]
+
+
 def test_unreadable_images_are_skipped_and_reported(images: pathlib.Path, tmp_path) -> None:
     bad = write_corrupt(tmp_path / "bad")
     paths = [str(p) for p in find_images(images)[:3]]

@@ -97,15 +97,25 @@ class UnreadableImageError(ValueError):
     """A file is not a decodable image (corrupt, truncated, or another format)."""
 
 
+MIN_IMAGE_SIDE = 8
+"""Images with a side shorter than this (a 1 x 1 placeholder, a thumbnail strip) hold nothing a
+crop could learn from: they are skipped and reported like unreadable files."""
+
+
 def open_image(source: str | os.PathLike | bytes) -> Image.Image:
-    """Decode fully into RGB; any decoding problem becomes UnreadableImageError."""
+    """Decode fully into RGB; any decoding problem, or an image with a side under
+    MIN_IMAGE_SIDE, becomes UnreadableImageError."""
     try:
         f = io.BytesIO(source) if isinstance(source, bytes) else open(source, "rb")  # noqa: SIM115
         with f, Image.open(f) as img:
             img.load()  # decode now: a truncated file fails here, not later inside a transform
-            return img.convert("RGB")
+            rgb = img.convert("RGB")
     except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as err:
         raise UnreadableImageError(f"{type(err).__name__}: {err}") from err
+    if min(rgb.size) < MIN_IMAGE_SIDE:
+        w, h = rgb.size
+        raise UnreadableImageError(f"too small: {w} x {h} px (at least {MIN_IMAGE_SIDE} a side)")
+    return rgb
 
 
 def is_image_name(name: str) -> bool:
