@@ -35,6 +35,7 @@ from mvp.runs import (
     CheckpointError,
     MetricsLog,
     NonFiniteLossError,
+    RunFolderError,
     check_new_run_dir,
     choose_device,
     default_run_dir,
@@ -45,6 +46,7 @@ from mvp.runs import (
     write_json,
 )
 from mvp.runs.checks import check_numbers
+from mvp.runs.metrics import last_row as metrics_row
 
 ENCODER = "encoder.safetensors"
 
@@ -284,6 +286,11 @@ class Pretrainer:
         if checkpoint is not None:
             self._restore(checkpoint)
             self.saved_step = self.step
+            if self.step >= self.total_steps and os.path.exists(os.path.join(cfg.run_dir, SUMMARY)):
+                raise RunFolderError(
+                    f"{cfg.run_dir} finished already ({self.step} of {self.total_steps} steps); "
+                    "a resume cannot change its schedule: start a new run for more"
+                )
         if self.dist.is_main:
             write_json(cfg.run_dir, CONFIG, cfg)
 
@@ -521,7 +528,8 @@ class Pretrainer:
             "total_steps": self.total_steps,
             "epoch": self.step / self.steps_per_epoch,
             "data_passes": self.epoch,
-            "final_loss": last_row.get("loss"),
+            # (a resume with nothing left to train, killed before its summary: the last row)
+            "final_loss": (last_row or metrics_row(cfg.run_dir, "step", self.step)).get("loss"),
             "images_seen": self.images_seen,
             "bad_images": self.bad_images,
             "bad_files": len(self.bad_files),

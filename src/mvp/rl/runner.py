@@ -39,6 +39,7 @@ from mvp.runs import (
     write_json,
 )
 from mvp.runs.folder import CHECKPOINT, CONFIG
+from mvp.runs.metrics import last_row
 
 
 def _mean(values: collections.deque) -> float:
@@ -66,7 +67,10 @@ class Runner:
                 run_dir=cfg.resume,
             )
             done = checkpoint["iteration"]
-            if done >= cfg.total_iterations:
+            finished = os.path.exists(os.path.join(cfg.resume, SUMMARY))
+            # (at its budget without summary.json: killed after its last checkpoint, before the
+            # summary; the resume then writes the summary and trains no further)
+            if done > cfg.total_iterations or (done == cfg.total_iterations and finished):
                 more = "pass --iterations M" if cfg.iterations == resumed.iterations else "raise it"
                 raise RunFolderError(
                     f"{cfg.resume} is at iteration {done} of {cfg.total_iterations}: "
@@ -433,6 +437,8 @@ class Runner:
                 bar.close()
             if logger:
                 logger.close()
+        if not row and main:  # nothing left to train (see __init__): the last logged row
+            row = last_row(cfg.run_dir, "iteration", self.iteration)
         summary = {
             "task": cfg.task,
             "task_version": cfg.task_version,

@@ -75,6 +75,16 @@ class MetricsLog:
             self.tb.close()
 
 
+def last_row(run_dir: str, index: str, value: float) -> dict[str, float]:
+    """The metrics row whose `index` is `value` ({} if there is none)."""
+    path = os.path.join(run_dir, JSONL)
+    if not os.path.exists(path):
+        return {}
+    with open(path) as f:
+        rows = [json.loads(line) for line in f if line.strip() and _index_of(line, index) == value]
+    return rows[-1] if rows else {}
+
+
 def _csv_header(path: str) -> list[str]:
     with open(path, newline="") as f:
         return next(csv.reader(f))
