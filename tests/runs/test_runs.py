@@ -174,9 +174,21 @@ def test_numeric_settings_are_checked_when_parsed(capsys) -> None:
     ):
         with pytest.raises(ValueError, match=message):
             make(**field)
-    with pytest.raises(SystemExit):
-        main(["data", "frames", "videos", "--out", "frames", "--quality", "500"])
-    assert "--quality must be in [1, 100], got 500" in capsys.readouterr().err
+    for argv, message in (
+        (["data", "frames", "videos", "--out", "f", "--quality", "500"], "--quality must be in"),
+        (["render", "--grid", "0"], "--grid must be positive"),
+        (["solve", "--episodes", "0"], "--episodes must be positive"),
+        (["eval", "--run", "r", "--num-envs", "-2"], "--num-envs must be positive"),
+        (["quickstart", "--iterations", "0"], "--iterations must be positive"),
+        (["pretrain", "visualize", "--run", "r", "--images", "i", "--columns", "0"], "--columns"),
+        (["bench", "env", "--num-envs", "0", "16"], "--num-envs must be positive numbers"),
+        (["bench", "train", "--iterations", "0"], "--iterations must be positive"),
+        (["data", "synthetic", "--size", "2"], "--size must be in [16, 4096]"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        err = " ".join(capsys.readouterr().err.split())  # the message box may wrap it
+        assert exit_info.value.code == 2 and message in err, (argv, err)
     with pytest.raises(SystemExit) as exit_info:
         main(["train", "--task", "FrankaReech", "--iterations", "1"])
     err = capsys.readouterr().err

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Literal
 import torch
 
 from mvp.bench.common import machine, sync, write_result
+from mvp.runs.checks import check_numbers
 
 if TYPE_CHECKING:
     from mvp.encoders import FrozenEncoder
@@ -38,6 +39,14 @@ class EncoderBenchConfig:
     """Where the encoder runs."""
     out: str = "out/bench_encoder.json"
     """Where the JSON results are written."""
+
+    def __post_init__(self) -> None:
+        check_numbers(
+            self,
+            positive=("seconds", "min_batches"),
+            non_negative=("threads",),
+            positive_each=("batch_sizes",),
+        )
 
 
 def _images_per_second(

@@ -12,6 +12,7 @@ import numpy as np
 from mvp.bench.common import machine, write_result
 from mvp.envs import TASKS, PixMCEnv
 from mvp.envs.render import gl_info
+from mvp.runs.checks import check_numbers
 
 
 @dataclass
@@ -32,6 +33,14 @@ class EnvBenchConfig:
     """Worker threads (0: the usable cores)."""
     out: str = "out/bench_env.json"
     """Where the JSON results are written."""
+
+    def __post_init__(self) -> None:
+        check_numbers(
+            self,
+            positive=("seconds", "reference_envs"),
+            non_negative=("workers",),
+            positive_each=("num_envs", "image_sizes"),
+        )
 
 
 def _steps_per_second(env: PixMCEnv, seconds: float, rng: np.random.Generator) -> float:

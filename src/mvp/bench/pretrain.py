@@ -17,6 +17,7 @@ import torch
 from mvp.bench.common import machine, sync, write_result
 from mvp.pretrain.engine import cpu_has_bf16, param_groups
 from mvp.pretrain.mae import MAE_PRESETS, build_mae
+from mvp.runs.checks import check_numbers
 
 
 @dataclass
@@ -37,6 +38,9 @@ class PretrainBenchConfig:
     """Torch device."""
     out: str = "out/bench_pretrain.json"
     """Where the JSON results are written."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, positive=("steps",), non_negative=("batch_size", "warmup"))
 
 
 def _batch_size(cfg: PretrainBenchConfig, model: str, device: torch.device) -> int:

@@ -21,6 +21,7 @@ from mvp.envs import PixMCEnv
 from mvp.rl.config import TrainConfig, obs_keys
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.runner import Runner
+from mvp.runs.checks import check_numbers
 
 
 @dataclass
@@ -51,6 +52,13 @@ class TrainBenchConfig:
     """Torch device of the networks and the encoder."""
     out: str = "out/bench_train.json"
     """Where the JSON results are written."""
+
+    def __post_init__(self) -> None:
+        check_numbers(
+            self,
+            positive=("num_envs", "iterations", "steps_per_iteration", "image_size"),
+            non_negative=("rollout_threads",),
+        )
 
 
 def _train_config(cfg: TrainBenchConfig, run_dir: str) -> TrainConfig:

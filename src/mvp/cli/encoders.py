@@ -10,6 +10,8 @@ from typing import Annotated
 
 import tyro
 
+from mvp.runs.checks import check_numbers
+
 
 @dataclass
 class ListConfig:
@@ -60,6 +62,9 @@ class ConvertConfig:
     trust: bool = False
     """Unpickle arbitrary Python objects in `src` if its weights need it. Only for a file from a
     source you trust: unpickling can run code."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, non_negative=("num_heads",))
 
 
 def main_convert(cfg: ConvertConfig) -> None:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from mvp.pretrain.engine import PretrainConfig, pretrain
 from mvp.runs import CheckpointError, NonFiniteLossError
+from mvp.runs.checks import check_numbers
 
 
 def main_train(cfg: PretrainConfig) -> None:
@@ -45,6 +46,9 @@ class VisualizeConfig:
     predicts. `--no-paste-visible` shows the raw output, as the MAE paper's figures do."""
     device: str = "cpu"
     """Torch device."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, positive=("num_images", "columns"), ranges={"mask_ratio": (0.0, 0.99)})
 
 
 def main_visualize(cfg: VisualizeConfig) -> None:

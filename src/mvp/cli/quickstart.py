@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 
 from mvp.rl.plots import plot_success
+from mvp.runs.checks import check_numbers
 
 
 @dataclass
@@ -44,6 +45,11 @@ class QuickstartConfig:
     """Seed of every step."""
     progress: bool = True
     """Progress bars in every stage."""
+
+    def __post_init__(self) -> None:
+        check_numbers(
+            self, positive=("frames", "pretrain_steps", "num_envs", "iterations", "eval_episodes")
+        )
 
 
 def main(cfg: QuickstartConfig) -> None:

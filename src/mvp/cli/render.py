@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mvp.runs.checks import check_numbers
+
 
 @dataclass
 class RenderConfig:
@@ -29,6 +31,9 @@ class RenderConfig:
     for figures; about 30x slower on a CPU)."""
     seed: int = 0
     """Reset and action seed."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, positive=("grid", "image_size", "video_size"), non_negative=("steps",))
 
 
 def main(cfg: RenderConfig) -> None:

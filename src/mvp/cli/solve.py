@@ -6,6 +6,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+from mvp.runs.checks import check_numbers
+
 
 @dataclass
 class SolveConfig:
@@ -25,6 +27,9 @@ class SolveConfig:
     """Pick / Move only: the pick object ("box", "sphere", "cylinder" or a .obj / .stl file)."""
     distractor: str | None = None
     """Pick / Move only: a distractor ("colour", "shape", "size")."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, positive=("episodes", "num_envs"))
 
 
 def main(cfg: SolveConfig) -> dict[str, float]:

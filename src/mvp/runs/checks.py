@@ -26,10 +26,16 @@ def check_numbers(
     fractions: Iterable[str] = (),
     ranges: dict[str, tuple[float, float]] | None = None,
     prefix: str = "",
+    positive_each: Iterable[str] = (),
 ) -> None:
     """Raise a ValueError naming the flag of the first field of `cfg` out of its range:
     `positive` > 0, `non_negative` >= 0, `fractions` in [0, 1], `ranges` name -> [lo, hi].
+    `positive_each`: sequences whose every item must be > 0 (and that are not empty).
     NaN and infinity are out of every range; a bool is not a number here."""
+    for name in positive_each:
+        values = tuple(getattr(cfg, name))
+        if not values or any(not _number(v) or v <= 0 for v in values):
+            raise ValueError(f"{flag(name, prefix)} must be positive numbers, got {values!r}")
     bounds: dict[str, tuple[float, float, str]] = {}
     for name in positive:
         bounds[name] = (0.0, math.inf, "positive")
@@ -41,9 +47,12 @@ def check_numbers(
         bounds[name] = (lo, hi, f"in [{lo:g}, {hi:g}]")
     for name, (lo, hi, words) in bounds.items():
         value = getattr(cfg, name)
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
-        ok = ok and math.isfinite(value) and lo <= value <= hi
+        ok = _number(value) and lo <= value <= hi
         if ok and words == "positive":
             ok = value > 0
         if not ok:
             raise ValueError(f"{flag(name, prefix)} must be {words}, got {value!r}")
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
