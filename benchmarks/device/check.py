@@ -95,19 +95,16 @@ def _gl() -> dict[str, Any]:
 def _env(p: dict, out: str) -> list[dict]:
     from mvp.bench.env import EnvBenchConfig, run
 
-    rows = []
-    for workers in p["env_workers"]:
-        cfg = EnvBenchConfig(
-            tasks=("FrankaReach",),
-            num_envs=(p["env_envs"],),
-            image_sizes=p["env_sizes"],
-            seconds=p["env_seconds"],
-            reference_envs=p["env_envs"],
-            workers=workers,
-            out=out,
-        )
-        rows += [{"workers": workers, **r} for r in run(cfg)["rows"]]
-    return rows
+    cfg = EnvBenchConfig(
+        tasks=("FrankaReach",),
+        num_envs=(p["env_envs"],),
+        image_sizes=p["env_sizes"],
+        seconds=p["env_seconds"],
+        reference_envs=p["env_envs"],
+        workers=p["env_workers"],
+        out=out,
+    )
+    return run(cfg)["rows"]
 
 
 def _encoder(p: dict, device: str, out: str) -> list[dict]:

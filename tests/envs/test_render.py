@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mvp.envs import TASKS, render
+from mvp.envs import TASKS, PixMCEnv, render
 from mvp.envs.render import (
     RenderBackendError,
     WorkerPool,
@@ -166,3 +166,22 @@ def test_the_gl_renderer_is_known_once_a_frame_is_rendered(shared_env, monkeypat
     monkeypatch.setattr("OpenGL.GL.glGetString", lambda name: b"llvmpipe (LLVM 15.0.6)")
     with pytest.warns(UserWarning, match="__EGL_VENDOR_LIBRARY_FILENAMES"):
         render._read_gl_info()
+
+
+def test_frames_are_the_same_whatever_the_worker_count() -> None:
+    """Each env renders on whichever worker thread holds its chunk: the frames and the states
+    must not depend on how many there are."""
+    frames, states = [], []
+    for workers in (1, 3):
+        with PixMCEnv(
+            "KukaPick", 5, obs=("pixels", "state"), image_size=32, num_workers=workers
+        ) as env:
+            assert env.num_workers == workers
+            env.reset(seed=2)
+            actions = np.random.default_rng(0).uniform(-1, 1, (4, 5, env.action_dim))
+            for a in actions:
+                obs, *_ = env.step(a)
+            frames.append(obs["pixels"].numpy())
+            states.append(obs["state"].numpy())
+    np.testing.assert_array_equal(frames[0], frames[1])
+    np.testing.assert_array_equal(states[0], states[1])

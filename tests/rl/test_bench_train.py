@@ -41,15 +41,18 @@ def test_bench_train_writes_json(tmp_path, capsys, extra) -> None:
     assert "train_steps_per_s" in capsys.readouterr().out
 
 
-def test_bench_train_unfreeze_needs_pixels(tmp_path) -> None:
-    with pytest.raises(ValueError, match="--unfreeze.*--obs pixels"):
+def test_bench_train_unfreeze_needs_pixels(tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
         cli_main(["bench", "train", *TINY, "--unfreeze", "--out", str(tmp_path / "b.json")])
+    assert exit_info.value.code == 1
+    assert "--unfreeze is about the pixel encoder: it needs --obs pixels" in capsys.readouterr().err
 
 
 def test_bench_env_writes_json(tmp_path) -> None:
     out = tmp_path / "env.json"
     args = ["--tasks", "KukaMove", "--num-envs", "2", "--image-sizes", "32", "--seconds", "0.2"]
-    cli_main(["bench", "env", *args, "--out", str(out)])
+    cli_main(["bench", "env", *args, "--workers", "1", "2", "--out", str(out)])
     result = json.loads(out.read_text())
     assert {row["obs"] for row in result["rows"]} >= {"state"}
     assert all(row["task"] == "KukaMove" for row in result["rows"])
+    assert [row["workers"] for row in result["rows"]] == [1, 1, 2, 2]  # (state, 32 px) each

@@ -29,8 +29,9 @@ class EnvBenchConfig:
     """Approximate measuring time per configuration (after warm-up)."""
     reference_envs: int = 64
     """Batch size of the bare-renderer reference loop."""
-    workers: int = 0
-    """Worker threads (0: the usable cores)."""
+    workers: tuple[int, ...] = (0,)
+    """Render/physics worker threads, one measurement each (0: the usable cores): e.g.
+    `--workers 1 2 4 8 14` for the scaling curve of a many-core machine."""
     out: str = "out/bench_env.json"
     """Where the JSON results are written."""
 
@@ -38,9 +39,12 @@ class EnvBenchConfig:
         check_numbers(
             self,
             positive=("seconds", "reference_envs"),
-            non_negative=("workers",),
             positive_each=("num_envs", "image_sizes"),
         )
+        if not self.workers or any(w < 0 for w in self.workers):
+            raise ValueError(
+                f"--workers must be counts >= 0 (0: the usable cores), got {self.workers}"
+            )
 
 
 def _steps_per_second(env: PixMCEnv, seconds: float, rng: np.random.Generator) -> float:
@@ -78,13 +82,14 @@ def _reference_fps(env: PixMCEnv, seconds: float) -> float:
 
 def run(cfg: EnvBenchConfig) -> dict:
     tasks = list(TASKS) if cfg.tasks == ("all",) else list(cfg.tasks)
-    workers = cfg.workers or None
     rng = np.random.default_rng(0)
     rows = []
     print(
-        f"{'task':<14}{'envs':>6}{'obs':>12}{'env-steps/s':>14}{'ref frames/s':>14}{'env/ref':>9}"
+        f"{'task':<14}{'workers':>8}{'envs':>6}{'obs':>12}{'env-steps/s':>14}{'ref frames/s':>14}"
+        f"{'env/ref':>9}"
     )
-    for task in tasks:
+    for task, count in ((t, w) for t in tasks for w in cfg.workers):
+        workers = count or None
         refs = {}
         for size in cfg.image_sizes:
             with PixMCEnv(
@@ -96,9 +101,11 @@ def run(cfg: EnvBenchConfig) -> dict:
                 obs = ("state",) if size is None else ("pixels", "proprio")
                 with PixMCEnv(task, n, obs=obs, image_size=size or 64, num_workers=workers) as env:
                     sps = _steps_per_second(env, cfg.seconds, rng)
+                    used = env.num_workers
                 ref = refs.get(size)
                 row = {
                     "task": task,
+                    "workers": used,
                     "num_envs": n,
                     "obs": "state" if size is None else f"pixels{size}",
                     "env_steps_per_s": round(sps, 1),
@@ -107,7 +114,7 @@ def run(cfg: EnvBenchConfig) -> dict:
                 }
                 rows.append(row)
                 print(
-                    f"{task:<14}{n:>6}{row['obs']:>12}{sps:>14.0f}"
+                    f"{task:<14}{row['workers']:>8}{n:>6}{row['obs']:>12}{sps:>14.0f}"
                     f"{(f'{ref:.0f}' if ref else '-'):>14}"
                     f"{(f'{sps / ref:.2f}' if ref else '-'):>9}",
                     flush=True,

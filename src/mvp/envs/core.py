@@ -231,6 +231,11 @@ class PixMCEnv:
     # -- the robot in the compiled model (for controllers that act through the action space,
     #    such as the scripted solvers) ----------------------------------------------------------
     @property
+    def num_workers(self) -> int:
+        """Worker threads that step and render the envs (each takes a contiguous chunk)."""
+        return len(self._chunks)
+
+    @property
     def qpos_addresses(self) -> np.ndarray:
         """(dof,) qpos address of each robot joint, in `robot.joints` order."""
         return self._qpos_adr.copy()
