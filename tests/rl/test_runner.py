@@ -618,3 +618,31 @@ def test_an_encoder_file_is_stored_absolute(tmp_path, monkeypatch) -> None:
     assert TrainConfig(obs="pixels", encoder="vit_patch8.mae_pixmc_cpu_tiny").encoder == (
         "vit_patch8.mae_pixmc_cpu_tiny"
     )
+
+
+def test_eval_under_test_time_options_and_the_papers_variants(tmp_path, capsys) -> None:
+    """The paper's generalisation test: a policy trained on the plain task, evaluated with a
+    distractor or another object; options that change the rules, spaces or robot are refused."""
+    run = tmp_path / "pick"
+    train(small(str(run), task="FrankaPick", num_envs=4, iterations=1))
+    few = ["--episodes", "2", "--num-envs", "2", "--video-episodes", "0"]
+    main(["eval", "--run", str(run), *few, "--task-options", "distractor=colour"])
+    result = json.loads((run / "eval-distractor-colour.json").read_text())
+    assert result["test_options"] == ["distractor=colour"] and result["task_options"] == []
+    assert result["episodes"] == 2 and not (run / "eval.json").exists()
+    assert "at test time: distractor=colour" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["eval", "--run", str(run), *few, "--task-options", "held_reward=true"])
+    err = capsys.readouterr().err
+    assert "held_reward cannot change at evaluation" in err
+    assert "test-time options of FrankaPick: object, distractor, mesh_scale" in err
+    main(["eval", "--run", str(run), *few, "--variants", "none", "size"])
+    table = json.loads((run / "variants.json").read_text())
+    assert [r["variant"] for r in table] == ["none", "size"]
+    assert table[1]["options"] == ["distractor=size"] and 0.0 <= table[1]["success_rate"] <= 1.0
+    assert (run / "eval-none.json").exists() and (run / "eval-size.json").exists()
+    assert (run / "variants.png").read_bytes()[:4] == b"\x89PNG"
+    assert "| size | distractor=size | " in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["eval", "--run", str(run), *few, "--variants", "glare"])
+    assert "FrankaPick has no variant glare; its variants: none, colour" in capsys.readouterr().err

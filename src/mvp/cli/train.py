@@ -42,20 +42,42 @@ class EvalConfig:
     """Draw actions from the policy's Gaussian as in training, not its mean; writes
     eval-sampled.json/.mp4 and leaves the benchmark's deterministic eval.json alone."""
 
+    task_options: tuple[str, ...] = ()
+    """Test-time task options as KEY=VALUE, e.g. `distractor=colour` (the paper's
+    generalisation test): the run's task with these on top of its training options; options
+    that change the rules, spaces or robot are refused. Written as eval-<options>.json."""
+    variants: tuple[str, ...] = ()
+    """Named variants to evaluate one after the other (`paper`: all of the task's, e.g. Pick's
+    none, colour, shape, size, sphere, cylinder): eval-<variant>.json each, variants.json for
+    the table and variants.png with a reset frame of each."""
+
     def __post_init__(self) -> None:
         check_numbers(self, positive=("episodes", "num_envs"), non_negative=("video_episodes",))
+        if self.task_options and self.variants:
+            raise ValueError("--task-options and --variants: give one (a variant names options)")
 
 
 def main_eval(cfg: EvalConfig) -> None:
+    if cfg.variants:
+        _main_variants(cfg)
+        return
     try:
         result = evaluate(
-            cfg.run, cfg.episodes, cfg.num_envs, cfg.seed, cfg.video_episodes, sample=cfg.sample
+            cfg.run,
+            cfg.episodes,
+            cfg.num_envs,
+            cfg.seed,
+            cfg.video_episodes,
+            sample=cfg.sample,
+            options=cfg.task_options,
         )
     except CheckpointError as err:
         print(f"mvp eval: {err}", file=sys.stderr)
         raise SystemExit(1) from err
     lo, hi = result["success_ci95"]
     options = "".join(f" {o}" for o in result["task_options"])
+    if result["test_options"]:
+        options += " | at test time:" + "".join(f" {o}" for o in result["test_options"])
     task = f"{result['task']}-v{result['task_version']}"
     print(
         f"{task}{options} ({result['actions']} actions): "
@@ -66,3 +88,22 @@ def main_eval(cfg: EvalConfig) -> None:
     for name, c in result["criteria"].items():
         lo, hi = c["ci95"]
         print(f"  criterion {name}: {c['rate']:.3f} (95% CI {lo:.3f}-{hi:.3f})")
+
+
+def _main_variants(cfg: EvalConfig) -> None:
+    from mvp.rl.evaluate import evaluate_variants
+
+    frames = os.path.join(cfg.run, "variants.png")
+    results = evaluate_variants(
+        cfg.run, cfg.variants, cfg.episodes, cfg.num_envs, cfg.seed, cfg.video_episodes, frames
+    )
+    first = results[0]
+    print(f"{first['task']}-v{first['task_version']}, {cfg.run} (mean actions)")
+    print("| variant | test-time options | success (95 % CI) | criteria |")
+    print("|---|---|---|---|")
+    for r in results:
+        lo, hi = r["success_ci95"]
+        crit = "; ".join(f"{k} {c['rate']:.3f}" for k, c in r["criteria"].items())
+        opts = " ".join(r["test_options"]) or "none"
+        print(f"| {r['variant']} | {opts} | {r['success_rate']:.3f} ({lo:.2f}–{hi:.2f}) | {crit} |")
+    print(f"wrote {os.path.join(cfg.run, 'variants.json')} and {frames}")

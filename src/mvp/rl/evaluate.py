@@ -3,18 +3,22 @@ episodes counted per env, success with a Wilson interval and the task's criteria
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+import re
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
 from mvp.envs import EpisodeQuota, PixMCEnv
+from mvp.envs.tasks import parse_task_options
 from mvp.files import write_text_atomic
 from mvp.rl.build import build_model, check_encoder, encoder_identity, make_run_env, model_obs
-from mvp.rl.config import TrainConfig, config_from_dict
+from mvp.rl.config import TrainConfig, config_from_dict, run_task
 from mvp.rl.networks import ActorCritic
 from mvp.runs.checkpoint import CheckpointError
 from mvp.runs.folder import check_writable, read_checkpoint
@@ -41,12 +45,33 @@ class Policy(NamedTuple):
     encoder: Any
 
 
-def load_policy(run_dir: str, num_envs: int, seed: int) -> Policy:
-    """The run's checkpointed policy (in eval mode) on a new env of `num_envs`; the caller closes
-    `env`. A frozen encoder whose weights changed, or a checkpoint that does not fit, is refused."""
+def test_options(cfg: TrainConfig, items: Sequence[str]) -> tuple[str, ...]:
+    """`items` (KEY=VALUE) checked as test-time options of the run's task: each must be one the
+    task lets change at evaluation (Task.test_time_options); one that would change its rules,
+    spaces or robot is refused by name."""
+    task = run_task(cfg)
+    parsed = parse_task_options(cfg.task, items)
+    refused = [k for k in parsed if k not in task.test_time_options]
+    if refused:
+        allowed = ", ".join(task.test_time_options) or "none"
+        raise ValueError(
+            f"{', '.join(refused)} cannot change at evaluation: it changes {cfg.task}'s rules, "
+            f"spaces or robot (train a run with it instead); test-time options of {cfg.task}: "
+            f"{allowed}"
+        )
+    return tuple(items)
+
+
+def load_policy(run_dir: str, num_envs: int, seed: int, options: Sequence[str] = ()) -> Policy:
+    """The run's checkpointed policy (in eval mode) on a new env of `num_envs`, its task under
+    the run's options and then the test-time `options`; the caller closes `env`. A frozen
+    encoder whose weights changed, or a checkpoint that does not fit, is refused."""
     ckpt = read_checkpoint(run_dir, "ppo")
     cfg = config_from_dict(ckpt["config"])
-    env = make_run_env(cfg, num_envs, seed)
+    env_cfg = dataclasses.replace(
+        cfg, task_options=(*cfg.task_options, *test_options(cfg, options))
+    )
+    env = make_run_env(env_cfg, num_envs, seed)
     try:
         model, encoder = build_model(cfg, env)
         check_encoder(ckpt.get("encoder"), encoder_identity(encoder), cfg)
@@ -70,8 +95,14 @@ def evaluate(
     video_episodes: int = 3,
     video_size: int = 256,
     sample: bool = False,
+    options: Sequence[str] = (),
+    name: str = "",
 ) -> dict[str, Any]:
     """Deterministic (mean) actions over at least `episodes` episodes; writes eval.json, eval.mp4.
+
+    `options`: test-time task options (`test_options`), e.g. `distractor=colour`; the result is
+    then written as eval-<name>.json (`name`: the variant's, else made from the options) beside
+    the benchmark's eval.json, and records them apart from the run's training options.
 
     Every env counts its first ceil(episodes / num_envs) episodes (num_envs is cut to `episodes`
     if larger), so that long and short episodes count alike: the first `episodes` episodes to end
@@ -83,7 +114,16 @@ def evaluate(
     left as it was."""
     with torch.random.fork_rng():
         torch.manual_seed(seed)
-        return _evaluate(run_dir, episodes, num_envs, seed, video_episodes, video_size, sample)
+        return _evaluate(
+            run_dir, episodes, num_envs, seed, video_episodes, video_size, sample, options, name
+        )
+
+
+def _stem(sample: bool, options: Sequence[str], name: str) -> str:
+    """eval, eval-sampled, eval-<variant>[-sampled]: one file per kind of evaluation."""
+    if options and not name:
+        name = "_".join(re.sub(r"[^A-Za-z0-9.]+", "-", o) for o in options)
+    return "eval" + (f"-{name}" if name else "") + ("-sampled" if sample else "")
 
 
 def _evaluate(
@@ -94,12 +134,14 @@ def _evaluate(
     video_episodes: int,
     video_size: int,
     sample: bool,
+    options: Sequence[str],
+    name: str,
 ) -> dict[str, Any]:
     quota = EpisodeQuota(num_envs, episodes)
-    stem = os.path.join(run_dir, "eval-sampled" if sample else "eval")
+    stem = os.path.join(run_dir, _stem(sample, options, name))
     if os.path.isdir(run_dir):  # (a missing folder: load_policy says there is no checkpoint)
         check_writable(run_dir, os.path.basename(stem) + ".json")
-    ckpt, cfg, env, model, encoder = load_policy(run_dir, quota.num_envs, seed)
+    ckpt, cfg, env, model, encoder = load_policy(run_dir, quota.num_envs, seed, options)
     try:
         obs = env.reset(seed=seed)
         successes: list[float] = []
@@ -137,6 +179,8 @@ def _evaluate(
         "task": cfg.task,
         "task_version": cfg.task_version,
         "task_options": list(cfg.task_options),
+        "test_options": list(options),
+        "variant": name or None,
         "actions": "sampled" if sample else "mean",
         "episodes": n,
         "episodes_per_env": quota.per_env,
@@ -156,3 +200,63 @@ def _evaluate(
 
         iio.imwrite(stem + ".mp4", np.stack(frames), fps=30, codec="libx264")
     return result
+
+
+def evaluate_variants(
+    run_dir: str,
+    variants: Sequence[str],
+    episodes: int = 200,
+    num_envs: int = 50,
+    seed: int = 12345,
+    video_episodes: int = 0,
+    frames_out: str | None = None,
+) -> list[dict[str, Any]]:
+    """One evaluation per named variant of the run's task (`paper`: all of the task's
+    `Task.variants`), each written as eval-<variant>.json; the table as variants.json in the run
+    folder, and (`frames_out`) a figure of a reset frame of each variant (wrist and third-person
+    views) so a reader sees what was tested. Returns the results in order."""
+    cfg = config_from_dict(read_checkpoint(run_dir, "ppo")["config"])
+    known = run_task(cfg).variants
+    names = list(known) if tuple(variants) == ("paper",) else list(variants)
+    unknown = [v for v in names if v not in known]
+    if unknown or not names:
+        raise ValueError(
+            f"{cfg.task} has no variant {', '.join(unknown) or '(none given)'}; its variants: "
+            f"{', '.join(known) or 'none'} (or `paper` for all)"
+        )
+    results = [
+        evaluate(run_dir, episodes, num_envs, seed, video_episodes, options=known[v], name=v)
+        for v in names
+    ]
+    table = [
+        {"variant": v, "options": list(known[v]), **{k: r[k] for k in TABLE_KEYS}}
+        for v, r in zip(names, results, strict=True)
+    ]
+    write_text_atomic(os.path.join(run_dir, "variants.json"), json.dumps(table, indent=2) + "\n")
+    if frames_out:
+        variant_frames(cfg, {v: known[v] for v in names}, frames_out, seed)
+    return results
+
+
+TABLE_KEYS = ("success_rate", "success_ci95", "criteria", "episodes")
+
+
+def variant_frames(
+    cfg: TrainConfig, variants: dict[str, tuple[str, ...]], out: str, seed: int = 0
+) -> None:
+    """A PNG with one row per variant: the wrist and third-person views of env 0 at reset."""
+    import imageio.v3 as iio
+
+    rows = []
+    for options in variants.values():
+        env_cfg = dataclasses.replace(cfg, task_options=(*cfg.task_options, *options))
+        env = make_run_env(dataclasses.replace(env_cfg, obs="state"), 1, seed)
+        try:
+            env.reset(seed=seed)
+            wrist = env.render_camera(0, "wrist", (192, 192))
+            third = env.render_camera(0, "third", (192, 256))
+            rows.append(np.concatenate([wrist, third], axis=1))
+        finally:
+            env.close()
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    iio.imwrite(out, np.concatenate(rows, axis=0))

@@ -81,6 +81,12 @@ class Task:
     lookout_pose: dict[str, tuple[float, ...]] = {}
     """robot name -> arm joints of a start pose that replaces the robot's default arm pose for
     this task from version 1 (the hand and gripper keep theirs); empty: the robot's default."""
+    test_time_options: tuple[str, ...] = ()
+    """Options that may differ at evaluation from training (`mvp eval --task-options`): they
+    change what the scene holds, not the observation or action spaces, the robot or the rules
+    (the paper's generalisation tests, section 6.2)."""
+    variants: dict[str, tuple[str, ...]] = {}
+    """Named sets of test-time options, `mvp eval --variants paper`: variant name -> options."""
     criteria_names: tuple[str, ...] = ()
     """Other success criteria the env reports beside `success` (`criteria`), e.g. the original
     PixMC code's where it differs from the spec's."""

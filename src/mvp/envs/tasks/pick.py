@@ -120,6 +120,17 @@ class Pick(Task):
 
     episode_length = 500
     state_arrays = ("object_start",)
+    test_time_options = ("object", "distractor", "mesh_scale")
+    variants = {
+        "none": (),
+        "colour": ("distractor=colour",),
+        "shape": ("distractor=shape",),
+        "size": ("distractor=size",),
+        "sphere": ("object=sphere",),
+        "cylinder": ("object=cylinder",),
+    }
+    """The paper's distractors (a green box, a blue sphere, a larger blue box) and the other
+    primitive objects."""
     criteria_names = ("held",)
     """`held`: success with the object in the hand (a finger point within HELD_DIST of it), for
     10 steps like success. The spec's success asks only where the object is, so an object batted
