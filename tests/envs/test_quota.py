@@ -34,7 +34,7 @@ def test_evaluations_refuse_zero_envs_instead_of_running_one(tmp_path) -> None:
     from mvp.cli.solve import main as solve
     from mvp.rl.evaluate import evaluate
 
-    with pytest.raises(ValueError, match="num_envs=0"):
+    with pytest.raises(ValueError, match="--num-envs must be positive, got 0"):
         solve(SolveConfig(task="FrankaReach", episodes=2, num_envs=0))
     with pytest.raises(ValueError, match="num_envs=0"):
         evaluate(str(tmp_path), episodes=2, num_envs=0, video_episodes=0)

@@ -326,7 +326,7 @@ def test_unknown_task(tmp_path) -> None:
     with pytest.raises(KeyError, match="FrankaReach"):
         train(small(str(tmp_path), task="FrankaReech"))
     run = tmp_path / "run"
-    with pytest.raises(ValueError, match="has no option 'colour'; its options: object, distractor"):
+    with pytest.raises(ValueError, match="'colour=true' is not an option of the task; FrankaPick"):
         train(small(str(run), task="FrankaPick", task_options=("colour=true",)))
     assert not run.exists()  # refused before anything is written
 

@@ -19,7 +19,7 @@ from mvp.runs import load_checkpoint
 
 CLI = "import sys; from mvp.cli import main; main(sys.argv[1:])"
 PPO = [
-    "train", "--task", "FrankaReach", "--num-envs", "4", "--iterations", "24",
+    "train", "--task", "FrankaReach", "--num-envs", "4", "--iterations", "120",
     "--checkpoint-every", "1", "--ppo.num-steps", "8", "--ppo.epochs", "1",
     "--ppo.num-minibatches", "2", "--no-progress", "--no-tensorboard",
 ]  # fmt: skip
@@ -58,8 +58,12 @@ def _killed_and_resumed(fresh: list[str], resume: list[str], run: str, kills: in
     rng = random.Random(0)
     landed, proc = 0, _start(fresh)
     for _ in range(kills):
-        if not _kill_after_first_checkpoint(proc, run, rng.uniform(0.0, 1.5)):
+        if not _kill_after_first_checkpoint(proc, run, rng.uniform(0.0, 2.0)):
             break
+        if os.path.exists(os.path.join(run, "summary.json")):
+            return (
+                landed  # the kill came as it exited: the run is whole, there is nothing to resume
+            )
         landed += 1
         proc = _start(resume)
     _finish(proc)
@@ -84,23 +88,23 @@ def test_a_killed_ppo_run_resumes_to_the_uninterrupted_result(tmp_path) -> None:
     )
     assert landed >= 1  # at least one kill came before the end
     a, b = (load_checkpoint(os.path.join(r, "checkpoint.pt"), "ppo") for r in (full, part))
-    assert a["iteration"] == b["iteration"] == 24
+    assert a["iteration"] == b["iteration"] == 120
     for k, v in a["model"].items():
         assert torch.equal(b["model"][k], v), k
     rows = _rows(part)
-    assert [r["iteration"] for r in rows] == list(range(1, 25))
+    assert [r["iteration"] for r in rows] == list(range(1, 121))
     assert [r["episode_return"] for r in rows] == [r["episode_return"] for r in _rows(full)]
     with open(os.path.join(part, "summary.json")) as f:
-        assert json.load(f)["iterations"] == 24
+        assert json.load(f)["iterations"] == 120
     _no_stray_files(part)
 
 
 def test_a_killed_mae_run_resumes_to_the_uninterrupted_result(tmp_path) -> None:
     data = str(tmp_path / "images")
-    make_synthetic_images(data, 48, 64, seed=0)
+    make_synthetic_images(data, 64, 64, seed=0)
     mae = [
         "pretrain", "train", "--data", data, "--model", "cpu_tiny", "--batch-size", "8",
-        "--steps", "18", "--warmup-epochs", "0", "--checkpoint-every", "1", "--log-every", "1",
+        "--steps", "60", "--warmup-epochs", "0", "--checkpoint-every", "1", "--log-every", "1",
         "--num-workers", "0", "--no-progress", "--no-tensorboard",
     ]  # fmt: skip
     full, part = str(tmp_path / "full"), str(tmp_path / "part")
@@ -113,8 +117,8 @@ def test_a_killed_mae_run_resumes_to_the_uninterrupted_result(tmp_path) -> None:
     )
     assert landed >= 1
     a, b = (load_checkpoint(os.path.join(r, "checkpoint.pt"), "mae") for r in (full, part))
-    assert a["step"] == b["step"] == 18
+    assert a["step"] == b["step"] == 60
     for k, v in a["model"].items():
         assert torch.equal(b["model"][k], v), k
-    assert [r["step"] for r in _rows(part)] == list(range(1, 19))
+    assert [r["step"] for r in _rows(part)] == list(range(1, 61))
     _no_stray_files(part)

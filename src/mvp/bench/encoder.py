@@ -43,8 +43,8 @@ class EncoderBenchConfig:
     def __post_init__(self) -> None:
         check_numbers(
             self,
-            positive=("seconds", "min_batches"),
-            non_negative=("threads",),
+            positive=("min_batches",),
+            non_negative=("seconds", "threads"),
             positive_each=("batch_sizes",),
         )
 
