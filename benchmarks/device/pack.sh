@@ -9,13 +9,16 @@ cd "$(dirname "$0")/../.."
 : "${MENAGERIE_ROOT:?point MENAGERIE_ROOT at the robot models (franka_emika_panda, kuka_iiwa_14, wonik_allegro)}"
 grep -qxF '/.device/' .git/info/exclude 2>/dev/null || echo '/.device/' >> .git/info/exclude
 rm -rf .device && mkdir -p .device/whl .device/gl
+# mujoco's own wheel is the Python layer; mujoco-core holds the compiled bindings (its viewer,
+# mujoco-studio, is not needed headless).
+mj=$(python3 -c 'import mujoco; print(mujoco.__version__)')
 # What the GPU image lacks (its package list: torch, timm, tensorboard, safetensors, imageio, tqdm,
 # matplotlib, rich, absl-py, etils, cloudpickle, typing-extensions are there). av and
 # imageio-ffmpeg (video files) are left behind: the check writes no video.
 python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
   --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 \
   --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d .device/whl \
-  "mujoco==$(python3 -c 'import mujoco; print(mujoco.__version__)')" glfw pyopengl \
+  "mujoco==$mj" "mujoco-core==$mj" glfw pyopengl \
   gymnasium farama-notifications tyro docstring-parser typeguard shtab fast-simplification
 # The GL loaders (libEGL with glvnd), unpacked there before anything renders.
 o='-oAPT::Architecture=amd64 -oAPT::Architectures=amd64 -oDir::State::Lists=/tmp/amd64'
