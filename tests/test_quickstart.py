@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
+
 from mvp.cli import main
 
 
-def test_quickstart_tiny(tmp_path) -> None:
+def test_quickstart_tiny(tmp_path, capsys) -> None:
     out = tmp_path / "qs"
     main(
         [
@@ -37,3 +39,10 @@ def test_quickstart_tiny(tmp_path) -> None:
         "heldout/shard-00000.tar",
     ):
         assert (out / name).stat().st_size > 0, name
+    # Run again into the same folder: refused before any stage, the first one's files untouched.
+    before = (out / "ppo" / "eval.json").read_bytes()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["quickstart", "--out", str(out), "--no-progress"])
+    assert exit_info.value.code == 1
+    assert "already holds a quick start" in capsys.readouterr().err
+    assert (out / "ppo" / "eval.json").read_bytes() == before

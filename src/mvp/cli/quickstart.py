@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 
 from mvp.rl.plots import plot_success
+from mvp.runs import RunFolderError
 from mvp.runs.checks import check_numbers
 
 
@@ -57,6 +58,18 @@ def main(cfg: QuickstartConfig) -> None:
 
     out = os.path.abspath(cfg.out)
     mae, ppo = (os.path.join(out, d) for d in ("mae", "ppo"))
+    # A quick start never writes over an earlier one's runs: refused before any stage starts.
+    held = [
+        d
+        for d in (mae, ppo)
+        for n in ("checkpoint.pt", "metrics.jsonl")
+        if os.path.exists(os.path.join(d, n))
+    ]
+    if held:
+        raise RunFolderError(
+            f"{cfg.out} already holds a quick start ({', '.join(sorted(set(held)))}); remove it "
+            "or choose another --out"
+        )
     timings: dict[str, float] = {}
 
     def step(name: str, argv: list[str]) -> None:
