@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from mvp.rl.plots import plot_success
 from mvp.runs import RunFolderError
 from mvp.runs.checks import check_numbers
+from mvp.runs.folder import held_run_files
 
 
 @dataclass
@@ -59,15 +60,10 @@ def main(cfg: QuickstartConfig) -> None:
     out = os.path.abspath(cfg.out)
     mae, ppo = (os.path.join(out, d) for d in ("mae", "ppo"))
     # A quick start never writes over an earlier one's runs: refused before any stage starts.
-    held = [
-        d
-        for d in (mae, ppo)
-        for n in ("checkpoint.pt", "metrics.jsonl")
-        if os.path.exists(os.path.join(d, n))
-    ]
+    held = [os.path.join(os.path.basename(d), n) for d in (mae, ppo) for n in held_run_files(d)]
     if held:
         raise RunFolderError(
-            f"{cfg.out} already holds a quick start ({', '.join(sorted(set(held)))}); remove it "
+            f"{cfg.out} already holds a quick start ({', '.join(held)}); remove it "
             "or choose another --out"
         )
     timings: dict[str, float] = {}

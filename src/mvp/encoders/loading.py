@@ -32,7 +32,7 @@ import os
 import pickle
 import re
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -215,22 +215,36 @@ def _select_encoder(obj: Any, path: str) -> tuple[dict[str, Any], str, list[str]
     return state, fmt, dropped
 
 
+MAE_ARCH_KEYS = ("img_size", "patch_size", "embed_dim", "depth", "num_heads", "mlp_ratio")
+"""The encoder sizes an MAE's architecture (`mvp.pretrain.mae.MAEArch`) states."""
+
+
+def mae_arch_metadata(
+    arch: Mapping[str, Any],
+    description: str,
+    mean: Sequence[float] = IMAGENET_MEAN,
+    std: Sequence[float] = IMAGENET_STD,
+) -> dict[str, Any]:
+    """Our file metadata for the encoder of an MAE of architecture `arch` (MAE_ARCH_KEYS): what
+    the MAE export writes, and what an MAE run's checkpoint.pt loads with."""
+    return {
+        "format": METADATA_FORMAT,
+        **{k: arch[k] for k in MAE_ARCH_KEYS},
+        "mean": list(mean),
+        "std": list(std),
+        "description": description,
+    }
+
+
 def _mvp_run_metadata(obj: Any) -> dict[str, Any]:
     """The architecture an `mvp pretrain` checkpoint (checkpoint.pt, kind "mae") records, as
     our file metadata, so that it loads with its own head count rather than a guess."""
     if not (isinstance(obj, Mapping) and obj.get("kind") == "mae"):
         return {}
     arch = obj.get("arch")
-    keys = ("img_size", "patch_size", "embed_dim", "depth", "num_heads", "mlp_ratio")
-    if not isinstance(arch, Mapping) or not all(k in arch for k in keys):
+    if not isinstance(arch, Mapping) or not all(k in arch for k in MAE_ARCH_KEYS):
         return {}
-    return {
-        "format": METADATA_FORMAT,
-        **{k: arch[k] for k in keys},
-        "mean": list(IMAGENET_MEAN),
-        "std": list(IMAGENET_STD),
-        "description": "MAE encoder (mvp pretrain checkpoint)",
-    }
+    return mae_arch_metadata(arch, "MAE encoder (mvp pretrain checkpoint)")
 
 
 def read_checkpoint(path: str | os.PathLike, trust: bool = False) -> Checkpoint:

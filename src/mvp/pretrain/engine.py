@@ -125,13 +125,25 @@ class PretrainConfig:
     def __post_init__(self) -> None:
         check_numbers(
             self,
-            positive=("batch_size", "accum_iter", "epochs", "shuffle_buffer", "checkpoint_every"),
-            non_negative=("warmup_epochs", "steps", "blr", "lr", "min_lr", "weight_decay"),
-        )
-        check_numbers(
-            self,
-            positive=("log_every",),
-            non_negative=("num_workers", "threads", "tar_images"),
+            positive=(
+                "batch_size",
+                "accum_iter",
+                "epochs",
+                "shuffle_buffer",
+                "checkpoint_every",
+                "log_every",
+            ),
+            non_negative=(
+                "warmup_epochs",
+                "steps",
+                "blr",
+                "lr",
+                "min_lr",
+                "weight_decay",
+                "num_workers",
+                "threads",
+                "tar_images",
+            ),
             ranges={"mask_ratio": (0.0, 0.99)},
         )
 

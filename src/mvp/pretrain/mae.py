@@ -18,7 +18,7 @@ import torch
 import torch.nn as nn
 from timm.models.vision_transformer import Block, PatchEmbed
 
-from mvp.encoders.loading import save_encoder_weights, spec_from_metadata
+from mvp.encoders.loading import mae_arch_metadata, save_encoder_weights, spec_from_metadata
 from mvp.encoders.weights import IMAGENET_MEAN, IMAGENET_STD, WeightSpec
 
 
@@ -344,18 +344,7 @@ def build_mae(
 # -- encoder export --------------------------------------------------------------------------------
 def encoder_spec(model: MaskedAutoencoderViT, mean=IMAGENET_MEAN, std=IMAGENET_STD) -> WeightSpec:
     """The encoder of `model` as a weights spec: the generic timm ViT of its sizes, its mean/std."""
-    a = model.arch
-    meta = {
-        "img_size": a.img_size,
-        "patch_size": a.patch_size,
-        "embed_dim": a.embed_dim,
-        "depth": a.depth,
-        "num_heads": a.num_heads,
-        "mlp_ratio": a.mlp_ratio,
-        "mean": list(mean),
-        "std": list(std),
-        "description": "MAE encoder (mvp pretrain)",
-    }
+    meta = mae_arch_metadata(asdict(model.arch), "MAE encoder (mvp pretrain)", mean, std)
     return spec_from_metadata(meta, "mae", "encoder.safetensors")
 
 

@@ -57,12 +57,18 @@ class PPOConfig:
     def __post_init__(self) -> None:
         check_numbers(
             self,
-            positive=("num_steps", "epochs", "num_minibatches", "clip_coef", "max_grad_norm"),
+            positive=(
+                "num_steps",
+                "epochs",
+                "num_minibatches",
+                "clip_coef",
+                "max_grad_norm",
+                "init_std",
+            ),
             non_negative=("entropy_coef", "value_coef"),
             fractions=("gamma", "gae_lambda"),
             prefix="ppo.",
         )
-        check_numbers(self, positive=("init_std",), prefix="ppo.")
         if not self.hidden or any(not isinstance(h, int) or h <= 0 for h in self.hidden):
             raise ValueError(f"--ppo.hidden must be positive layer sizes, got {self.hidden!r}")
 

@@ -20,6 +20,8 @@ from mvp.rl.ppo import PPO
 from mvp.rl.records import migrate_config
 from mvp.rl.storage import RolloutStorage
 from mvp.runs import (
+    CHECKPOINT,
+    CONFIG,
     SUMMARY,
     CheckpointError,
     MetricsLog,
@@ -38,7 +40,6 @@ from mvp.runs import (
     torch_threads,
     write_json,
 )
-from mvp.runs.folder import CHECKPOINT, CONFIG
 from mvp.runs.metrics import last_row
 
 

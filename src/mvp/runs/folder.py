@@ -28,6 +28,7 @@ from mvp.runs.checkpoint import load_checkpoint
 from mvp.runs.checks import flag
 from mvp.runs.distributed import Dist, init_distributed
 from mvp.runs.errors import RunFolderError
+from mvp.runs.metrics import JSONL
 
 CHECKPOINT = "checkpoint.pt"
 CONFIG = "config.json"
@@ -39,10 +40,15 @@ def default_run_dir(name: str) -> str:
     return os.path.join("runs", f"{name}-{time.strftime('%Y%m%d-%H%M%S')}")
 
 
+def held_run_files(run_dir: str) -> list[str]:
+    """The files of a run that run_dir holds already (its checkpoint, its metrics)."""
+    return [n for n in (CHECKPOINT, JSONL) if os.path.exists(os.path.join(run_dir, n))]
+
+
 def check_new_run_dir(run_dir: str) -> None:
     """Refuse to start a new run in a folder that holds one (its checkpoint or metrics would be
     overwritten or mixed with the new run's)."""
-    held = [n for n in (CHECKPOINT, "metrics.jsonl") if os.path.exists(os.path.join(run_dir, n))]
+    held = held_run_files(run_dir)
     if held:
         raise RunFolderError(
             f"{run_dir} already holds a run ({', '.join(held)}); continue it with --resume "
