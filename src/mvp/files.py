@@ -17,15 +17,28 @@ def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -
     """`write(f)` to a temporary file in `path`'s folder, synced, then renamed to `path`: a
     crash mid-write leaves the old file whole, and a reader never sees a half-written one. The
     file gets the mode a plain open() would give it (0666 less the umask; mkstemp's is 0600)."""
+
+    def write_file(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            write(f)
+
+    write_atomic_path(path, write_file)
+
+
+def write_atomic_path(path: str | os.PathLike, write: Callable[[str], object]) -> None:
+    """As `write_atomic`, for writers that open the file themselves: `write(tmp)` creates the
+    temporary file named `tmp` (e.g. `h5py.File(tmp, "w")`), which is then synced and renamed."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the OS applies the umask
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the OS applies the umask
     try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
+        write(str(tmp))
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -36,6 +36,23 @@ COMMANDS: dict[str, Any] = {
     ),
     "train": ("train", "TrainConfig", "main_train", "Train a PPO controller on a task."),
     "eval": ("train", "EvalConfig", "main_eval", "Evaluate a run's last checkpoint."),
+    "demos": {
+        "collect": (
+            "bc",
+            "DemosConfig",
+            "main_collect",
+            "Scripted-solver demonstrations (pixels, proprio, state, actions) as HDF5 shards.",
+        ),
+    },
+    "bc": {
+        "train": (
+            "bc",
+            "BCConfig",
+            "main_train",
+            "Behaviour cloning on demonstrations, from frozen features or oracle state.",
+        ),
+        "eval": ("bc", "BCEvalConfig", "main_eval_bc", "Evaluate a BC run in closed loop."),
+    },
     "report": {
         "oracle": (
             "report",

@@ -74,6 +74,14 @@ def main_eval(cfg: EvalConfig) -> None:
     except CheckpointError as err:
         print(f"mvp eval: {err}", file=sys.stderr)
         raise SystemExit(1) from err
+    print_eval(result)
+
+
+def print_eval(result: dict) -> None:
+    """The task's criteria, then (the last line) the success rate with its interval."""
+    for name, c in result["criteria"].items():
+        lo, hi = c["ci95"]
+        print(f"  criterion {name}: {c['rate']:.3f} (95% CI {lo:.3f}-{hi:.3f})")
     lo, hi = result["success_ci95"]
     options = "".join(f" {o}" for o in result["task_options"])
     if result["test_options"]:
@@ -85,9 +93,6 @@ def main_eval(cfg: EvalConfig) -> None:
         f"(95% CI {lo:.3f}-{hi:.3f}) over {result['episodes']} episodes, "
         f"mean return {result['mean_return']:.2f}"
     )
-    for name, c in result["criteria"].items():
-        lo, hi = c["ci95"]
-        print(f"  criterion {name}: {c['rate']:.3f} (95% CI {lo:.3f}-{hi:.3f})")
 
 
 def _main_variants(cfg: EvalConfig) -> None:

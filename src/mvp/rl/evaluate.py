@@ -1,5 +1,10 @@
-"""Evaluation of a trained PPO run: its policy loaded on a fresh env, deterministic (or sampled)
-episodes counted per env, success with a Wilson interval and the task's criteria, a video."""
+"""Evaluation of a trained run: its policy loaded on a fresh env, deterministic (or sampled)
+episodes counted per env, success with a Wilson interval and the task's criteria, a video.
+
+One code path for every kind of run: a PPO run (`mvp train`) and a behaviour-cloning run
+(`mvp bc train`) are each loaded as an `Actor` (the env, an act function, the task it trained
+on), and `evaluate` / `evaluate_variants` run the same episodes and write the same files for
+both (`mvp eval` and `mvp bc eval`)."""
 
 from __future__ import annotations
 
@@ -8,17 +13,18 @@ import json
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
 from mvp.envs import EpisodeQuota, PixMCEnv
-from mvp.envs.tasks import parse_task_options
+from mvp.envs.tasks import Task, make_task, parse_task_options
 from mvp.files import write_text_atomic
 from mvp.rl.build import build_model, check_encoder, encoder_identity, make_run_env, model_obs
-from mvp.rl.config import TrainConfig, config_from_dict, run_task
+from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.networks import ActorCritic
 from mvp.runs.checkpoint import CheckpointError
 from mvp.runs.folder import check_writable, read_checkpoint
@@ -35,6 +41,80 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+@dataclass(frozen=True)
+class TaskSetup:
+    """The env a run trained on: its task under a rule version with options, its image size and
+    visuals. What an evaluation rebuilds, under test-time options on top."""
+
+    task: str
+    task_version: int
+    task_options: tuple[str, ...] = ()
+    image_size: int = 64
+    visual: str = "fast"
+
+    @classmethod
+    def of_config(cls, cfg: TrainConfig) -> TaskSetup:
+        return cls(cfg.task, cfg.task_version, tuple(cfg.task_options), cfg.image_size, cfg.visual)
+
+    def make_task(self, extra: Sequence[str] = ()) -> Task:
+        """The task with its options, then `extra` (test-time) options."""
+        options = parse_task_options(self.task, (*self.task_options, *extra))
+        return make_task(self.task, self.task_version, **options)
+
+    def make_env(
+        self, num_envs: int, seed: int, obs: Sequence[str], extra: Sequence[str] = ()
+    ) -> PixMCEnv:
+        return PixMCEnv(
+            self.make_task(extra),
+            num_envs,
+            obs=obs,
+            image_size=self.image_size,
+            seed=seed,
+            visual=self.visual,
+        )
+
+
+class Actor(NamedTuple):
+    """What an evaluation needs of a trained run, whatever kind trained it."""
+
+    setup: TaskSetup
+    env: PixMCEnv
+    act: Callable[[dict[str, torch.Tensor], bool], torch.Tensor]
+    """(observation, deterministic) -> actions."""
+    progress: dict[str, int]
+    """Where the run was when its checkpoint was written (iteration and env steps for PPO;
+    gradient steps and demonstrations for behaviour cloning)."""
+
+
+ACTOR_LOADERS: dict[str, str] = {
+    "ppo": "mvp.rl.evaluate:ppo_actor",
+    "bc": "mvp.imitation.bc:bc_actor",
+}
+"""Checkpoint kind -> the function (module:name) that makes an Actor of such a run:
+f(checkpoint, num_envs, seed, test_options) -> Actor."""
+
+
+def read_run(run_dir: str) -> dict[str, Any]:
+    """A run folder's checkpoint, of any kind an evaluation knows."""
+    return read_checkpoint(run_dir, tuple(ACTOR_LOADERS))
+
+
+def run_setup(ckpt: dict[str, Any]) -> TaskSetup:
+    """The TaskSetup of a checkpoint of any kind in ACTOR_LOADERS."""
+    if ckpt["kind"] == "ppo":
+        return TaskSetup.of_config(config_from_dict(ckpt["config"]))
+    return TaskSetup(**ckpt["setup"])
+
+
+def load_actor(run_dir: str, num_envs: int, seed: int, options: Sequence[str] = ()) -> Actor:
+    """The run's policy as an Actor on a new env of `num_envs` (the caller closes `env`)."""
+    import importlib
+
+    ckpt = read_run(run_dir)
+    module, name = ACTOR_LOADERS[ckpt["kind"]].split(":")
+    return getattr(importlib.import_module(module), name)(ckpt, num_envs, seed, options)
+
+
 class Policy(NamedTuple):
     """A trained run's policy, ready to act: its checkpoint, config, a fresh env and the model."""
 
@@ -45,18 +125,19 @@ class Policy(NamedTuple):
     encoder: Any
 
 
-def test_options(cfg: TrainConfig, items: Sequence[str]) -> tuple[str, ...]:
+def test_options(setup: TaskSetup, items: Sequence[str]) -> tuple[str, ...]:
     """`items` (KEY=VALUE) checked as test-time options of the run's task: each must be one the
     task lets change at evaluation (Task.test_time_options); one that would change its rules,
     spaces or robot is refused by name."""
-    task = run_task(cfg)
-    parsed = parse_task_options(cfg.task, items)
+    task = setup.make_task()
+    parsed = parse_task_options(setup.task, items)
     refused = [k for k in parsed if k not in task.test_time_options]
     if refused:
         allowed = ", ".join(task.test_time_options) or "none"
+        name = setup.task
         raise ValueError(
-            f"{', '.join(refused)} cannot change at evaluation: it changes {cfg.task}'s rules, "
-            f"spaces or robot (train a run with it instead); test-time options of {cfg.task}: "
+            f"{', '.join(refused)} cannot change at evaluation: it changes {name}'s rules, "
+            f"spaces or robot (train a run with it instead); test-time options of {name}: "
             f"{allowed}"
         )
     return tuple(items)
@@ -66,11 +147,13 @@ def load_policy(run_dir: str, num_envs: int, seed: int, options: Sequence[str] =
     """The run's checkpointed policy (in eval mode) on a new env of `num_envs`, its task under
     the run's options and then the test-time `options`; the caller closes `env`. A frozen
     encoder whose weights changed, or a checkpoint that does not fit, is refused."""
-    ckpt = read_checkpoint(run_dir, "ppo")
+    return _ppo_policy(read_checkpoint(run_dir, "ppo"), num_envs, seed, options)
+
+
+def _ppo_policy(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Policy:
     cfg = config_from_dict(ckpt["config"])
-    env_cfg = dataclasses.replace(
-        cfg, task_options=(*cfg.task_options, *test_options(cfg, options))
-    )
+    extra = test_options(TaskSetup.of_config(cfg), options)
+    env_cfg = dataclasses.replace(cfg, task_options=(*cfg.task_options, *extra))
     env = make_run_env(env_cfg, num_envs, seed)
     try:
         model, encoder = build_model(cfg, env)
@@ -84,6 +167,17 @@ def load_policy(run_dir: str, num_envs: int, seed: int, options: Sequence[str] =
         raise
     model.eval()
     return Policy(ckpt, cfg, env, model, encoder)
+
+
+def ppo_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Actor:
+    """A PPO run's policy as an Actor: its Gaussian's mean (deterministic) or a sample."""
+    _, cfg, env, model, encoder = _ppo_policy(ckpt, num_envs, seed, options)
+
+    def act(obs: dict[str, torch.Tensor], deterministic: bool) -> torch.Tensor:
+        return model.act(model_obs(obs, encoder), deterministic=deterministic)[0]
+
+    progress = {"iteration": ckpt["iteration"], "env_steps": ckpt["env_steps"]}
+    return Actor(TaskSetup.of_config(cfg), env, act, progress)
 
 
 @torch.no_grad()
@@ -141,7 +235,7 @@ def _evaluate(
     stem = os.path.join(run_dir, _stem(sample, options, name))
     if os.path.isdir(run_dir):  # (a missing folder: load_policy says there is no checkpoint)
         check_writable(run_dir, os.path.basename(stem) + ".json")
-    ckpt, cfg, env, model, encoder = load_policy(run_dir, quota.num_envs, seed, options)
+    setup, env, act, progress = load_actor(run_dir, quota.num_envs, seed, options)
     try:
         obs = env.reset(seed=seed)
         successes: list[float] = []
@@ -161,8 +255,7 @@ def _evaluate(
                         1,
                     )
                 )
-            actions, _, _ = model.act(model_obs(obs, encoder), deterministic=not sample)
-            obs, _, _, _, info = env.step(actions)
+            obs, _, _, _, info = env.step(act(obs, not sample))
             done = info["done"].cpu()
             if bool(done[0]):
                 video_done += 1
@@ -176,9 +269,9 @@ def _evaluate(
     n, k = len(successes), int(sum(successes))
     lo, hi = wilson_interval(k, n)
     result = {
-        "task": cfg.task,
-        "task_version": cfg.task_version,
-        "task_options": list(cfg.task_options),
+        "task": setup.task,
+        "task_version": setup.task_version,
+        "task_options": list(setup.task_options),
         "test_options": list(options),
         "variant": name or None,
         "actions": "sampled" if sample else "mean",
@@ -191,8 +284,7 @@ def _evaluate(
             k: {"rate": sum(v) / n, "ci95": list(wilson_interval(int(sum(v)), n))}
             for k, v in criteria.items()
         },
-        "iteration": ckpt["iteration"],
-        "env_steps": ckpt["env_steps"],
+        **progress,
     }
     write_text_atomic(stem + ".json", json.dumps(result, indent=2) + "\n")
     if frames:
@@ -215,13 +307,13 @@ def evaluate_variants(
     `Task.variants`), each written as eval-<variant>.json; the table as variants.json in the run
     folder, and (`frames_out`) a figure of a reset frame of each variant (wrist and third-person
     views) so a reader sees what was tested. Returns the results in order."""
-    cfg = config_from_dict(read_checkpoint(run_dir, "ppo")["config"])
-    known = run_task(cfg).variants
+    setup = run_setup(read_run(run_dir))
+    known = setup.make_task().variants
     names = list(known) if tuple(variants) == ("paper",) else list(variants)
     unknown = [v for v in names if v not in known]
     if unknown or not names:
         raise ValueError(
-            f"{cfg.task} has no variant {', '.join(unknown) or '(none given)'}; its variants: "
+            f"{setup.task} has no variant {', '.join(unknown) or '(none given)'}; its variants: "
             f"{', '.join(known) or 'none'} (or `paper` for all)"
         )
     results = [
@@ -234,7 +326,7 @@ def evaluate_variants(
     ]
     write_text_atomic(os.path.join(run_dir, "variants.json"), json.dumps(table, indent=2) + "\n")
     if frames_out:
-        variant_frames(cfg, {v: known[v] for v in names}, frames_out, seed)
+        variant_frames(setup, {v: known[v] for v in names}, frames_out, seed)
     return results
 
 
@@ -242,15 +334,14 @@ TABLE_KEYS = ("success_rate", "success_ci95", "criteria", "episodes")
 
 
 def variant_frames(
-    cfg: TrainConfig, variants: dict[str, tuple[str, ...]], out: str, seed: int = 0
+    setup: TaskSetup, variants: dict[str, tuple[str, ...]], out: str, seed: int = 0
 ) -> None:
     """A PNG with one row per variant: the wrist and third-person views of env 0 at reset."""
     import imageio.v3 as iio
 
     rows = []
     for options in variants.values():
-        env_cfg = dataclasses.replace(cfg, task_options=(*cfg.task_options, *options))
-        env = make_run_env(dataclasses.replace(env_cfg, obs="state"), 1, seed)
+        env = setup.make_env(1, seed, ("state",), options)
         try:
             env.reset(seed=seed)
             wrist = env.render_camera(0, "wrist", (192, 192))

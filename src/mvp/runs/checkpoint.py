@@ -43,7 +43,11 @@ def to_numpy(x: Any) -> Any:
     return x
 
 
-KINDS = {"ppo": "a PPO training run (mvp train)", "mae": "MAE pre-training (mvp pretrain)"}
+KINDS = {
+    "ppo": "a PPO training run (mvp train)",
+    "mae": "MAE pre-training (mvp pretrain)",
+    "bc": "a behaviour-cloning run (mvp bc train)",
+}
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any], kind: str) -> None:
@@ -54,8 +58,9 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any], kind: str)
     write_atomic(path, lambda f: torch.save(_to_torch(payload), f))
 
 
-def load_checkpoint(path: str | os.PathLike, kind: str) -> dict[str, Any]:
-    """The checkpoint at `path`, loaded with weights_only; it must be of `kind` (see KINDS)."""
+def load_checkpoint(path: str | os.PathLike, kind: str | tuple[str, ...]) -> dict[str, Any]:
+    """The checkpoint at `path`, loaded with weights_only; it must be of `kind` (see KINDS), or
+    of one of the kinds of a tuple (its `kind` key says which)."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
@@ -72,6 +77,8 @@ def load_checkpoint(path: str | os.PathLike, kind: str) -> dict[str, Any]:
             f"{path} is a torch file but not an mvp training checkpoint (it names no kind of "
             f"run: one of {', '.join(KINDS)}); if an older mvp wrote it, train the run afresh"
         )
-    if found != kind:
-        raise CheckpointError(f"{path} is from {KINDS[found]}, not from {KINDS[kind]}")
+    kinds = (kind,) if isinstance(kind, str) else kind
+    if found not in kinds:
+        wanted = " or ".join(KINDS[k] for k in kinds)
+        raise CheckpointError(f"{path} is from {KINDS[found]}, not from {wanted}")
     return payload

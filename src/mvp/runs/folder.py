@@ -109,8 +109,9 @@ def resume_config(saved: Any, given: Any, may_change: Iterable[str], prefix: str
     return dataclasses.replace(saved, **changes)
 
 
-def read_checkpoint(run_dir: str, kind: str) -> dict[str, Any]:
-    """The run folder's checkpoint, which must be of `kind` (a CheckpointError otherwise)."""
+def read_checkpoint(run_dir: str, kind: str | tuple[str, ...]) -> dict[str, Any]:
+    """The run folder's checkpoint, which must be of `kind` (or one of a tuple of kinds; a
+    CheckpointError otherwise)."""
     return load_checkpoint(os.path.join(run_dir, CHECKPOINT), kind)
 
 

@@ -1,0 +1,441 @@
+"""Behaviour cloning on frozen features: the imitation track's policy, its training and its
+evaluation (shared with PPO's: mvp.rl.evaluate).
+
+The policy has PPO's pixel input layers (spec §4: the frozen encoder's CLS token, a trainable
+LayerNorm initialised from the ViT's final norm and Linear(D → 128); proprio through
+Linear(→ 128)) and an MLP head to the action (PPO's actor sizes); `--obs state` puts the oracle
+state, standardised by the training set's mean and standard deviation, in their place: the
+ceiling on the same demonstrations. Loss: MSE on the actions, or (`--loss gaussian`) the
+negative log-likelihood of a Gaussian with a learned state-independent standard deviation;
+evaluation acts with the mean.
+
+The frozen features are computed once per frame and cached beside the demos, in
+`DEMOS/features/<sha256 of the encoder's weights, 16 hex>-<dtype>-<size>px/<shard>.<uid>.npy`:
+another encoder, other weights under the same name, another precision or a re-collected shard
+gets its own file, and a cached file is reused only for the exact weights and shard.
+
+Validation: the last `val_episodes` successful episodes of the folder are held out (the same for
+every demo count), training takes the first `episodes` of the others; the validation loss is
+logged every `eval_every` steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+from mvp.imitation.demos import IMAGE_KEY, DemoError, DemoSet, read_demos
+from mvp.runs.checkpoint import CheckpointError, save_checkpoint
+from mvp.runs.checks import check_numbers
+from mvp.runs.errors import NonFiniteLossError
+from mvp.runs.folder import (
+    CHECKPOINT,
+    SUMMARY,
+    check_new_run_dir,
+    default_run_dir,
+    progress_bar,
+    torch_threads,
+    write_json,
+)
+from mvp.runs.metrics import MetricsLog
+
+
+@dataclass
+class BCConfig:
+    """Train a behaviour-cloning policy on demonstrations (`mvp demos collect`)."""
+
+    demos: str
+    """Demo folder (`mvp demos collect --out DIR`)."""
+    obs: Literal["pixels", "state"] = "pixels"
+    """`pixels` through a frozen encoder (plus proprio), or the oracle `state` (the ceiling)."""
+    encoder: str = ""
+    """Frozen encoder for `--obs pixels`: a registered name (`mvp encoders list`) or a file."""
+    encoder_path: str = ""
+    """Local weights file of a registered encoder name."""
+    encoder_random: bool = False
+    """--encoder's architecture with random weights (seeded by --seed)."""
+    encoder_dtype: str = "fp32"
+    """Frozen-encoder precision (`auto`, `fp32`, `bf16`); part of the feature cache's key."""
+    episodes: int = 0
+    """Successful demonstrations to train on, the folder's first (0: all but the held-out)."""
+    val_episodes: int = 5
+    """Successful demonstrations held out for the validation loss (the folder's last)."""
+    include_failed: bool = False
+    """Also train on the failed episodes (excluded by default)."""
+    steps: int = 3000
+    """Gradient steps."""
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    """Adam's learning rate, decayed to 0 by a cosine schedule."""
+    weight_decay: float = 0.0
+    hidden: tuple[int, ...] = (256, 128, 64)
+    """Head MLP sizes (PPO's actor)."""
+    loss: Literal["mse", "gaussian"] = "mse"
+    seed: int = 0
+    run_dir: str = ""
+    """Run folder; default runs/bc-<task>-v<version>-<obs>-s<seed>-<time>."""
+    eval_every: int = 250
+    """Steps between validation losses, log rows and checkpoints (one is written at the end)."""
+    tensorboard: bool = True
+    progress: bool = True
+    threads: int = 0
+    """torch threads (0: torch's default)."""
+
+    def __post_init__(self) -> None:
+        check_numbers(
+            self,
+            positive=("steps", "batch_size", "learning_rate", "eval_every"),
+            non_negative=("episodes", "val_episodes", "weight_decay", "threads"),
+        )
+        if self.obs == "state" and (self.encoder or self.encoder_random):
+            raise ValueError("--encoder is for --obs pixels; --obs state uses the oracle state")
+        if self.obs == "pixels" and not self.encoder:
+            raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
+        for name in ("encoder", "encoder_path", "demos"):
+            value = getattr(self, name)
+            if value and os.path.exists(value):
+                setattr(self, name, os.path.abspath(value))
+        if not self.hidden or any(h <= 0 for h in self.hidden):
+            raise ValueError(f"--hidden must be positive layer sizes, got {self.hidden!r}")
+
+
+class BCPolicy(nn.Module):
+    """Input layers (PPO's: PixelInput or StateInput) → MLP → action mean; a log-std with
+    `gaussian`."""
+
+    def __init__(
+        self,
+        input_module: nn.Module,
+        action_dim: int,
+        hidden: Sequence[int],
+        gaussian: bool,
+    ):
+        super().__init__()
+        from mvp.rl.networks import mlp
+
+        self.input = input_module
+        self.head = mlp(input_module.out_dim, hidden, action_dim, out_gain=0.01)
+        self.log_std = nn.Parameter(torch.zeros(action_dim)) if gaussian else None
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.head(self.input(obs))
+
+    def loss(self, obs: dict[str, torch.Tensor], actions: torch.Tensor) -> torch.Tensor:
+        mean = self(obs)
+        if self.log_std is None:
+            return (mean - actions).pow(2).sum(-1).mean()
+        dist = torch.distributions.Normal(mean, self.log_std.exp().expand_as(mean))
+        return -dist.log_prob(actions).sum(-1).mean()
+
+
+def build_policy(
+    cfg: BCConfig, proprio_dim: int, state_dim: int, action_dim: int, image_size: int
+) -> tuple[BCPolicy, Any]:
+    """The policy for `cfg.obs` and the frozen encoder for `image_size` images (None for
+    state)."""
+    from mvp.rl.networks import StateInput
+
+    gaussian = cfg.loss == "gaussian"
+    if cfg.obs == "state":
+        with torch_threads(1):  # orthogonal init: the same networks whatever the thread count
+            torch.manual_seed(cfg.seed)
+            return BCPolicy(
+                StateInput(state_dim, normalize=True), action_dim, cfg.hidden, gaussian
+            ), None
+    encoder = _load_encoder(cfg, image_size)
+    from mvp.rl.pixel_input import PixelInput
+
+    with torch_threads(1):
+        torch.manual_seed(cfg.seed)
+        policy = BCPolicy(
+            PixelInput.from_encoder(encoder, proprio_dim), action_dim, cfg.hidden, gaussian
+        )
+    return policy, encoder
+
+
+def _load_encoder(cfg: BCConfig, image_size: int) -> Any:
+    from mvp.encoders import load_encoder
+
+    try:
+        return load_encoder(
+            cfg.encoder,
+            image_size=image_size,
+            path=cfg.encoder_path or None,
+            dtype=cfg.encoder_dtype,
+            seed=cfg.seed,
+            random_weights=cfg.encoder_random,
+        )
+    except ValueError as err:
+        raise DemoError(
+            f"--encoder {cfg.encoder} cannot take these demos' images: {err}; collect demos at "
+            "an image size it takes (`mvp demos collect --image-size`)"
+        ) from err
+
+
+def encoder_key(encoder: Any, dtype: str, image_size: int) -> str:
+    """The feature cache's folder name for an encoder (see the module docstring)."""
+    return f"{encoder.fingerprint()[:16]}-{dtype}-{image_size}px"
+
+
+@torch.no_grad()
+def cached_features(demos: DemoSet, encoder: Any, dtype: str) -> list[np.ndarray]:
+    """(T, D) float32 frozen features of every episode, from the cache or computed (and cached)."""
+    from mvp.files import write_atomic
+
+    folder = os.path.join(demos.folder, "features", encoder_key(encoder, dtype, demos.image_size))
+    features: list[np.ndarray] = []
+    k = 0
+    for shard in demos.shards:
+        name = f"{os.path.basename(shard['path'])}.{shard['uid']}.npy"
+        path = os.path.join(folder, name)
+        episodes = demos.episodes[k : k + shard["episodes"]]
+        lengths = [len(e.actions) for e in episodes]
+        if os.path.isfile(path):
+            flat = np.load(path)
+        else:
+            frames = np.concatenate([e.obs[IMAGE_KEY] for e in episodes])  # (T, H, W, 3)
+            out = []
+            for i in range(0, len(frames), 512):
+                x = torch.from_numpy(frames[i : i + 512]).permute(0, 3, 1, 2).contiguous()
+                out.append(encoder(x).float().numpy())
+            flat = np.concatenate(out)
+            write_atomic(path, lambda f, flat=flat: np.save(f, flat))
+        if len(flat) != sum(lengths):
+            raise DemoError(f"{path} does not match its shard ({len(flat)} frames); delete it")
+        features.extend(np.split(flat, np.cumsum(lengths)[:-1]))
+        k += shard["episodes"]
+    return features
+
+
+def split_episodes(demos: DemoSet, cfg: BCConfig) -> tuple[list[int], list[int]]:
+    """(train, validation) episode indices (see the module docstring)."""
+    good = [i for i, e in enumerate(demos.episodes) if e.success]
+    failed = [i for i, e in enumerate(demos.episodes) if not e.success]
+    if len(good) <= cfg.val_episodes:
+        raise DemoError(
+            f"{demos.folder} holds {len(good)} successful episodes: none left to train on after "
+            f"{cfg.val_episodes} held out (--val-episodes); collect more with `mvp demos collect`"
+        )
+    val = good[len(good) - cfg.val_episodes :] if cfg.val_episodes else []
+    pool = good[: len(good) - cfg.val_episodes]
+    if cfg.episodes > len(pool):
+        raise DemoError(
+            f"--episodes {cfg.episodes}: {demos.folder} holds {len(pool)} successful episodes "
+            f"besides the {cfg.val_episodes} held out; collect at least "
+            f"{cfg.episodes + cfg.val_episodes} successful ones (`mvp demos collect --episodes`)"
+        )
+    train = pool[: cfg.episodes] if cfg.episodes else pool
+    if cfg.include_failed:
+        train = sorted(train + failed)
+    return train, val
+
+
+def _tensors(demos: DemoSet, ids: list[int], features: list[np.ndarray] | None, obs: str) -> dict:
+    eps = [demos.episodes[i] for i in ids]
+    out: dict[str, torch.Tensor] = {
+        "actions": torch.from_numpy(np.concatenate([e.actions for e in eps]))
+    }
+    if obs == "state":
+        out["state"] = torch.from_numpy(np.concatenate([e.obs["state"] for e in eps]))
+    else:
+        assert features is not None
+        out["features"] = torch.from_numpy(np.concatenate([features[i] for i in ids]))
+        out["proprio"] = torch.from_numpy(np.concatenate([e.obs["proprio"] for e in eps]))
+    return out
+
+
+def train(cfg: BCConfig) -> dict[str, Any]:
+    """Train a BC policy; writes the run folder (config, metrics, checkpoint, summary)."""
+    from mvp.envs import make_task
+
+    keys = ("state",) if cfg.obs == "state" else (IMAGE_KEY, "proprio")
+    demos = read_demos(cfg.demos, keys=keys)
+    if cfg.obs == "pixels" and demos.image_size is None:
+        raise DemoError(
+            f"{cfg.demos} holds no wrist-camera images (collected with --no-pixels); train "
+            "with --obs state, or collect pixel demos"
+        )
+    run_dir = cfg.run_dir or default_run_dir(
+        f"bc-{demos.task}-v{demos.task_version}-{cfg.obs}-s{cfg.seed}"
+    )
+    check_new_run_dir(run_dir)
+    start = time.perf_counter()
+    train_ids, val_ids = split_episodes(demos, cfg)
+    task = make_task(demos.task, demos.task_version)
+    robot = task.robot
+    proprio_dim = 2 * robot.dof
+    state_dim = proprio_dim + task.feature_dim
+    with torch_threads(cfg.threads):
+        size = demos.image_size or 64
+        policy, encoder = build_policy(cfg, proprio_dim, state_dim, robot.action_dim, size)
+        features = None
+        identity = None
+        if encoder is not None:
+            features = cached_features(demos, encoder, cfg.encoder_dtype)
+            from mvp.rl.build import encoder_identity
+
+            identity = encoder_identity(encoder)
+        data = _tensors(demos, train_ids, features, cfg.obs)
+        val = _tensors(demos, val_ids, features, cfg.obs) if val_ids else None
+        if cfg.obs == "state":
+            policy.input.norm.update(data["state"])
+        os.makedirs(run_dir, exist_ok=True)
+        write_json(run_dir, "config.json", cfg)
+        setup = {
+            "task": demos.task,
+            "task_version": demos.task_version,
+            "task_options": list(demos.task_options),
+            "image_size": demos.image_size or 64,
+            "visual": "fast",
+        }
+        demos_info = {
+            "folder": demos.folder,
+            "shards": [
+                {"name": os.path.basename(s["path"]), "uid": s["uid"]} for s in demos.shards
+            ],
+            "train_episodes": len(train_ids),
+            "val_episodes": len(val_ids),
+            "train_frames": len(data["actions"]),
+        }
+        result = _fit(cfg, policy, data, val, run_dir, setup, demos_info, identity)
+    summary = {
+        **result,
+        "task": f"{demos.task}-v{demos.task_version}",
+        "obs": cfg.obs,
+        "encoder": cfg.encoder or None,
+        **demos_info,
+        "seconds": time.perf_counter() - start,
+    }
+    write_json(run_dir, SUMMARY, summary)
+    return {**summary, "run_dir": run_dir}
+
+
+def _fit(
+    cfg: BCConfig,
+    policy: BCPolicy,
+    data: dict[str, torch.Tensor],
+    val: dict[str, torch.Tensor] | None,
+    run_dir: str,
+    setup: dict[str, Any],
+    demos_info: dict[str, Any],
+    identity: dict[str, Any] | None,
+) -> dict[str, Any]:
+    params = [p for p in policy.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps))
+    )
+    n = len(data["actions"])
+    g = torch.Generator().manual_seed(cfg.seed)
+    log = MetricsLog(run_dir, "step", "step", cfg.tensorboard)
+    bar = progress_bar(cfg.progress, cfg.steps, 0, "step", f"bc {setup['task']}")
+    obs_keys = [k for k in data if k != "actions"]
+    running, row = [], {}
+    try:
+        for step in range(1, cfg.steps + 1):
+            idx = torch.randint(0, n, (min(cfg.batch_size, n),), generator=g)
+            loss = policy.loss({k: data[k][idx] for k in obs_keys}, data["actions"][idx])
+            if not torch.isfinite(loss):
+                raise NonFiniteLossError(
+                    f"the BC loss is {loss.item()} at step {step}: lower --learning-rate, or "
+                    "check the demos for non-finite actions or observations"
+                )
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            running.append(loss.item())
+            if bar is not None:
+                bar.update(1)
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                row = {
+                    "step": step,
+                    "train_loss": float(np.mean(running)),
+                    "learning_rate": sched.get_last_lr()[0],
+                }
+                running = []
+                if val is not None:
+                    row["val_loss"] = _val_loss(policy, val, obs_keys)
+                    row["val_action_mse"] = _val_mse(policy, val, obs_keys)
+                log.log(row)
+                payload = {
+                    "model": policy.state_dict(),
+                    "config": dataclasses.asdict(cfg),
+                    "setup": setup,
+                    "demos": demos_info,
+                    "encoder": identity,
+                    "step": step,
+                }
+                save_checkpoint(os.path.join(run_dir, CHECKPOINT), payload, "bc")
+    finally:
+        log.close()
+        if bar is not None:
+            bar.close()
+    return {"steps": cfg.steps, **{k: v for k, v in row.items() if k != "step"}}
+
+
+@torch.no_grad()
+def _val_loss(policy: BCPolicy, val: dict, keys: list[str]) -> float:
+    return float(policy.loss({k: val[k] for k in keys}, val["actions"]))
+
+
+@torch.no_grad()
+def _val_mse(policy: BCPolicy, val: dict, keys: list[str]) -> float:
+    return float((policy({k: val[k] for k in keys}) - val["actions"]).pow(2).mean())
+
+
+def bc_config(ckpt: dict[str, Any]) -> BCConfig:
+    """A BC checkpoint's config (the demos folder need not exist any more)."""
+    return BCConfig(**{**ckpt["config"], "hidden": tuple(ckpt["config"]["hidden"])})
+
+
+def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Any:
+    """A BC run's policy as an evaluation Actor (mvp.rl.evaluate): the action mean, clipped."""
+    from mvp.rl.build import check_encoder, encoder_identity
+    from mvp.rl.evaluate import Actor, TaskSetup, test_options
+
+    cfg = bc_config(ckpt)
+    setup = TaskSetup(**{**ckpt["setup"], "task_options": tuple(ckpt["setup"]["task_options"])})
+    extra = test_options(setup, options)
+    obs = ("state",) if cfg.obs == "state" else ("pixels", "proprio")
+    env = setup.make_env(num_envs, seed, obs, extra)
+    try:
+        robot = env.robot
+        policy, encoder = build_policy(
+            cfg, env.proprio_dim, env.state_dim, robot.action_dim, setup.image_size
+        )
+        if encoder is not None:
+            saved = ckpt.get("encoder")
+            check_encoder(saved, encoder_identity(encoder), cfg)  # type: ignore[arg-type]
+        try:
+            policy.load_state_dict(ckpt["model"])
+        except RuntimeError as err:
+            raise CheckpointError(
+                f"checkpoint does not fit the {setup.task} BC policy: {err}"
+            ) from err
+    except BaseException:
+        env.close()
+        raise
+    policy.eval()
+
+    def act(o: dict[str, torch.Tensor], deterministic: bool) -> torch.Tensor:
+        if cfg.obs == "state":
+            x = {"state": o["state"].float()}
+        else:
+            x = {"features": encoder(o["pixels"]), "proprio": o["proprio"].float()}
+        mean = policy(x)
+        if not deterministic and policy.log_std is not None:
+            mean = mean + policy.log_std.exp() * torch.randn_like(mean)
+        return mean.clamp(-1.0, 1.0)
+
+    progress = {"step": int(ckpt["step"]), "demos": int(ckpt["demos"]["train_episodes"])}
+    return Actor(setup, env, act, progress)

@@ -1,0 +1,276 @@
+"""The imitation track: demos collected, read back in robomimic's layout, continued after a
+kill; behaviour cloning from cached frozen features and from state; closed-loop evaluation
+through `mvp eval`'s code; bad input refused with advice."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from mvp.cli import main
+from mvp.errors import UserError
+from mvp.imitation import bc
+from mvp.imitation.bc import BCConfig, cached_features, encoder_key
+from mvp.imitation.demos import DemoError, collect, read_demos
+
+ENCODER = "vit_patch8.mae_pixmc_cpu_tiny"  # the package's own released weights: offline
+
+
+@pytest.fixture(scope="module")
+def reach_demos(tmp_path_factory: pytest.TempPathFactory) -> str:
+    out = str(tmp_path_factory.mktemp("demos") / "reach")
+    collect("FrankaReach", 6, out, image_size=32, num_envs=3, progress=False)
+    return out
+
+
+def test_demo_file_has_robomimics_layout(reach_demos: str) -> None:
+    paths = sorted(os.listdir(reach_demos))
+    assert paths[:2] == ["demos-00000.hdf5", "demos-00001.hdf5"]
+    with h5py.File(os.path.join(reach_demos, "demos-00001.hdf5"), "r") as f:
+        data = f["data"]
+        names = sorted(data)
+        assert names == ["demo_3", "demo_4", "demo_5"]  # global names over the shards
+        total = 0
+        for name in names:
+            g = data[name]
+            t = int(g.attrs["num_samples"])
+            total += t
+            assert g["actions"].shape == (t, 8) and g["actions"].dtype == np.float32
+            assert g["rewards"].shape == (t,) and g["dones"][-1] == 1 and g["dones"][:-1].sum() == 0
+            assert g["obs/wrist_image"].shape == (t, 32, 32, 3)
+            assert g["obs/wrist_image"].dtype == np.uint8
+            assert g["obs/proprio"].shape == (t, 18) and g["obs/state"].shape[0] == t
+            assert np.abs(g["actions"][()]).max() <= 1.0
+        assert data.attrs["total"] == total
+        args = json.loads(data.attrs["env_args"])
+        assert args["env_name"] == "FrankaReach" and args["env_kwargs"]["task_version"] == 1
+        masks = {k: sorted(x.decode() for x in f[f"mask/{k}"][()]) for k in f["mask"]}
+        assert sorted(masks["successful"] + masks["failed"]) == names
+    demos = read_demos(reach_demos)
+    assert len(demos.episodes) == 6 and demos.image_size == 32
+    assert all(e.success for e in demos.episodes)  # the Reach solver succeeds
+
+
+def test_killed_collection_continues_with_the_episodes_it_would_have_had(tmp_path) -> None:
+    whole, cut = str(tmp_path / "whole"), str(tmp_path / "cut")
+    kw = dict(pixels=False, num_envs=2, progress=False)
+    collect("FrankaReach", 4, whole, **kw)
+    collect("FrankaReach", 2, cut, **kw)  # as if killed after its first shard
+    # A shard half-written by a killed process: a temporary file, never a shard.
+    with open(os.path.join(cut, ".demos-00001.hdf5.999999.0.tmp"), "wb") as f:
+        f.write(b"\x89HDF partial")
+    result = collect("FrankaReach", 4, cut, **kw)
+    assert result["collected"] == 2 and result["episodes"] == 4
+    a, b = read_demos(whole), read_demos(cut)
+    for x, y in zip(a.episodes, b.episodes, strict=True):
+        np.testing.assert_array_equal(x.actions, y.actions)
+        np.testing.assert_array_equal(x.obs["state"], y.obs["state"])
+    assert collect("FrankaReach", 3, cut, **kw)["collected"] == 0
+
+
+def test_collect_refuses_a_folder_of_another_setup(tmp_path) -> None:
+    out = str(tmp_path / "d")
+    collect("FrankaReach", 1, out, pixels=False, num_envs=1, progress=False)
+    with pytest.raises(DemoError, match="another setup"):
+        collect("KukaReach", 2, out, pixels=False, num_envs=1, progress=False)
+    with pytest.raises(DemoError, match="another setup"):
+        collect("FrankaReach", 2, out, version=0, pixels=False, num_envs=1, progress=False)
+
+
+def test_bad_demo_folders_are_explained(tmp_path) -> None:
+    with pytest.raises(DemoError, match="no demo folder"):
+        read_demos(str(tmp_path / "missing"))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DemoError, match="holds no demo shards"):
+        read_demos(str(tmp_path / "empty"))
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "demos-00000.hdf5").write_bytes(b"not an hdf5 file")
+    with pytest.raises(DemoError, match="not a readable mvp demo shard"):
+        read_demos(str(tmp_path / "bad"))
+
+
+def test_state_demos_cannot_train_a_pixel_policy(tmp_path) -> None:
+    out = str(tmp_path / "d")
+    collect("FrankaReach", 2, out, pixels=False, num_envs=2, progress=False)
+    cfg = BCConfig(
+        demos=out,
+        obs="pixels",
+        encoder=ENCODER,
+        run_dir=str(tmp_path / "r"),
+        steps=2,
+        val_episodes=0,
+        progress=False,
+        tensorboard=False,
+    )
+    with pytest.raises(DemoError, match="wrist_image"):
+        bc.train(cfg)
+
+
+def test_encoder_that_does_not_fit_the_images_is_refused(tmp_path) -> None:
+    out = str(tmp_path / "d")
+    collect("FrankaReach", 2, out, image_size=36, num_envs=2, progress=False)
+    cfg = BCConfig(
+        demos=out,
+        encoder=ENCODER,
+        run_dir=str(tmp_path / "r"),
+        steps=2,
+        val_episodes=0,
+        progress=False,
+        tensorboard=False,
+    )
+    with pytest.raises(DemoError, match="36 is not a multiple of the patch size 8"):
+        bc.train(cfg)
+
+
+def test_too_few_demos_for_the_split_is_refused(reach_demos: str, tmp_path) -> None:
+    cfg = BCConfig(
+        demos=reach_demos,
+        obs="state",
+        episodes=5,
+        val_episodes=2,
+        run_dir=str(tmp_path / "r"),
+        progress=False,
+    )
+    with pytest.raises(DemoError, match="collect at least 7"):
+        bc.train(cfg)
+
+
+def test_feature_cache_is_keyed_by_the_encoders_weights(reach_demos: str, monkeypatch) -> None:
+    from mvp.encoders import load_encoder
+
+    demos = read_demos(reach_demos, keys=("wrist_image",))
+    enc = load_encoder(ENCODER, image_size=32, dtype="fp32")
+    first = cached_features(demos, enc, "fp32")
+    assert [len(f) for f in first] == [len(e.actions) for e in demos.episodes]
+    np.testing.assert_allclose(
+        first[4][:3],
+        enc(torch.from_numpy(demos.episodes[4].obs["wrist_image"][:3]).permute(0, 3, 1, 2)),
+        atol=1e-5,
+    )
+    # Reused: the second call does not run the encoder.
+    monkeypatch.setattr(type(enc), "forward", lambda *a: pytest.fail("features recomputed"))
+    again = cached_features(demos, enc, "fp32")
+    for x, y in zip(first, again, strict=True):
+        np.testing.assert_array_equal(x, y)
+    monkeypatch.undo()
+    # Other weights under the same architecture: another cache entry, other features.
+    other = load_encoder(ENCODER, image_size=32, dtype="fp32", random_weights=True, seed=3)
+    assert encoder_key(other, "fp32", 32) != encoder_key(enc, "fp32", 32)
+    fresh = cached_features(demos, other, "fp32")
+    assert not np.allclose(fresh[0], first[0])
+    assert len(os.listdir(os.path.join(reach_demos, "features"))) >= 2
+
+
+def test_collect_train_eval_loop_from_pixels(reach_demos: str, tmp_path, capsys) -> None:
+    run = str(tmp_path / "bc")
+    main(
+        [
+            "bc",
+            "train",
+            "--demos",
+            reach_demos,
+            "--obs",
+            "pixels",
+            "--encoder",
+            ENCODER,
+            "--steps",
+            "40",
+            "--eval-every",
+            "20",
+            "--val-episodes",
+            "1",
+            "--run-dir",
+            run,
+            "--no-progress",
+            "--no-tensorboard",
+        ]
+    )
+    summary = json.loads(pathlib.Path(os.path.join(run, "summary.json")).read_text())
+    assert summary["train_episodes"] == 5 and summary["val_episodes"] == 1
+    assert np.isfinite(summary["val_loss"]) and summary["steps"] == 40
+    rows = [json.loads(x) for x in pathlib.Path(run, "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [20, 40] and rows[-1]["train_loss"] < rows[0]["train_loss"]
+    capsys.readouterr()
+    main(
+        ["bc", "eval", "--run", run, "--episodes", "2", "--num-envs", "2", "--video-episodes", "1"]
+    )
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("FrankaReach-v1 (mean actions): success ")
+    result = json.loads(pathlib.Path(os.path.join(run, "eval.json")).read_text())
+    assert result["episodes"] == 2 and result["task_version"] == 1 and "once" in result["criteria"]
+    assert result["step"] == 40 and result["demos"] == 5
+    assert os.path.getsize(os.path.join(run, "eval.mp4")) > 0
+
+
+def test_state_bc_learns_the_demos_and_evaluates_under_variants(tmp_path, capsys) -> None:
+    demos = str(tmp_path / "pick")
+    collect("FrankaPick", 3, demos, pixels=False, num_envs=3, progress=False)
+    run = str(tmp_path / "bc")
+    out = bc.train(
+        BCConfig(
+            demos=demos,
+            obs="state",
+            steps=300,
+            eval_every=150,
+            val_episodes=1,
+            run_dir=run,
+            progress=False,
+            tensorboard=False,
+        )
+    )
+    # An untrained head outputs ~0; the fit explains most of the actions' squared size.
+    actions = np.concatenate([e.actions for e in read_demos(demos).episodes[:2]])
+    assert out["train_loss"] < 0.5 * float((actions**2).sum(-1).mean())
+    main(
+        [
+            "bc",
+            "eval",
+            "--run",
+            run,
+            "--episodes",
+            "1",
+            "--num-envs",
+            "1",
+            "--video-episodes",
+            "0",
+            "--variants",
+            "none",
+            "colour",
+        ]
+    )
+    table = json.loads(pathlib.Path(os.path.join(run, "variants.json")).read_text())
+    assert [r["variant"] for r in table] == ["none", "colour"]
+    assert os.path.isfile(os.path.join(run, "variants.png"))
+    with pytest.raises(SystemExit):  # an option that changes the task's rules: refused
+        main(["bc", "eval", "--run", run, "--episodes", "1", "--task-options", "held_reward=true"])
+
+
+def test_bc_run_folder_is_not_overwritten(reach_demos: str, tmp_path) -> None:
+    cfg = dict(
+        demos=reach_demos,
+        obs="state",
+        steps=2,
+        eval_every=1,
+        val_episodes=0,
+        run_dir=str(tmp_path / "r"),
+        progress=False,
+        tensorboard=False,
+    )
+    bc.train(BCConfig(**cfg))
+    with pytest.raises(UserError, match="already holds a run"):
+        bc.train(BCConfig(**cfg))
+
+
+def test_bc_flags_checked_before_anything_runs() -> None:
+    with pytest.raises(ValueError, match="needs --encoder"):
+        BCConfig(demos="d", obs="pixels")
+    with pytest.raises(ValueError, match="--encoder is for --obs pixels"):
+        BCConfig(demos="d", obs="state", encoder=ENCODER)
+    with pytest.raises(ValueError, match="steps"):
+        BCConfig(demos="d", obs="state", steps=0)
