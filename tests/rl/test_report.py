@@ -90,27 +90,37 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     assert (figs / "oracle_FrankaMove-v0.png").exists()
 
 
-def test_encoder_report_ranks_evaluated_pixel_runs_over_seeds(tmp_path, capsys) -> None:
+def test_study_report_ranks_encoders_of_recorded_pixel_runs_over_seeds(tmp_path) -> None:
     from mvp.rl.records import write_record
+    from mvp.study.report import bootstrap_interval, report
 
-    runs, figs, records = tmp_path / "runs", tmp_path / "figs", tmp_path / "records"
+    runs, records = tmp_path / "runs", tmp_path / "records"
     records.mkdir()
-    for enc, rates in (("maepixmc", (0.7, 0.8, 0.9)), ("random", (0.1, 0.2))):
+    for random, rates in ((False, (0.7, 0.8, 0.9)), (True, (0.1, 0.2))):
         for seed, rate in enumerate(rates):
-            name = f"FrankaReach-v1-pixels-{enc}-s{seed}"
-            _run(runs, name, "FrankaReach", evaluated=True, task_version=1, obs="pixels")
+            name = f"FrankaReach-v1-pixels-{random}-s{seed}"
+            _run(
+                runs,
+                name,
+                "FrankaReach",
+                evaluated=True,
+                task_version=1,
+                obs="pixels",
+                seed=seed,
+                encoder="vit_patch8.mae_pixmc_cpu_tiny",
+                encoder_random=random,
+            )
             result = json.loads((runs / name / "eval.json").read_text()) | {"success_rate": rate}
             (runs / name / "eval.json").write_text(json.dumps(result))
             write_record(str(runs / name), str(records / f"{name}.json"))
-    _run(runs, "FrankaReach-v1-pixels-random-s9", "FrankaReach", evaluated=False, task_version=1)
-    write_record(str(runs / "FrankaReach-v1-pixels-random-s9"), str(records / "x-s9.json"))
-    cli_main(["report", "encoders", str(records), str(figs)])
-    table = capsys.readouterr().out.splitlines()
-    assert table[2].startswith(
-        "| FrankaReach | v1 | MAE, in-domain frames | 3 | 0.700, 0.800, 0.900 | 0.800 (0.70–0.90) "
-    )
-    assert table[3].startswith("| FrankaReach | v1 | random weights | 2 | 0.100, 0.200 | 0.150 ")
-    assert len(table) == 4  # the unevaluated run is left out
-    assert (figs / "encoders_FrankaReach-v1.png").read_bytes()[:4] == b"\x89PNG"
-    lo, hi = oracle_report.bootstrap_interval([0.7, 0.8, 0.9])
+    _run(runs, "unevaluated", "FrankaReach", evaluated=False, task_version=1, seed=9)
+    write_record(str(runs / "unevaluated"), str(records / "unevaluated.json"))
+    data = report(str(records), str(tmp_path / "out"), reps=100)
+    rows = {r["encoder"]: r for r in data["table"]}
+    assert set(rows) == {"vit_patch8.mae_pixmc_cpu_tiny", "vit_patch8.mae_pixmc_cpu_tiny (random)"}
+    mae = rows["vit_patch8.mae_pixmc_cpu_tiny"]
+    assert mae["success"] == [0.7, 0.8, 0.9] and abs(mae["mean"] - 0.8) < 1e-9
+    assert rows["vit_patch8.mae_pixmc_cpu_tiny (random)"]["seeds"] == [0, 1]
+    assert (tmp_path / "out" / "curves.png").read_bytes()[:4] == b"\x89PNG"
+    lo, hi = bootstrap_interval([0.7, 0.8, 0.9])
     assert 0.7 - 1e-9 <= lo < 0.8 < hi <= 0.9 + 1e-9

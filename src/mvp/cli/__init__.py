@@ -53,18 +53,22 @@ COMMANDS: dict[str, Any] = {
         ),
         "eval": ("bc", "BCEvalConfig", "main_eval_bc", "Evaluate a BC run in closed loop."),
     },
+    "study": {
+        "run": ("study", "StudyRunConfig", "main_run", "Run a study file's grid of runs."),
+        "status": ("study", "StudyStatusConfig", "main_status", "State of a study's runs."),
+        "report": (
+            "study",
+            "StudyReportConfig",
+            "main_report",
+            "Best learning rates, curves and rliable aggregates of a study.",
+        ),
+    },
     "report": {
         "oracle": (
             "report",
             "OracleReportConfig",
             "main_oracle",
             "Results table and per-task figures of oracle-state runs.",
-        ),
-        "encoders": (
-            "report",
-            "EncoderReportConfig",
-            "main_encoders",
-            "Encoders ranked: pixel runs' success per seed, mean, bootstrap interval, curves.",
         ),
     },
     "encoders": {

@@ -1,5 +1,5 @@
-"""`mvp report oracle` and `mvp report encoders`: the results tables and figures of
-docs/results.md, from run folders and the records that outlive them."""
+"""`mvp report oracle`: the oracle-state results table and figures of docs/results.md, from run
+folders and the records that outlive them (encoders are ranked by `mvp study report`)."""
 
 from __future__ import annotations
 
@@ -29,22 +29,3 @@ def main_oracle(cfg: OracleReportConfig) -> None:
     from mvp.rl.report import oracle_report
 
     oracle_report(cfg.runs_dir, cfg.fig_dir, cfg.records or None, cfg.version)
-
-
-@dataclass
-class EncoderReportConfig:
-    """Print the encoder-ranking table of pixel runs and write encoders_<Task>-v<version>.png."""
-
-    records: Positional[str]
-    """Folder of run records (docs/runs), named <Task>-v<version>-pixels-<encoder>-s<seed>.json
-    (benchmarks/encoder_ranking.sh writes them); evaluated runs only."""
-    fig_dir: Positional[str]
-    """Where the figures go."""
-    version: int = VERSION
-    """Task version to report."""
-
-
-def main_encoders(cfg: EncoderReportConfig) -> None:
-    from mvp.rl.report import encoder_report
-
-    encoder_report(cfg.records, cfg.fig_dir, cfg.version)

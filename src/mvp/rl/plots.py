@@ -75,10 +75,14 @@ def _draw(ax, runs: Sequence[tuple[str, Run]], key: str, title: str) -> list[str
 
 
 def plot_panels(
-    panels: Sequence[tuple[str, Sequence[tuple[str, Run]]]], out: str, key: str = "success_rate"
+    panels: Sequence[tuple[str, Sequence[tuple[str, Run]]]],
+    out: str,
+    key: str = "success_rate",
+    ncols: int = 0,
 ) -> list[list[str]]:
-    """One panel per (title, runs) side by side; in each, runs sharing a label are drawn as
-    their mean and min-max band over env steps. Returns each panel's curve labels."""
+    """One panel per (title, runs), side by side (`ncols`: in rows of that many, e.g. the
+    paper's 2 x 4 grid of tasks); in each, runs sharing a label are drawn as their mean and
+    min-max band over env steps. Returns each panel's curve labels."""
     versions: dict[int, str] = {}
     for _, runs in panels:
         for _, run in runs:
@@ -92,11 +96,14 @@ def plot_panels(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.5), dpi=120, squeeze=False)
-    labels = [
-        _draw(ax, runs, key, title) for ax, (title, runs) in zip(axes[0], panels, strict=True)
-    ]
-    if any(len(ax.get_legend().legend_handles) > 6 for ax in axes[0]):  # room beside the axes
+    cols = min(ncols or len(panels), len(panels))
+    rows = -(-len(panels) // cols)
+    fig, grid = plt.subplots(rows, cols, figsize=(5 * cols, 3.5 * rows), dpi=120, squeeze=False)
+    axes = list(grid.flat)
+    for ax in axes[len(panels) :]:
+        ax.set_visible(False)
+    labels = [_draw(ax, runs, key, title) for ax, (title, runs) in zip(axes, panels, strict=False)]
+    if any(len(ax.get_legend().legend_handles) > 6 for ax in axes[: len(panels)]):
         fig.set_size_inches(fig.get_figwidth() + 3.0, fig.get_figheight())
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)

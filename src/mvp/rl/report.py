@@ -25,10 +25,6 @@ from __future__ import annotations
 import dataclasses
 import glob
 import os
-import re
-from collections.abc import Sequence
-
-import numpy as np
 
 from mvp.envs.tasks import VERSION
 from mvp.rl.plots import plot_success
@@ -134,88 +130,3 @@ def oracle_report(
     for task, runs in by_task.items():
         path = os.path.join(fig_dir, f"oracle_{task}-v{version}.png")
         plot_success(runs, path, title=f"{task}-v{version} (state)")
-
-
-# -- encoders ranked (pixel runs) ------------------------------------------------------------------
-ENCODER_LABELS = {
-    "maepixmc": "MAE, in-domain frames",
-    "maesynthetic": "MAE, synthetic images",
-    "random": "random weights",
-}
-"""The encoder part of a pixel run's name (benchmarks/encoder_ranking.sh) -> its label."""
-
-
-def bootstrap_interval(
-    values: Sequence[float], resamples: int = 10000, seed: int = 0
-) -> tuple[float, float]:
-    """95 % percentile bootstrap interval of the mean of `values` (the seeds of one setting)."""
-    x = np.asarray(values, dtype=float)
-    if len(x) < 2:
-        return (float(x.mean()), float(x.mean())) if len(x) else (0.0, 1.0)
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), (resamples, len(x)))].mean(axis=1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(lo), float(hi)
-
-
-def encoder_report(records_dir: str, fig_dir: str, version: int = VERSION) -> list[dict]:
-    """The pixel runs' records in `records_dir` named <Task>-v<version>-pixels-<encoder>-s<seed>,
-    evaluated ones only: print a markdown table (per task and encoder: seeds, each seed's eval
-    success, mean, 95 % bootstrap interval over seeds, env steps) and write
-    encoders_<Task>-v<version>.png (training success over env steps, mean and min-max band over
-    seeds, one line per encoder). Returns the table's rows."""
-    pattern = re.compile(rf"^(?P<task>\w+)-v{version}-pixels-(?P<enc>\w+)-s(?P<seed>\d+)\.json$")
-    groups: dict[tuple[str, str], list[tuple[int, str, dict]]] = {}
-    for path in sorted(glob.glob(os.path.join(records_dir, "*.json"))):
-        m = pattern.match(os.path.basename(path))
-        if not m:
-            continue
-        record = load_record(path)
-        if record.get("eval") is None:
-            continue
-        key = (m["task"], m["enc"])
-        groups.setdefault(key, []).append((int(m["seed"]), path, record))
-    print(
-        "| task | version | encoder | seeds | eval success per seed | mean (95 % bootstrap CI) "
-        "| env steps | records |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
-    rows = []
-    for (task, enc), runs in sorted(groups.items()):
-        runs.sort()
-        rates = [r["eval"]["success_rate"] for _, _, r in runs]
-        lo, hi = bootstrap_interval(rates)
-        steps = {record_rows(r)[-1]["env_steps"] for _, _, r in runs}
-        label = ENCODER_LABELS.get(enc, enc)
-        row = {
-            "task": task,
-            "encoder": enc,
-            "seeds": [s for s, _, _ in runs],
-            "success": rates,
-            "mean": float(np.mean(rates)),
-            "ci95": [lo, hi],
-            "env_steps": sorted(steps),
-        }
-        rows.append(row)
-        print(
-            f"| {task} | v{version} | {label} | {len(runs)} | "
-            + ", ".join(f"{v:.3f}" for v in rates)
-            + f" | {row['mean']:.3f} ({lo:.2f}–{hi:.2f}) | "
-            + "/".join(f"{s:,}" for s in sorted(steps))
-            + " | "
-            + ", ".join(f"`{os.path.relpath(p)}`" for _, p, _ in runs)
-            + " |"
-        )
-    for task in sorted({t for t, _ in groups}):
-        curves = [
-            (ENCODER_LABELS.get(enc, enc), path)
-            for (t, enc), runs in sorted(groups.items())
-            if t == task
-            for _, path, _ in runs
-        ]
-        plot_success(
-            curves,
-            os.path.join(fig_dir, f"encoders_{task}-v{version}.png"),
-            title=f"{task}-v{version} from 64 px pixels",
-        )
-    return rows

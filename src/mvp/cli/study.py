@@ -1,0 +1,92 @@
+"""`mvp study run|status|report`: the paper's protocol (tasks x encoders x learning rates x
+seeds) from one study file, locally or on SLURM (docs/study.md)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Literal
+
+from tyro.conf import Positional
+
+
+def _default_dir(study: str) -> str:
+    from mvp.study.spec import load_study
+
+    return os.path.join("runs", f"study-{load_study(study).name}")
+
+
+@dataclass
+class StudyRunConfig:
+    """Run every run of a study that is not finished (finished ones are skipped, killed ones
+    resumed, failed ones retried once)."""
+
+    study: Positional[str]
+    """The study file (TOML; docs/study.md)."""
+    out: str = ""
+    """Study folder; default runs/study-<name>."""
+    executor: Literal["", "local", "slurm"] = ""
+    """Override the study file's executor."""
+    parallel: int = 0
+    """Local executor: runs at once (0: the study file's)."""
+
+
+def main_run(cfg: StudyRunConfig) -> None:
+    from mvp.study.execute import run_study
+    from mvp.study.spec import load_study
+
+    study = load_study(cfg.study)
+    out = cfg.out or _default_dir(cfg.study)
+    states = run_study(study, out, cfg.parallel or None, cfg.executor or None)
+    counts: dict[str, int] = {}
+    for s in states.values():
+        counts[s] = counts.get(s, 0) + 1
+    print(f"{out}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
+
+
+@dataclass
+class StudyStatusConfig:
+    """Each run of a study folder: its state, progress and last training success."""
+
+    study_dir: Positional[str]
+    """Study folder (`mvp study run --out`)."""
+
+
+def main_status(cfg: StudyStatusConfig) -> None:
+    from mvp.study.execute import status
+
+    rows = status(cfg.study_dir)
+    print("| run | state | iterations / steps | train success | failures |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        success = "–" if r["train_success"] is None else f"{r['train_success']:.3f}"
+        print(f"| {r['run']} | {r['state']} | {r['progress']} | {success} | {r['failures']} |")
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[r["state"]] = counts.get(r["state"], 0) + 1
+    print(", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
+
+
+@dataclass
+class StudyReportConfig:
+    """Best learning rate per task and encoder, curves with a band over seeds, rliable
+    aggregates; from a study folder or a folder of run records (e.g. docs/runs)."""
+
+    source: Positional[str]
+    """Study folder, or a folder of run records."""
+    out: str = ""
+    """Where report.md, report.json and the figures go; default SOURCE/report."""
+    version: int = -1
+    """Task version to report (-1: the benchmark's)."""
+    reps: int = 2000
+    """Bootstrap resamples."""
+
+
+def main_report(cfg: StudyReportConfig) -> None:
+    from mvp.study.report import report
+
+    out = cfg.out or os.path.join(cfg.source, "report")
+    data = report(cfg.source, out, None if cfg.version == -1 else cfg.version, cfg.reps)
+    with open(os.path.join(out, "report.md")) as f:
+        print(f.read(), end="")
+    print(f"wrote {out}/report.md, report.json" + "".join(f", {p}" for p in data["figures"]))

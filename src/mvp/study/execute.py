@@ -1,0 +1,347 @@
+"""Running a study: its grid as ordinary run folders under one study folder, locally or on a
+SLURM cluster (through submitit), resumable at any point.
+
+    STUDY_DIR/
+        manifest.json        the study's definition, its hash, and every run's commands
+        runs/<run name>/     an ordinary `mvp train` / `mvp bc train` run folder
+        demos/<task>/        (BC) the demonstrations of a task, shared by its runs
+        attempts/<run>.json  failed attempts of a run (exit status, the end of its stderr)
+        logs/<run>.log       each run's stdout and stderr
+        slurm/               submitit's job files (slurm executor)
+
+A run is finished when its folder holds summary.json and eval.json. `mvp study run` skips
+finished runs, resumes killed ones from their checkpoints (`mvp train --resume`; a BC run,
+minutes long, restarts), retries a run that failed once and marks it failed after a second
+failure. A run killed by a signal (the study stopped, a preemption) has not failed: it is
+resumed on the next `mvp study run` (or, under SLURM, by submitit's requeue). A study folder
+holds one definition: running another study file into it is refused.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+from mvp.files import write_text_atomic
+from mvp.study.spec import Run, Study, StudyError
+
+MANIFEST = "manifest.json"
+MAX_ATTEMPTS = 2
+"""A run is tried at most this many times (a first failure is retried once)."""
+
+
+# -- the study folder --------------------------------------------------------------------------
+def run_dir(study_dir: str, run: Run) -> str:
+    return os.path.join(study_dir, "runs", run.name)
+
+
+def demos_dir(study_dir: str, run: Run) -> str:
+    return os.path.join(study_dir, "demos", f"{run.task}-v{run.version}")
+
+
+def prepare(study: Study, study_dir: str) -> list[Run]:
+    """Write (or check) the manifest; refuse a folder that holds another study definition."""
+    path = os.path.join(study_dir, MANIFEST)
+    runs = study.runs()
+    manifest = {
+        "study": study.name,
+        "definition_hash": study.definition_hash(),
+        "definition": json.loads(json.dumps(study.definition())),  # tuples as lists
+        "runs": [
+            {
+                "name": r.name,
+                "task": r.task,
+                "version": r.version,
+                "encoder": r.encoder_label,
+                "demos": r.demos,
+                "learning_rate": r.learning_rate,
+                "seed": r.seed,
+                "train": r.train_argv(run_dir(study_dir, r), demos_dir(study_dir, r)),
+                "eval": r.eval_argv(run_dir(study_dir, r)),
+            }
+            for r in runs
+        ],
+    }
+    if os.path.isfile(path):
+        with open(path) as f:
+            old = json.load(f)
+        if old.get("definition_hash") != manifest["definition_hash"]:
+            changed = sorted(
+                k
+                for k in set(old.get("definition", {})) | set(manifest["definition"])
+                if old.get("definition", {}).get(k) != manifest["definition"].get(k)
+            )
+            raise StudyError(
+                f"{study_dir} holds the runs of another definition of study "
+                f"{old.get('study')!r} (changed: {', '.join(changed) or 'the file'}); its runs "
+                "would be mixed with this one's: run it into another folder (--out)"
+            )
+    else:
+        os.makedirs(study_dir, exist_ok=True)
+        write_text_atomic(path, json.dumps(manifest, indent=2) + "\n")
+    return runs
+
+
+def load_manifest(study_dir: str) -> dict[str, Any]:
+    path = os.path.join(study_dir, MANIFEST)
+    if not os.path.isfile(path):
+        raise StudyError(f"{study_dir} is not a study folder (no {MANIFEST}); run `mvp study run`")
+    with open(path) as f:
+        return json.load(f)
+
+
+def finished(folder: str) -> bool:
+    return all(os.path.isfile(os.path.join(folder, n)) for n in ("summary.json", "eval.json"))
+
+
+def _attempts_path(study_dir: str, name: str) -> str:
+    return os.path.join(study_dir, "attempts", f"{name}.json")
+
+
+def attempts(study_dir: str, name: str) -> list[dict[str, Any]]:
+    path = _attempts_path(study_dir, name)
+    if not os.path.isfile(path):
+        return []
+    with open(path) as f:
+        return json.load(f)
+
+
+def state(study_dir: str, name: str) -> str:
+    """finished, failed, started (a checkpoint, not finished) or pending."""
+    folder = os.path.join(study_dir, "runs", name)
+    if finished(folder):
+        return "finished"
+    if len(attempts(study_dir, name)) >= MAX_ATTEMPTS:
+        return "failed"
+    if os.path.isfile(os.path.join(folder, "checkpoint.pt")):
+        return "started"
+    return "pending"
+
+
+# -- one run -----------------------------------------------------------------------------------
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the process that started it dies (Linux), so that a
+    killed study does not leave its runs going on."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _mvp(argvs: Sequence[Sequence[str]], log: str) -> int:
+    """Run the `mvp` commands `argvs` one after the other in one new process, output appended
+    to `log`; its exit status (negative: killed by that signal)."""
+    os.makedirs(os.path.dirname(log), exist_ok=True)
+    with open(log, "a") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mvp.study.child", json.dumps([list(a) for a in argvs])],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+        )
+        try:
+            return proc.wait()
+        except BaseException:
+            proc.terminate()
+            proc.wait()
+            raise
+
+
+@contextlib.contextmanager
+def _locked(path: str) -> Iterator[None]:
+    """An exclusive lock on `path` (fcntl), e.g. so that one job collects a task's demos while
+    the others wait for them."""
+    import fcntl
+
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+class Interrupted(Exception):
+    """A run's process was killed by a signal: not a failure of the run."""
+
+
+def run_one(study_dir: str, run: Run) -> str:
+    """One attempt to bring a run to finished: start, resume or restart it, then evaluate it.
+    Returns its state afterwards ("interrupted" when a signal killed its process); a failure
+    is recorded (attempts/) and raised as RunFailed."""
+    current = state(study_dir, run.name)
+    if current in ("finished", "failed"):
+        return current
+    log = os.path.join(study_dir, "logs", f"{run.name}.log")
+    try:
+        _attempt(study_dir, run, run_dir(study_dir, run), log)
+    except Interrupted:
+        return "interrupted"
+    return state(study_dir, run.name)
+
+
+def _attempt(study_dir: str, run: Run, folder: str, log: str) -> None:
+    steps: list[list[str]] = []
+    if run.study.method == "bc":
+        demos = demos_dir(study_dir, run)
+        with _locked(os.path.join(study_dir, "demos", f".{run.task}.lock")):
+            _step(study_dir, run, [run.demos_argv(demos)], log)
+        if not os.path.isfile(os.path.join(folder, "summary.json")):
+            shutil.rmtree(folder, ignore_errors=True)  # a killed BC run restarts (minutes)
+            steps.append(run.train_argv(folder, demos))
+    elif not os.path.isfile(os.path.join(folder, "summary.json")):
+        has_checkpoint = os.path.isfile(os.path.join(folder, "checkpoint.pt"))
+        if not has_checkpoint and os.path.isdir(folder):
+            shutil.rmtree(folder)  # killed before its first checkpoint: nothing to keep
+        steps.append(run.resume_argv(folder) if has_checkpoint else run.train_argv(folder))
+    steps.append(run.eval_argv(folder))
+    _step(study_dir, run, steps, log)
+
+
+def _step(study_dir: str, run: Run, argvs: list[list[str]], log: str) -> None:
+    code = _mvp(argvs, log)
+    if code < 0:
+        raise Interrupted(run.name)
+    if code:
+        tail = ""
+        with contextlib.suppress(OSError), open(log) as f:
+            tail = "".join(f.readlines()[-20:])
+        record = attempts(study_dir, run.name)
+        record.append(
+            {
+                "commands": [["mvp", *a] for a in argvs],
+                "exit_status": code,
+                "time": time.time(),
+                "log_tail": tail,
+            }
+        )
+        write_text_atomic(_attempts_path(study_dir, run.name), json.dumps(record, indent=2))
+        raise RunFailed(f"{run.name}: exited with status {code} (see {log})")
+
+
+class RunFailed(Exception):
+    """A run's command exited with an error (recorded in attempts/)."""
+
+
+# -- executors ---------------------------------------------------------------------------------
+def run_study(
+    study: Study, study_dir: str, parallel: int | None = None, executor: str | None = None
+) -> dict[str, str]:
+    """Run every run that is not finished or failed; returns run name -> state."""
+    runs = prepare(study, study_dir)
+    kind = executor or study.executor.kind
+    todo = [r for r in runs if state(study_dir, r.name) not in ("finished", "failed")]
+    if kind == "slurm":
+        submit_slurm(study, study_dir, todo)
+        return {r.name: state(study_dir, r.name) for r in runs}
+    workers = parallel or study.executor.parallel
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for run, result in zip(todo, pool.map(lambda r: _loop(study_dir, r), todo), strict=True):
+            print(f"{run.name}: {result}", flush=True)
+    return {r.name: state(study_dir, r.name) for r in runs}
+
+
+def _loop(study_dir: str, run: Run) -> str:
+    """Attempts until the run is finished, failed (twice) or interrupted."""
+    for _ in range(MAX_ATTEMPTS):
+        try:
+            return run_one(study_dir, run)
+        except RunFailed:
+            continue
+    return state(study_dir, run.name)
+
+
+class SlurmJob:
+    """One run as a submitit job; on preemption or time-out submitit requeues it, and the
+    requeued job resumes the run from its last checkpoint."""
+
+    def __init__(self, study_dir: str, run: Run):
+        self.study_dir, self.run = study_dir, run
+
+    def __call__(self) -> str:
+        return _loop(self.study_dir, self.run)
+
+    def checkpoint(self) -> Any:  # submitit's hook: requeue the same job
+        import submitit
+
+        return submitit.helpers.DelayedSubmission(SlurmJob(self.study_dir, self.run))
+
+
+def slurm_executor(study: Study, study_dir: str, cluster: str | None = None) -> Any:
+    """submitit's executor for the study (`cluster`: submitit's "slurm", "local" or "debug";
+    None: slurm where sbatch exists)."""
+    try:
+        import submitit
+    except ImportError as err:
+        raise StudyError("the slurm executor needs submitit: pip install 'mvp[study]'") from err
+    s = study.executor.slurm
+    ex = submitit.AutoExecutor(folder=os.path.join(study_dir, "slurm", "%j"), cluster=cluster)
+    params: dict[str, Any] = {
+        "timeout_min": s.time_min,
+        "name": f"mvp-{study.name}",
+        "slurm_array_parallelism": s.array_parallelism,
+        "gpus_per_node": s.gpus,
+        "cpus_per_task": s.cpus,
+    }
+    if s.partition:
+        params["slurm_partition"] = s.partition
+    if s.account:
+        params["slurm_account"] = s.account
+    if s.mem_gb:
+        params["mem_gb"] = s.mem_gb
+    ex.update_parameters(**params)
+    return ex
+
+
+def submit_slurm(
+    study: Study, study_dir: str, runs: Sequence[Run], cluster: str | None = None
+) -> list[Any]:
+    """One job per run, submitted as a job array; returns submitit's jobs."""
+    ex = slurm_executor(study, study_dir, cluster)
+    jobs = []
+    with ex.batch():
+        for run in runs:
+            jobs.append(ex.submit(SlurmJob(study_dir, run)))
+    for run, job in zip(runs, jobs, strict=True):
+        print(f"{run.name}: submitted as job {job.job_id}", flush=True)
+    return jobs
+
+
+# -- status ------------------------------------------------------------------------------------
+def status(study_dir: str) -> list[dict[str, Any]]:
+    """Per run: name, state, iterations or steps logged, last logged success."""
+    manifest = load_manifest(study_dir)
+    rows = []
+    for r in manifest["runs"]:
+        name = r["name"]
+        folder = os.path.join(study_dir, "runs", name)
+        progress, success = 0, None
+        metrics = os.path.join(folder, "metrics.jsonl")
+        if os.path.isfile(metrics):
+            with open(metrics) as f:
+                lines = [line for line in f if line.strip()]
+            if lines:
+                with contextlib.suppress(json.JSONDecodeError):
+                    last = json.loads(lines[-1])
+                    progress = int(last.get("iteration", last.get("step", 0)))
+                    success = last.get("success_rate")
+        rows.append(
+            {
+                "run": name,
+                "state": state(study_dir, name),
+                "progress": progress,
+                "train_success": success,
+                "failures": len(attempts(study_dir, name)),
+            }
+        )
+    return rows

@@ -1,0 +1,362 @@
+"""A study's report, as the paper made its figures: per task and encoder, the learning rate
+with the best final success (the mean over seeds of each run's `mvp eval` success); its runs'
+success-vs-env-steps curves with a band over seeds, one panel per task in the paper's 2 x 4
+layout, one line per encoder; and aggregate scores over tasks with rliable (IQM, mean and
+optimality gap, with stratified-bootstrap 95 % intervals, and performance profiles).
+
+Sources: a study folder (`mvp study run`), or a folder of run records (`mvp.rl.records`, e.g.
+docs/runs), grouped by what their configs say (task, encoder, learning rate, seed). One task
+version per report: a table or figure never mixes versions.
+
+Writes OUT/report.md (the tables), OUT/report.json, OUT/curves.png and OUT/profiles.png.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mvp.files import write_text_atomic
+from mvp.study.spec import StudyError
+
+
+@dataclass
+class Result:
+    task: str
+    version: int
+    encoder: str
+    demos: int | None
+    learning_rate: float
+    seed: int
+    success: float | None
+    """`mvp eval` success (None: not evaluated)."""
+    ci95: list[float] | None
+    source: str
+    curve: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    """Per-iteration rows (env_steps, success_rate, ...) for PPO runs; empty for BC."""
+
+
+def _rows(path: str) -> list[dict[str, Any]]:
+    from mvp.rl.records import read_metrics
+
+    try:
+        return read_metrics(path)
+    except (OSError, ValueError):
+        return []
+
+
+def _json(path: str) -> dict[str, Any] | None:
+    if not os.path.isfile(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def study_results(study_dir: str) -> list[Result]:
+    """The runs of a study folder (evaluated or not)."""
+    from mvp.rl.presets import preset_learning_rate
+    from mvp.study.execute import load_manifest
+
+    manifest = load_manifest(study_dir)
+    out = []
+    for r in manifest["runs"]:
+        folder = os.path.join(study_dir, "runs", r["name"])
+        if not os.path.isdir(folder):
+            continue
+        ev = _json(os.path.join(folder, "eval.json"))
+        method = manifest["definition"]["method"]
+        lr = r["learning_rate"] or (preset_learning_rate(r["task"]) if method == "ppo" else 0.0)
+        out.append(
+            Result(
+                task=r["task"],
+                version=r["version"],
+                encoder=r["encoder"],
+                demos=r["demos"],
+                learning_rate=lr,
+                seed=r["seed"],
+                success=ev["success_rate"] if ev else None,
+                ci95=ev["success_ci95"] if ev else None,
+                source=folder,
+                curve=_rows(folder) if method == "ppo" else [],
+            )
+        )
+    return out
+
+
+def record_results(records_dir: str) -> list[Result]:
+    """The PPO run records of a folder, labelled by their configs."""
+    from mvp.rl.config import config_from_dict
+    from mvp.rl.records import RecordError, load_record, record_rows
+
+    out = []
+    for path in sorted(glob.glob(os.path.join(records_dir, "*.json"))):
+        try:
+            record = load_record(path)
+            cfg = config_from_dict(record["config"])
+        except (RecordError, TypeError, KeyError):
+            continue  # not a PPO run record
+        ev = record.get("eval")
+        out.append(
+            Result(
+                task=cfg.task,
+                version=cfg.task_version,
+                encoder=_encoder_label(cfg),
+                demos=None,
+                learning_rate=cfg.lr,
+                seed=cfg.seed,
+                success=ev["success_rate"] if ev else None,
+                ci95=ev["success_ci95"] if ev else None,
+                source=path,
+                curve=record_rows(record),
+            )
+        )
+    return out
+
+
+def _encoder_label(cfg: Any) -> str:
+    if cfg.obs == "state":
+        label = "state"
+    else:
+        label = cfg.encoder  # a registered name, or a file: named by its folder and name
+        if os.path.sep in label:
+            label = os.path.join(*label.split(os.path.sep)[-2:])
+        if cfg.encoder_random:
+            label += " (random)"
+    if cfg.task_options:
+        label += " " + " ".join(cfg.task_options)
+    for flag, on in (
+        ("normalize-value", cfg.ppo.normalize_value),
+        ("normalize-obs", cfg.ppo.normalize_obs),
+    ):
+        if on:
+            label += f" +{flag}"
+    return label
+
+
+def bootstrap_interval(values: list[float], resamples: int = 10000, seed: int = 0) -> list[float]:
+    """95 % percentile bootstrap interval of the mean of `values` (the seeds of one setting)."""
+    x = np.asarray(values, dtype=float)
+    if len(x) < 2:
+        return [float(x.mean()), float(x.mean())] if len(x) else [0.0, 1.0]
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), (resamples, len(x)))].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
+def report(source: str, out: str, version: int | None = None, reps: int = 2000) -> dict:
+    """Write the report of `source` (a study folder or a folder of records) into `out`."""
+    from mvp.envs.tasks import VERSION
+
+    if os.path.isfile(os.path.join(source, "manifest.json")):
+        results = study_results(source)
+    elif os.path.isdir(source):
+        results = record_results(source)
+    else:
+        raise StudyError(f"no study folder or records folder at {source}")
+    version = VERSION if version is None else version
+    results = [r for r in results if r.version == version]
+    evaluated = [r for r in results if r.success is not None]
+    if not evaluated:
+        raise StudyError(
+            f"{source} holds no evaluated runs of task version {version} yet; run the study "
+            "(`mvp study run`), or name another --version"
+        )
+    groups: dict[tuple, dict[float, list[Result]]] = {}
+    for r in evaluated:
+        groups.setdefault((r.task, r.encoder, r.demos), {}).setdefault(r.learning_rate, []).append(
+            r
+        )
+    table = []
+    best: dict[tuple, list[Result]] = {}
+    for key, by_lr in sorted(groups.items(), key=lambda kv: tuple(map(str, kv[0]))):
+        means = {lr: float(np.mean([r.success for r in rs])) for lr, rs in by_lr.items()}
+        lr = max(sorted(means), key=lambda x: means[x])  # ties: the smaller rate
+        runs = sorted(by_lr[lr], key=lambda r: r.seed)
+        best[key] = runs
+        rates = [float(r.success) for r in runs]  # type: ignore[arg-type]
+        table.append(
+            {
+                "task": key[0],
+                "encoder": key[1],
+                "demos": key[2],
+                "best_learning_rate": lr,
+                "seeds": [r.seed for r in runs],
+                "success": rates,
+                "mean": float(np.mean(rates)),
+                "ci95": bootstrap_interval(rates),
+                "mean_by_learning_rate": {f"{k:g}": v for k, v in sorted(means.items())},
+            }
+        )
+    aggregates = _aggregates(best, reps)
+    os.makedirs(out, exist_ok=True)
+    curves = _curves(best, os.path.join(out, "curves.png"), version)
+    profiles = _profiles(best, os.path.join(out, "profiles.png"), reps)
+    data = {
+        "source": source,
+        "version": version,
+        "table": table,
+        "aggregates": aggregates,
+        "figures": [p for p in (curves, profiles) if p],
+        "runs": [{k: v for k, v in asdict(r).items() if k != "curve"} for r in evaluated],
+    }
+    write_text_atomic(os.path.join(out, "report.json"), json.dumps(data, indent=2) + "\n")
+    write_text_atomic(os.path.join(out, "report.md"), markdown(data))
+    return data
+
+
+def _setting(encoder: str, demos: int | None) -> str:
+    return encoder if demos is None else f"{encoder}, {demos} demos"
+
+
+def _score_matrix(best: dict[tuple, list[Result]]) -> dict[str, np.ndarray]:
+    """Per encoder (and demo count): runs x tasks of eval success, the seeds every task has."""
+    by_setting: dict[str, dict[str, dict[int, float]]] = {}
+    for (task, enc, demos), runs in best.items():
+        by_setting.setdefault(_setting(enc, demos), {})[task] = {
+            r.seed: float(r.success)
+            for r in runs  # type: ignore[arg-type]
+        }
+    out = {}
+    for setting, tasks in by_setting.items():
+        seeds = sorted(set.intersection(*(set(s) for s in tasks.values())))
+        if seeds:
+            names = sorted(tasks)
+            out[setting] = np.array([[tasks[t][s] for t in names] for s in seeds])
+    return out
+
+
+def _aggregates(best: dict[tuple, list[Result]], reps: int) -> list[dict[str, Any]]:
+    """rliable's IQM, mean and optimality gap over runs x tasks, with stratified-bootstrap
+    95 % intervals, per encoder."""
+    scores = _score_matrix(best)
+    if not scores:
+        return []
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+    except ImportError as err:
+        raise StudyError("aggregate scores need rliable: pip install 'mvp[study]'") from err
+
+    def aggregate(x: np.ndarray) -> np.ndarray:
+        return np.array(
+            [
+                metrics.aggregate_iqm(x),
+                metrics.aggregate_mean(x),
+                metrics.aggregate_optimality_gap(x, gamma=1.0),
+            ]
+        )
+
+    np.random.seed(0)  # rliable's bootstrap draws from numpy's global generator
+    point, intervals = rly.get_interval_estimates(scores, aggregate, reps=reps)
+    out = []
+    for setting, matrix in scores.items():
+        p, ci = point[setting], intervals[setting]
+        out.append(
+            {
+                "encoder": setting,
+                "runs": int(matrix.shape[0]),
+                "tasks": int(matrix.shape[1]),
+                **{
+                    name: {"value": float(p[i]), "ci95": [float(ci[0, i]), float(ci[1, i])]}
+                    for i, name in enumerate(("iqm", "mean", "optimality_gap"))
+                },
+            }
+        )
+    return out
+
+
+def _curves(best: dict[tuple, list[Result]], path: str, version: int) -> str | None:
+    from mvp.rl.plots import plot_panels
+
+    tasks = sorted({task for task, _, _ in best})
+    panels = []
+    for task in tasks:
+        runs = [
+            (_setting(enc, demos), r.curve)
+            for (t, enc, demos), rs in sorted(best.items(), key=lambda kv: str(kv[0]))
+            if t == task
+            for r in rs
+            if r.curve
+        ]
+        if runs:
+            panels.append((f"{task}-v{version}", runs))
+    if not panels:
+        return None
+    plot_panels(panels, path, ncols=4)
+    return path
+
+
+def _profiles(best: dict[tuple, list[Result]], path: str, reps: int) -> str | None:
+    scores = _score_matrix(best)
+    if not scores:
+        return None
+    import matplotlib
+    from rliable import library as rly
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    taus = np.linspace(0.0, 1.0, 51)
+    np.random.seed(0)
+    profiles, cis = rly.create_performance_profile(scores, taus, reps=reps)
+    fig, ax = plt.subplots(figsize=(5, 3.5), dpi=120)
+    for setting in scores:
+        (line,) = ax.plot(taus, profiles[setting], label=setting)
+        ax.fill_between(taus, cis[setting][0], cis[setting][1], color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("success rate τ")
+    ax.set_ylabel("fraction of runs with success > τ")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def markdown(data: dict[str, Any]) -> str:
+    lines = [
+        f"# Study report: {data['source']} (task version {data['version']})",
+        "",
+        "Per task and encoder, the learning rate with the best mean `mvp eval` success over seeds"
+        " (95 % bootstrap interval over seeds).",
+        "",
+        "| task | encoder | demos | best lr | seeds | success per seed | mean (95 % CI) "
+        "| mean by lr |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in data["table"]:
+        lo, hi = row["ci95"]
+        by_lr = ", ".join(f"{k}: {v:.3f}" for k, v in row["mean_by_learning_rate"].items())
+        lines.append(
+            f"| {row['task']} | {row['encoder']} | {row['demos'] or '–'} | "
+            f"{row['best_learning_rate']:g} | {len(row['seeds'])} | "
+            + ", ".join(f"{v:.3f}" for v in row["success"])
+            + f" | {row['mean']:.3f} ({lo:.2f}–{hi:.2f}) | {by_lr} |"
+        )
+    if data["aggregates"]:
+        lines += [
+            "",
+            "Aggregates over tasks (rliable; stratified bootstrap 95 % intervals; the seeds "
+            "every task has):",
+            "",
+            "| encoder | runs x tasks | IQM | mean | optimality gap |",
+            "|---|---|---|---|---|",
+        ]
+        for a in data["aggregates"]:
+            cells = [
+                f"{a[k]['value']:.3f} ({a[k]['ci95'][0]:.2f}–{a[k]['ci95'][1]:.2f})"
+                for k in ("iqm", "mean", "optimality_gap")
+            ]
+            lines.append(
+                f"| {a['encoder']} | {a['runs']} x {a['tasks']} | " + " | ".join(cells) + " |"
+            )
+    for fig in data["figures"]:
+        lines += ["", f"![{os.path.basename(fig)}]({os.path.basename(fig)})"]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,232 @@
+"""Studies: the study file checked before anything runs, its grid expanded, run locally end to
+end with a kill in the middle (the rerun finishes only what is missing), failures retried once,
+the slurm executor through submitit's debug executor, and the report on recorded runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import pickle
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from mvp.study.execute import (
+    SlurmJob,
+    attempts,
+    prepare,
+    run_study,
+    state,
+    status,
+    submit_slurm,
+)
+from mvp.study.report import report
+from mvp.study.spec import StudyError, load_study, parse_study
+
+ENCODER = "vit_patch8.mae_pixmc_cpu_tiny"
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def tiny(**over: object) -> dict:
+    data = {
+        "name": "tiny",
+        "tasks": ["FrankaReach", "KukaReach"],
+        "obs": "pixels",
+        "seeds": [0, 1],
+        "iterations": 3,
+        "image_size": 16,
+        "eval_episodes": 1,
+        "encoders": {"mae": ENCODER, "random": {"encoder": ENCODER, "random": True}},
+        "args": ["--num-envs", "2", "--checkpoint-every", "1", "--no-tensorboard"],
+    }
+    data.update(over)
+    return data
+
+
+def write(path: pathlib.Path, data: dict) -> str:
+    def value(v: object) -> str:
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        return json.dumps(v)
+
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"[{k}]")
+            lines += [f"{kk} = {value(vv)}" for kk, vv in v.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"seed": [0]}, "unknown key seed; known keys: args, bc, encoders"),
+        ({"tasks": ["FrankaFly"]}, "unknown task FrankaFly; registered tasks: FrankaReach"),
+        ({"encoders": {"x": "vit_nope.none"}}, "neither a registered encoder"),
+        ({"encoders": {}}, "needs an \\[encoders\\] table"),
+        ({"seeds": [0, 0]}, "each once"),
+        ({"learning_rates": [-1.0]}, "must be positive"),
+        ({"iterations": "3"}, "iterations must be int"),
+        ({"method": "dagger"}, "one of ppo, bc"),
+        ({"task_version": 7}, "task_version 7"),
+        ({"task_options": ["pull=maybe"]}, "task_options for"),
+        ({"executor": {"kind": "k8s"}}, "one of local, slurm"),
+        ({"executor": {"slurm": {"partitions": "gpu"}}}, "unknown key partitions"),
+        ({"method": "bc", "bc": {"demos": [100], "collect": 50}}, "bc.collect 50"),
+    ],
+)
+def test_bad_study_files_are_refused_with_the_valid_choices(change: dict, message: str) -> None:
+    with pytest.raises(StudyError, match=message):
+        parse_study(tiny(**change))
+
+
+def test_grid_names_overrides_and_commands() -> None:
+    study = parse_study(
+        tiny(learning_rates=[5e-4, 1e-3], override=[{"task": "KukaReach", "args": ["--x"]}])
+    )
+    runs = study.runs()
+    assert len(runs) == 2 * 2 * 2 * 2  # seeds x tasks x encoders x learning rates
+    assert runs[0].name == "FrankaReach-v1-pixels-mae-lr0.0005-s0"
+    assert [r.seed for r in runs[:8]] == [0] * 8  # seed-major
+    kuka = next(r for r in runs if r.task == "KukaReach" and r.encoder_label == "random")
+    argv = kuka.train_argv("R")
+    assert argv[:6] == ["train", "--task", "KukaReach", "--task-version", "1", "--obs"]
+    assert "--encoder-random" in argv and argv[-1] == "--x" and "--image-size" in argv
+    assert "--x" not in runs[0].train_argv("R")
+    # The executor is not part of the definition.
+    local = parse_study(tiny(executor={"kind": "local", "parallel": 2}))
+    assert local.definition_hash() == parse_study(tiny()).definition_hash()
+    assert parse_study(tiny(seeds=[0])).definition_hash() != local.definition_hash()
+
+
+def test_another_definition_is_not_run_into_a_study_folder(tmp_path) -> None:
+    prepare(parse_study(tiny()), str(tmp_path))
+    prepare(parse_study(tiny(executor={"kind": "slurm"})), str(tmp_path))  # same runs
+    with pytest.raises(StudyError, match="another definition of study 'tiny' \\(changed: seeds"):
+        prepare(parse_study(tiny(seeds=[0, 1, 2])), str(tmp_path))
+
+
+@pytest.mark.slow
+def test_local_study_killed_then_rerun_finishes_only_what_is_missing(tmp_path) -> None:
+    path = write(tmp_path / "tiny.toml", tiny(iterations=4, executor={"parallel": 2}))
+    out = tmp_path / "study"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mvp.cli", "study", "run", path, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    runs = out / "runs"
+    killed = None
+    deadline = time.time() + 600
+    while time.time() < deadline and killed is None:
+        done = [p for p in runs.glob("*") if (p / "eval.json").exists()] if runs.exists() else []
+        going = (
+            [
+                p
+                for p in runs.glob("*")
+                if (p / "checkpoint.pt").exists() and not (p / "summary.json").exists()
+            ]
+            if runs.exists()
+            else []
+        )
+        if done and going:
+            os.killpg(proc.pid, signal.SIGKILL)  # the study and its run, mid-training
+            killed = going[0]
+        time.sleep(0.05)
+    proc.wait()
+    assert killed is not None, "the study never had a finished run beside a started one"
+    finished_before = {p.name: (p / "summary.json").stat().st_mtime_ns for p in done}
+    study = load_study(path)
+    states = run_study(study, str(out), parallel=2)
+    assert set(states.values()) == {"finished"} and len(states) == 8
+    for name, mtime in finished_before.items():  # not run again
+        assert (runs / name / "summary.json").stat().st_mtime_ns == mtime
+    rows = [json.loads(x) for x in (killed / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1, 2, 3, 4]  # resumed, not restarted
+    assert all(r["state"] == "finished" for r in status(str(out)))
+    data = report(str(out), str(tmp_path / "report"), reps=50)
+    assert {(r["task"], r["encoder"]) for r in data["table"]} == {
+        (t, e) for t in ("FrankaReach", "KukaReach") for e in ("mae", "random")
+    }
+    assert {a["encoder"] for a in data["aggregates"]} == {"mae", "random"}
+    assert all(a["runs"] == 2 and a["tasks"] == 2 for a in data["aggregates"])
+    assert (tmp_path / "report" / "curves.png").stat().st_size > 0
+    assert (tmp_path / "report" / "profiles.png").stat().st_size > 0
+
+
+def test_a_failing_run_is_retried_once_then_marked_failed(tmp_path) -> None:
+    study = parse_study(
+        tiny(
+            obs="state",
+            encoders={},
+            tasks=["FrankaReach"],
+            seeds=[0],
+            args=["--ppo.clip-coef", "-1"],
+        )
+    )
+    states = run_study(study, str(tmp_path))
+    name = study.runs()[0].name
+    assert states == {name: "failed"}
+    tries = attempts(str(tmp_path), name)
+    assert len(tries) == 2 and all(t["exit_status"] > 0 for t in tries)
+    assert "clip-coef" in tries[-1]["log_tail"]
+    assert run_study(study, str(tmp_path)) == {name: "failed"}  # not tried a third time
+    assert len(attempts(str(tmp_path), name)) == 2
+
+
+def test_slurm_executor_through_submitits_debug_executor(tmp_path) -> None:
+    study = parse_study(
+        tiny(
+            obs="state",
+            encoders={},
+            tasks=["FrankaReach"],
+            seeds=[0, 1],
+            iterations=1,
+            executor={"kind": "slurm", "slurm": {"partition": "gpu", "time_min": 30}},
+        )
+    )
+    runs = prepare(study, str(tmp_path))
+    job = SlurmJob(str(tmp_path), runs[0])
+    again = pickle.loads(pickle.dumps(job))  # submitit pickles the job
+    assert again.run == runs[0]
+    requeued = job.checkpoint()  # what submitit calls on preemption or time-out
+    assert requeued.function.run == runs[0]
+    jobs = submit_slurm(study, str(tmp_path), runs, cluster="debug")
+    assert [j.result() for j in jobs] == ["finished", "finished"]
+    assert all(state(str(tmp_path), r.name) == "finished" for r in runs)
+
+
+def test_report_on_the_recorded_runs(tmp_path) -> None:
+    records = REPO / "docs" / "runs"
+    data = report(str(records), str(tmp_path), reps=50)
+    rows = {(r["task"], r["encoder"]): r for r in data["table"]}
+    reach = json.loads((records / "FrankaReach-v1-state-s0.json").read_text())["eval"]
+    assert rows[("FrankaReach", "state")]["success"] == [reach["success_rate"]]
+    assert any(a["encoder"] == "state" for a in data["aggregates"])
+    assert all(r["version"] == 1 for r in data["runs"])
+    assert "| FrankaReach | state |" in (tmp_path / "report.md").read_text()
+
+
+def test_the_projects_study_files_parse() -> None:
+    for path in sorted((REPO / "studies").glob("*.toml")):
+        try:
+            study = load_study(str(path))
+        except StudyError as err:  # an encoder file a documented command makes first
+            assert "nor a file here" in str(err), (path, err)
+            continue
+        assert study.runs(), path
+
+
+def test_study_file_errors_name_the_file(tmp_path) -> None:
+    with pytest.raises(StudyError, match="no study file"):
+        load_study(str(tmp_path / "none.toml"))
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    with pytest.raises(StudyError, match="not valid TOML"):
+        load_study(str(bad))
