@@ -119,7 +119,9 @@ def test_a_figure_never_mixes_task_versions(tmp_path) -> None:
         (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
         (run / "config.json").write_text(json.dumps({"task": "FrankaReach", **config}))
     out = str(tmp_path / "fig.png")
-    plot_success([("a", str(tmp_path / "old")), ("b", str(tmp_path / "v0"))], out)  # both v0
+    plot_success([("a", str(tmp_path / "v0")), ("b", str(tmp_path / "v0"))], out)
+    with pytest.raises(ValueError, match="names no task version"):  # an earlier mvp's run
+        plot_success([("a", str(tmp_path / "old"))], out)
     with pytest.raises(ValueError, match=r"never mixes task versions: .*v0 \(v0\), .*v1 \(v1\)"):
         plot_panels(
             [("x", [("a", str(tmp_path / "v0"))]), ("y", [("b", str(tmp_path / "v1"))])], out

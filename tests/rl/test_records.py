@@ -26,7 +26,7 @@ def _run(tmp_path, finished: bool = True):
         for i in range(1, 5)
     ]
     (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    (run / "config.json").write_text(json.dumps({"task": "KukaPick", "seed": 0}))
+    (run / "config.json").write_text(json.dumps({"task": "KukaPick", "task_version": 1, "seed": 0}))
     if finished:
         (run / "summary.json").write_text(json.dumps({"iterations": 4}))
         (run / "eval.json").write_text(json.dumps({"success_rate": 0.5, "episodes": 200}))
@@ -71,12 +71,12 @@ def test_bad_records_and_folders_are_refused_clearly(tmp_path) -> None:
     with pytest.raises(RecordError, match="no rows"):
         make_record(str(empty))
     bad = tmp_path / "bad.json"
-    bad.write_text('{"format": 1, "metrics": ')
+    bad.write_text('{"format": 2, "metrics": ')
     with pytest.raises(RecordError, match="bad JSON"):
         load_record(str(bad))
     bad.write_text(json.dumps({"format": 99, "metrics": {}}))
-    with pytest.raises(RecordError, match="format 1"):
+    with pytest.raises(RecordError, match="format 2"):
         load_record(str(bad))
-    bad.write_text(json.dumps({"format": 1, "metrics": {"a": [1], "b": [1, 2]}}))
+    bad.write_text(json.dumps({"format": 2, "metrics": {"a": [1], "b": [1, 2]}}))
     with pytest.raises(RecordError, match="unequal lengths"):
         load_record(str(bad))

@@ -15,7 +15,8 @@ def _run(root, name: str, task: str, evaluated: bool, **config) -> None:
     run = root / name
     run.mkdir(parents=True)
     ppo = dataclasses.asdict(PPOConfig()) | config.pop("ppo", {})
-    cfg = {"task": task, "task_options": [], "seed": 0, "learning_rate": 0.0, "ppo": ppo} | config
+    cfg = {"task": task, "task_version": 0, "task_options": [], "seed": 0, "learning_rate": 0.0}
+    cfg = cfg | {"ppo": ppo} | config
     (run / "config.json").write_text(json.dumps(cfg))
     rows = [
         {"iteration": i, "env_steps": 8192 * i, "success_rate": 0.25 * i, "iteration_time": 30.0}
@@ -41,13 +42,12 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
         evaluated=False,
         learning_rate=1e-3,
         iterations=4000,
-        arm_target_lead=0.3,
         init_from="/somewhere/runs/FrankaMove-state-s0/",
-        task_options=["held_reward=true"],
+        task_options=["held_reward=true", "arm_target_bound=0.3"],
         ppo={"clip_value_loss": False, "hidden": [64, 64]},
     )
     _run(runs, "FrankaMove-v1-state-s0", "FrankaMove", evaluated=True, task_version=1)
-    # Runs from before versions were stored (the first two) are v0: reported without the v1 run.
+    # The v0 runs (the first two) are reported without the v1 run.
     oracle_report.oracle_report(str(runs), str(figs), str(records), version=0)
     table = capsys.readouterr().out.splitlines()
     assert len(table) == 4

@@ -15,9 +15,10 @@ import tyro
 from mvp.cli import main
 from mvp.envs import PixMCEnv
 from mvp.rl.build import make_run_env
-from mvp.rl.config import TrainConfig, config_from_dict, run_task
+from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.evaluate import evaluate, load_policy, wilson_interval
 from mvp.rl.ppo import PPOConfig
+from mvp.rl.records import RecordError
 from mvp.rl.runner import Runner, train
 from mvp.runs import NonFiniteLossError
 from mvp.runs.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -184,15 +185,13 @@ def test_the_task_version_reaches_the_env_and_stays_with_the_run(tmp_path) -> No
     assert tyro.cli(TrainConfig, args=["--task-version", "0"]).task_version == 0
 
 
-def test_a_config_from_before_versions_is_v0_with_its_bound_as_a_task_option() -> None:
-    old = {"task": "FrankaMove", "task_options": ["held_reward=true"], "arm_target_lead": 0.3}
-    cfg = config_from_dict(old)
-    assert cfg.task_version == 0
-    assert cfg.task_options == ("held_reward=true", "arm_target_bound=0.3")
-    task = run_task(cfg)
-    assert task.id == "FrankaMove-v0" and task.arm_target_bound == 0.3 and task.held_reward
-    plain = config_from_dict({"task": "FrankaMove", "arm_target_lead": 0.0})
-    assert plain.task_options == () and run_task(plain).arm_target_bound is None
+def test_a_config_of_an_earlier_mvp_is_refused_clearly() -> None:
+    with pytest.raises(RecordError, match="names no task version"):
+        config_from_dict({"task": "FrankaMove", "arm_target_lead": 0.3})
+    with pytest.raises(CheckpointError, match="settings this mvp does not know"):
+        config_from_dict({"task": "FrankaMove", "task_version": 0, "arm_target_lead": 0.3})
+    cfg = config_from_dict({"task": "FrankaMove", "task_version": 0, "task_options": ["a=1"]})
+    assert cfg.task_version == 0 and cfg.task_options == ("a=1",)
 
 
 def test_resume_and_eval_keep_the_runs_own_version(tmp_path) -> None:

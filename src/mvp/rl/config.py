@@ -9,7 +9,7 @@ from typing import Any, Literal
 from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.presets import preset_iterations, preset_learning_rate
-from mvp.rl.records import migrate_config
+from mvp.rl.records import config_version
 from mvp.runs.checks import check_numbers
 
 
@@ -106,12 +106,24 @@ class TrainConfig:
         return self.learning_rate or preset_learning_rate(self.task)
 
 
-def config_from_dict(d: dict[str, Any]) -> TrainConfig:
-    d = migrate_config(d)
+def config_from_dict(d: dict[str, Any], where: str = "the run") -> TrainConfig:
+    """A stored run config (config.json, a checkpoint's, a record's) as a TrainConfig; one of
+    an earlier mvp (no task version, settings since removed) is refused clearly."""
+    config_version(d, where)
+    d = dict(d)
     ppo = dict(d.pop("ppo", {}))
     if "hidden" in ppo:
         ppo["hidden"] = tuple(ppo["hidden"])
-    return TrainConfig(**d, ppo=PPOConfig(**ppo))
+    d["task_options"] = tuple(d.get("task_options", ()))
+    try:
+        return TrainConfig(**d, ppo=PPOConfig(**ppo))
+    except TypeError as err:
+        from mvp.runs.checkpoint import CheckpointError
+
+        raise CheckpointError(
+            f"{where}: its config has settings this mvp does not know ({err}); it was written "
+            "by an earlier mvp: train the run afresh"
+        ) from err
 
 
 def run_task(cfg: TrainConfig) -> Task:

@@ -87,7 +87,9 @@ def plot_panels(
     for _, runs in panels:
         for _, run in runs:
             if isinstance(run, str | os.PathLike):
-                versions.setdefault(run_version(os.fspath(run)), os.fspath(run))
+                version = run_version(os.fspath(run))
+                if version is not None:
+                    versions.setdefault(version, os.fspath(run))
     if len(versions) > 1:
         named = ", ".join(f"{path} (v{v})" for v, path in sorted(versions.items()))
         raise ValueError(f"a figure never mixes task versions: {named}; draw each on its own")

@@ -10,9 +10,11 @@ import json
 import os
 from typing import Any
 
+from mvp.errors import UserError
 from mvp.files import write_text_atomic
 
-RECORD_FORMAT = 1
+RECORD_FORMAT = 2
+"""2: every config names its task version (format 1's records of earlier runs did not)."""
 # Curves a record keeps: enough for docs/results.md's tables and figures, and the entropy (the
 # policy's action std), value loss and KL that a diagnosis of a stalled run starts from. The
 # policy loss, clip fraction and timings other than the iteration's stay in metrics.jsonl.
@@ -30,7 +32,7 @@ RECORD_KEYS = (
 RECORD_PREFIXES = ("criterion/", "reward/")
 
 
-class RecordError(ValueError):
+class RecordError(UserError, ValueError):
     """A run record that cannot be read."""
 
 
@@ -42,31 +44,24 @@ def read_metrics(path: str) -> list[dict[str, Any]]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def migrate_config(d: dict[str, Any]) -> dict[str, Any]:
-    """A stored run config (config.json, a checkpoint's or a record's) in today's fields: runs
-    from before task versions were version 0, their env option `arm_target_lead` is the task
-    option `arm_target_bound`, and the copy of the learning rate they kept under `ppo` (the
-    preset's or `--learning-rate`, which `learning_rate` and the task still give) is dropped."""
-    d = dict(d)
-    d.setdefault("task_version", 0)
-    if "learning_rate" in d.get("ppo", {}):
-        d["ppo"] = dict(d["ppo"])
-        del d["ppo"]["learning_rate"]
-    options = list(d.get("task_options", ()))  # runs before task options had none
-    lead = d.pop("arm_target_lead", 0.0)
-    if lead:
-        options.append(f"arm_target_bound={lead:g}")
-    d["task_options"] = tuple(options)
-    return d
+def config_version(config: dict[str, Any], where: str) -> int:
+    """The task version a stored run config names (a RecordError for a config without one)."""
+    if "task_version" not in config:
+        raise RecordError(
+            f"{where}: its config names no task version; it was written by an mvp from before "
+            "task versions (0.1.0 development), which this one does not read: train the run "
+            "afresh"
+        )
+    return int(config["task_version"])
 
 
-def run_version(path: str) -> int:
-    """The task version of a run folder or record file (0: from before versions were stored)."""
+def run_version(path: str) -> int | None:
+    """The task version of a run folder or record file (None: a folder without config.json,
+    e.g. metrics alone)."""
     if path.endswith(".json") and os.path.isfile(path):
-        config = load_record(path)["config"]
-    else:
-        config = _json_or_none(os.path.join(path, "config.json")) or {}
-    return int(migrate_config(config)["task_version"])
+        return config_version(load_record(path)["config"], path)
+    config = _json_or_none(os.path.join(path, "config.json"))
+    return None if config is None else config_version(config, path)
 
 
 def _json_or_none(path: str) -> dict[str, Any] | None:
@@ -98,7 +93,7 @@ def make_record(run_dir: str) -> dict[str, Any]:
         "config": config,
         "summary": _json_or_none(os.path.join(run_dir, "summary.json")),
         "eval": _json_or_none(os.path.join(run_dir, "eval.json")),
-        # `mvp eval --sample`: the same evaluation with sampled actions (absent in older records)
+        # `mvp eval --sample`: the same evaluation with sampled actions
         "eval_sampled": _json_or_none(os.path.join(run_dir, "eval-sampled.json")),
         "metrics": {k: [_short(r.get(k)) for r in rows] for k in keys},
     }

@@ -12,7 +12,7 @@ other criteria (e.g. Cabinet `opened`) and, where `mvp eval --sample` ran, the s
 sampled actions; a run without summary.json (still running, or stopped before its budget) is
 marked unfinished. Writes docs/figures/oracle_<Task>-v<version>.png with the curves of every
 run of the task. Only runs of one task version are reported (`--version`, default the
-benchmark's; runs from before versions were stored are version 0): a table or figure never mixes
+benchmark's): a table or figure never mixes
 the rules of two versions.
 
 With `--records DIR`, each run folder's record (`mvp.rl.records`: config, summary, eval and
@@ -29,7 +29,7 @@ import os
 from mvp.envs.tasks import VERSION
 from mvp.rl.plots import plot_success
 from mvp.rl.ppo import PPOConfig
-from mvp.rl.records import load_record, make_record, migrate_config, record_rows, write_record
+from mvp.rl.records import config_version, load_record, make_record, record_rows, write_record
 
 
 def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
@@ -90,8 +90,8 @@ def oracle_report(
     print("|---|---|---|---|---|---|---|---|")
     by_task: dict[str, list[tuple[str, list[dict]]]] = {}
     for name, record in _runs(runs_dir, records_dir).items():
-        cfg = migrate_config(record["config"])
-        if cfg["task_version"] != version:
+        cfg = record["config"]
+        if config_version(cfg, name) != version:
             continue
         rows, e = record_rows(record), record["eval"]
         task, options = cfg["task"], " ".join(cfg["task_options"])

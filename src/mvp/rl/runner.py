@@ -17,7 +17,6 @@ from mvp.rl.build import build_model, check_encoder, encoder_identity, make_run_
 from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.gae import compute_gae
 from mvp.rl.ppo import PPO
-from mvp.rl.records import migrate_config
 from mvp.rl.storage import RolloutStorage
 from mvp.runs import (
     CHECKPOINT,
@@ -217,7 +216,7 @@ class Runner:
                 f"checkpoint is for {ckpt['task']} ({ckpt['obs']}), "
                 f"not {self.cfg.task} ({self.cfg.obs})"
             )
-        version = migrate_config(ckpt["config"])["task_version"]
+        version = ckpt["config"]["task_version"]
         if version != self.cfg.task_version:
             raise CheckpointError(
                 f"checkpoint was trained under {ckpt['task']}-v{version}'s rules, and this run is "

@@ -92,13 +92,14 @@ def record_results(records_dir: str) -> list[Result]:
     """The PPO run records of a folder, labelled by their configs."""
     from mvp.rl.config import config_from_dict
     from mvp.rl.records import RecordError, load_record, record_rows
+    from mvp.runs.checkpoint import CheckpointError
 
     out = []
     for path in sorted(glob.glob(os.path.join(records_dir, "*.json"))):
         try:
             record = load_record(path)
             cfg = config_from_dict(record["config"])
-        except (RecordError, TypeError, KeyError):
+        except (RecordError, CheckpointError, TypeError, KeyError):
             continue  # not a PPO run record
         ev = record.get("eval")
         out.append(
