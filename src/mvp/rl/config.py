@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
 from mvp.rl.ppo import PPOConfig
-from mvp.rl.presets import preset_iterations, preset_learning_rate
+from mvp.rl.presets import preset_iterations, preset_learning_rate, preset_normalize_value
 from mvp.rl.records import config_version
 from mvp.runs.checks import check_numbers
 
@@ -91,6 +92,9 @@ class TrainConfig:
             value = getattr(self, name)
             if value and os.path.isfile(value):
                 setattr(self, name, os.path.abspath(value))
+        if self.ppo.normalize_value is None:  # the preset's, chosen once, kept in the config
+            value = preset_normalize_value(self.task, self.task_version)
+            self.ppo = dataclasses.replace(self.ppo, normalize_value=value)
         check_numbers(
             self,
             positive=("num_envs", "checkpoint_every", "image_size"),

@@ -49,10 +49,11 @@ class PPOConfig:
     """Standardise the oracle state by running mean and variance over the rollouts (updated after
     each iteration's update; clipped to +-5). Not in the paper, whose PPO used the raw state;
     `--obs state` only (pixel features have their own trainable LayerNorm)."""
-    normalize_value: bool = False
+    normalize_value: bool | None = None
     """Fit the critic to returns standardised by their running mean and variance (updated with
     each rollout's returns before its update); the logged value loss is then in those units. Not
-    in the paper, whose critic fit the raw returns."""
+    in the paper, whose critic fit the raw returns. None: the task preset's (on for the v1 Move
+    tasks, off elsewhere: mvp.rl.presets), fixed in the run's config when it is made."""
 
     def __post_init__(self) -> None:
         check_numbers(

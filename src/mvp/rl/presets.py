@@ -1,4 +1,5 @@
-"""Per-task PPO presets from the paper: iteration budgets and learning rates."""
+"""Per-task PPO presets: the paper's iteration budgets and learning rates, and the one change
+from the paper's settings a task's preset makes (the critic of the v1 Move tasks)."""
 
 from __future__ import annotations
 
@@ -32,3 +33,19 @@ def preset_iterations(task: str) -> int:
 
 def preset_learning_rate(task: str) -> float:
     return LEARNING_RATES.get(task, 1e-3)
+
+
+NORMALIZE_VALUE = {"Move": True}
+"""Task families (rules version 1 on) whose critic fits standardised returns
+(`--ppo.normalize-value`). Move: a carrying policy's returns reach thousands, and with the
+paper's value clip (0.1 per update) the critic's error stays large where the policy must learn
+to stop at the goal; with standardised returns FrankaMove-v1 learned to lift and carry about
+three times sooner and to stop at the goal (docs/notes/move-shaping.md)."""
+
+
+def preset_normalize_value(task: str, version: int) -> bool:
+    try:
+        family = task_family(task)
+    except KeyError:  # an unknown task: refused, with the valid names, where the task is made
+        return False
+    return version >= 1 and NORMALIZE_VALUE.get(family, False)

@@ -29,6 +29,7 @@ import os
 from mvp.envs.tasks import VERSION
 from mvp.rl.plots import plot_success
 from mvp.rl.ppo import PPOConfig
+from mvp.rl.presets import preset_normalize_value
 from mvp.rl.records import config_version, load_record, make_record, record_rows, write_record
 
 
@@ -51,22 +52,27 @@ def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
     return dict(sorted(runs.items()))
 
 
-def _ppo_overrides(ppo: dict) -> list[tuple[str, str]]:
-    """(label, command-line flag) of each PPO setting that differs from the paper's default
-    (the learning rate is not a PPO setting: the task preset sets it, `--learning-rate`
-    overrides it)."""
+def _ppo_overrides(ppo: dict, task: str, version: int) -> list[tuple[str, str]]:
+    """(label, command-line flag) of each PPO setting that differs from the task preset's (the
+    paper's defaults, and the v1 Move critic: mvp.rl.presets; the learning rate is not a PPO
+    setting: the task preset sets it, `--learning-rate` overrides it)."""
     out = []
     for field in dataclasses.fields(PPOConfig):
         name, default = field.name, field.default
         if name not in ppo:
             continue
         value = ppo[name]
+        if name == "normalize_value":  # a preset (None in PPOConfig: the preset's)
+            default = preset_normalize_value(task, version)
+            value = default if value is None else value
         if isinstance(default, tuple):
             value = tuple(value)
         if value == default:
             continue
         flag = "--ppo." + name.replace("_", "-")
-        if isinstance(default, bool):
+        if name == "normalize_value":
+            out.append((f"{name}={value}", f"{flag} {value}"))
+        elif isinstance(default, bool):
             out.append((f"{name}={value}", flag if value else flag.replace(".", ".no-", 1)))
         else:
             text = " ".join(map(str, value)) if isinstance(value, tuple) else f"{value:g}"
@@ -120,7 +126,7 @@ def oracle_report(
             parent = os.path.basename(os.path.normpath(cfg["init_from"]))
             cmd += f" --init-from runs/{parent}"
             label += f" from {parent}"
-        for text, flag in _ppo_overrides(cfg.get("ppo", {})):
+        for text, flag in _ppo_overrides(cfg.get("ppo", {}), task, version):
             cmd += f" {flag}"
             label += f" {text}"
         print(

@@ -130,12 +130,12 @@ def _encoder_label(cfg: Any) -> str:
             label += " (random)"
     if cfg.task_options:
         label += " " + " ".join(cfg.task_options)
-    for flag, on in (
-        ("normalize-value", cfg.ppo.normalize_value),
-        ("normalize-obs", cfg.ppo.normalize_obs),
-    ):
-        if on:
-            label += f" +{flag}"
+    from mvp.rl.presets import preset_normalize_value
+
+    if cfg.ppo.normalize_value != preset_normalize_value(cfg.task, cfg.task_version):
+        label += f" normalize-value={cfg.ppo.normalize_value}"
+    if cfg.ppo.normalize_obs:
+        label += " +normalize-obs"
     return label
 
 

@@ -26,7 +26,7 @@ behaviour cloning) as one typed, validated TOML file, expanded into ordinary run
 
     [[override]]                         # runs matching every given key get more flags
     task = "FrankaMove"
-    args = ["--ppo.normalize-value"]
+    args = ["--ppo.no-clip-value-loss"]
 
     [executor]
     kind = "local"                       # "local" or "slurm"

@@ -1,0 +1,43 @@
+"""Task presets: the paper's budgets and learning rates, and the v1 Move critic on standardised
+returns, chosen once when a run's config is made and kept in it."""
+
+from __future__ import annotations
+
+import tyro
+
+from mvp.rl.config import TrainConfig, config_from_dict
+from mvp.rl.presets import preset_iterations, preset_learning_rate, preset_normalize_value
+
+
+def test_paper_budgets_and_learning_rates() -> None:
+    assert [preset_iterations(t) for t in ("KukaReach", "FrankaCabinet", "KukaPick")] == [
+        500,
+        1000,
+        2000,
+    ]
+    assert preset_learning_rate("FrankaMove") == 1.5e-3 and preset_learning_rate("KukaMove") == 5e-4
+
+
+def test_move_critic_preset_is_fixed_in_the_config() -> None:
+    assert preset_normalize_value("FrankaMove", 1) and preset_normalize_value("KukaMove", 1)
+    assert not preset_normalize_value("FrankaMove", 0)  # v0 keeps the paper's learner
+    assert not preset_normalize_value("FrankaPick", 1) and not preset_normalize_value("Nope", 1)
+    assert tyro.cli(TrainConfig, args=["--task", "FrankaMove"]).ppo.normalize_value is True
+    assert tyro.cli(TrainConfig, args=["--task", "FrankaReach"]).ppo.normalize_value is False
+    off = ["--task", "FrankaMove", "--ppo.normalize-value", "False"]
+    assert tyro.cli(TrainConfig, args=off).ppo.normalize_value is False  # the flag overrides
+    v0 = ["--task", "FrankaMove", "--task-version", "0"]
+    assert tyro.cli(TrainConfig, args=v0).ppo.normalize_value is False
+    # A stored config keeps what its run had, whatever the preset says now.
+    stored = {"task": "FrankaMove", "task_version": 1, "ppo": {"normalize_value": False}}
+    assert config_from_dict(stored).ppo.normalize_value is False
+
+
+def test_the_preset_reaches_the_model(make_env) -> None:
+    from mvp.rl.build import build_model
+
+    env = make_env("FrankaMove", num_envs=1)
+    model, _ = build_model(TrainConfig(task="FrankaMove"), env)
+    assert model.value_norm is not None
+    plain, _ = build_model(TrainConfig(task="FrankaMove", task_version=0), env)
+    assert plain.value_norm is None
