@@ -246,3 +246,18 @@ def test_latch_counts_consecutive_steps_and_holds_until_reset() -> None:
     once.update(only_1)
     once.update(only_0)
     np.testing.assert_array_equal(once.reached, [True, True])
+
+
+@pytest.mark.parametrize("name", ["FrankaReach", "KukaCabinet", "FrankaCabinet", "KukaMove"])
+def test_raw_and_weighted_terms_both_reported(make_env, name: str) -> None:
+    """Each weighted term is its robot's weight times the raw term the env also reports."""
+    env = make_env(name, num_envs=2)
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.zeros((2, env.action_dim), dtype=np.float32))
+    raw, weighted = info["raw_terms"], info["reward_terms"]
+    assert set(weighted) == set(raw) | {"action_penalty"}
+    weights = env.task.weights.terms()
+    for k, v in raw.items():
+        np.testing.assert_allclose(weighted[k].numpy(), weights[k] * v.numpy(), rtol=1e-6)
+    np.testing.assert_allclose(sum(weighted.values()).numpy(), reward.numpy(), rtol=1e-5)
+    assert type(env.task).robot_weights.keys() == {"franka", "kuka"}

@@ -331,7 +331,8 @@ class PixMCEnv:
         self._pool.run(self._physics, self._chunks)
         r = self._read()
 
-        terms = self.task.reward_terms(r)
+        raw = self.task.raw_terms(r)
+        terms = self.task.reward_terms(r, raw)
         terms["action_penalty"] = -ACTION_PENALTY * np.sum(a * a, axis=-1)
         reward = sum(terms.values())
         cond = self.task.success(r)
@@ -351,6 +352,7 @@ class PixMCEnv:
             "success": self._tensor(self.success.astype(np.float32)),
             "criteria": {k: self._tensor(v.astype(np.float32)) for k, v in self.criteria.items()},
             "reward_terms": {k: self._tensor(v.astype(np.float32)) for k, v in terms.items()},
+            "raw_terms": {k: self._tensor(np.asarray(v, np.float32)) for k, v in raw.items()},
             "arm_contact": self._tensor(arm_contact),
             "episode_return": self._tensor(self.episode_return.astype(np.float32)),
             "episode_length": self._tensor(self.episode_step.copy()),

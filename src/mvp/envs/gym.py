@@ -74,6 +74,7 @@ class PixMCVectorEnv(VectorEnv):
             "success": info["success"].cpu().numpy(),
             "criteria": {k: v.cpu().numpy() for k, v in info["criteria"].items()},
             "reward_terms": {k: v.cpu().numpy() for k, v in info["reward_terms"].items()},
+            "raw_terms": {k: v.cpu().numpy() for k, v in info["raw_terms"].items()},
             "episode_return": info["episode_return"].cpu().numpy(),
             "episode_length": info["episode_length"].cpu().numpy(),
         }

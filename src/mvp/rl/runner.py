@@ -344,6 +344,8 @@ class Runner:
             )
             for k, v in info["reward_terms"].items():
                 terms_sum[k] += float(v.mean())
+            for k, v in info["raw_terms"].items():
+                terms_sum[f"raw/{k}"] += float(v.mean())
             done = info["done"]
             if done.any():
                 self.episodes["success"].extend(info["success"][done].tolist())
@@ -366,7 +368,10 @@ class Runner:
             self.cfg.ppo.gamma,
             self.cfg.ppo.gae_lambda,
         )
-        stats = {f"reward/{k}": v / storage.num_steps for k, v in terms_sum.items()}
+        stats = {  # weighted terms as reward/<term>, the unweighted ones as raw/<term>
+            (k if k.startswith("raw/") else f"reward/{k}"): v / storage.num_steps
+            for k, v in terms_sum.items()
+        }
         stats["rollout_time"] = rollout_time
         return stats
 

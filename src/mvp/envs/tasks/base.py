@@ -12,6 +12,7 @@ rule can be compared on its own (`make_task("KukaCabinet", pull=False)`: v1 with
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -138,9 +139,28 @@ class Task:
         """(N, feature_dim) oracle task features (world-frame positions)."""
         raise NotImplementedError
 
-    def reward_terms(self, r: Readings) -> dict[str, np.ndarray]:
-        """Named, weighted reward terms (N,) each; the env adds the action penalty and sums them."""
+    robot_weights: dict[str, Any] = {}
+    """robot name -> the task's reward weights for that robot (a frozen dataclass whose
+    `terms()` maps each reward term to its weight)."""
+
+    @property
+    def weights(self) -> Any:
+        """This robot's reward weights (see `robot_weights`)."""
+        return self.robot_weights[self.robot.name]
+
+    def raw_terms(self, r: Readings) -> dict[str, np.ndarray]:
+        """Named unweighted reward terms (N,) each: an inverse distance, an indicator, an
+        opening; `reward_terms` multiplies each by its weight."""
         raise NotImplementedError
+
+    def reward_terms(
+        self, r: Readings, raw: dict[str, np.ndarray] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Named, weighted reward terms (N,) each (weight x raw term); the env adds the action
+        penalty and sums them."""
+        raw = self.raw_terms(r) if raw is None else raw
+        weights = self.weights.terms()
+        return {k: weights[k] * v for k, v in raw.items()}
 
     def success(self, r: Readings) -> np.ndarray:
         """(N,) bool: the task condition; success latches after it holds for 10 steps."""

@@ -28,11 +28,13 @@ drops the term, `pull=True` adds it whatever the version; the default, None, is 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from mvp.envs.assets.cabinet import OPEN_MAX, PROP_CENTER, PROP_SPACING, add_cabinet
 from mvp.envs.robots import Robot
 from mvp.envs.scene import add_task_sensor
 from mvp.envs.tasks.base import Readings, Task, check_flag
@@ -40,88 +42,72 @@ from mvp.envs.tasks.fingers import (
     finger_distances,
     finger_feature_dim,
     finger_features,
-    finger_terms,
+    finger_raw_terms,
+    finger_weights,
     use_grasp_friction,
 )
 
 ROOT_CENTER = (0.05, 0.0, 0.45)
 ROOT_RANGE = (0.075, 0.075, 0.05)
 """Cabinet root reset: centre + U(-range, range) per axis."""
-OPEN_MAX = 0.4
-"""Drawer slide range [0, OPEN_MAX] metres along +x."""
-DRAWER_DAMPING = 10.0
-HANDLE_POS = (0.36, 0.0, 0.33)
-"""Handle bar centre in the cabinet root frame."""
-PROP_SIZE = 0.08
-PROP_DENSITY = 400.0
-PROP_SPACING = 0.045
-PROP_CENTER = (0.11, 0.0, 0.3105)
-"""Centre of the 2 x 2 prop grid in the root frame (resting on the drawer bottom, +0.5 mm)."""
-
-# Reward weights (docs/tasks.md, Cabinet).
-FINGER_WEIGHTS = {
-    "franka": {"lf": 0.06, "rf": 0.06},  # pull each finger point toward the handle
-    "kuka": {"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08},  # thumb counts double
-}
-FINGER_EPS = {"franka": 0.016, "kuka": 0.04}  # weight / (eps + max(d, FINGER_DMIN))
+FINGER_EPS = {"franka": 0.016, "kuka": 0.04}
 FINGER_DMIN = 0.008
-AROUND_WEIGHT = 1.0  # Franka: 1.0 * 0.5 while the handle is between the fingers in height
-OPENED_WEIGHT = 2.0  # 2.0 * 0.5 once the drawer is open more than OPENED
+"""Finger terms: weight / (FINGER_EPS + max(d, FINGER_DMIN))."""
 OPENED = 0.01
-OPEN_WEIGHT = 6.0  # 6.0 * open: dense reward for every centimetre opened
-PULL_WEIGHT = 3.0  # Franka: 3.0 * around * (1 - leaves) * 2 open: opening while holding the handle
-# (Kuka with the `pull` option: 3.0 * holds * 2 open)
 LEAVE_DIST = 0.04  # Franka: the fingers "leave" the handle when either is this far from it
-GOAL_WEIGHT = 2.0  # 2.0 * 0.5 within GOAL_DIST of fully open
 GOAL_DIST = 0.1
+
+
+@dataclass(frozen=True)
+class CabinetWeights:
+    """Cabinet's reward weights for one robot (docs/tasks.md, Cabinet): reward = sum of weight
+    x raw term."""
+
+    fingers: dict[str, float]
+    """finger point -> weight of its pull toward the handle (x 1 / (eps + max(d, 0.008)))."""
+    pull: float
+    """x (hand on the handle) x open: opening while holding the handle. Franka 3.0 (the spec's
+    3.0 x around x (1 - leaves) x 2 open, around being 0.5); Kuka 6.0 (v1's 3.0 x holds x 2 open,
+    holds being 1)."""
+    around: float = 0.0
+    """Franka: x 1 while the handle is between the finger points in height (the spec's 1.0 x
+    0.5); the Kuka reward has no such term."""
+    opened_bonus: float = 1.0
+    """x 1 once the drawer is open more than OPENED (the spec's 2.0 x 0.5)."""
+    open: float = 6.0
+    """x open (metres): dense reward for every centimetre opened."""
+    goal_bonus: float = 1.0
+    """x 1 within GOAL_DIST of fully open (the spec's 2.0 x 0.5)."""
+
+    def terms(self) -> dict[str, float]:
+        terms = finger_weights(self.fingers)
+        if self.around:
+            terms["around"] = self.around
+        return terms | {
+            "opened_bonus": self.opened_bonus,
+            "open": self.open,
+            "pull": self.pull,
+            "goal_bonus": self.goal_bonus,
+        }
+
+
+WEIGHTS = {
+    "franka": CabinetWeights({"lf": 0.06, "rf": 0.06}, pull=3.0, around=0.5),
+    "kuka": CabinetWeights({"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08}, pull=6.0),
+}
+"""The thumb counts double: it opposes the three fingers."""
 
 SUCCESS_OPEN = 0.32
 """Success: open >= SUCCESS_OPEN with the hand on the handle (Franka: neither finger leaves;
 Kuka: index and thumb within HOLD_DIST)."""
 HOLD_DIST = 0.04
 
-HANDLE_HALF = (0.01, 0.1, 0.02)
-"""Handle bar half extents: 2 cm deep, 20 cm wide, 4 cm tall; flat faces for the finger pads."""
-HANDLE_FRICTION = (2.0, 0.01, 0.0001)
-HANDLE_CONDIM = 4
-DRAWER_DENSITY = 300.0
-CARCASS_RGBA = (0.80, 0.76, 0.68, 1.0)
-DRAWER_RGBA = (0.88, 0.85, 0.78, 1.0)
-HANDLE_RGBA = (0.22, 0.22, 0.25, 1.0)
-PROP_RGBA = (
-    (0.85, 0.33, 0.10, 1),
-    (0.93, 0.69, 0.13, 1),
-    (0.49, 0.18, 0.56, 1),
-    (0.30, 0.75, 0.93, 1),
-)
-
-# Carcass panels in the root frame: (centre, half extents). Outside: x in [-0.11, 0.29],
-# y in [-0.3, 0.3], z in [-0.45, 0.45]; the drawer compartment is z in [0.25, 0.43].
-_CARCASS = (
-    ((0.09, 0.0, 0.44), (0.20, 0.30, 0.01)),  # top
-    ((0.09, 0.0, -0.44), (0.20, 0.30, 0.01)),  # bottom
-    ((0.09, 0.29, 0.0), (0.20, 0.01, 0.43)),  # side
-    ((0.09, -0.29, 0.0), (0.20, 0.01, 0.43)),  # side
-    ((-0.10, 0.0, 0.0), (0.01, 0.28, 0.43)),  # back
-    ((0.09, 0.0, 0.24), (0.20, 0.28, 0.01)),  # shelf under the drawer
-    ((0.28, 0.0, -0.095), (0.01, 0.28, 0.335)),  # closed front below the drawer
-)
-# Drawer panels in the root frame (drawer closed); the front face is at x = 0.31, 5 cm behind
-# the handle centre.
-_DRAWER = (
-    ((0.30, 0.0, 0.34), (0.01, 0.29, 0.085)),  # front, in front of the carcass
-    ((0.11, 0.0, 0.2625), (0.18, 0.265, 0.0075)),  # bottom
-    ((0.11, 0.26, 0.32), (0.18, 0.005, 0.05)),  # side
-    ((0.11, -0.26, 0.32), (0.18, 0.005, 0.05)),  # side
-    ((-0.065, 0.0, 0.32), (0.005, 0.255, 0.05)),  # back
-)
-_STANDOFF_Y = 0.085
-
 
 class Cabinet(Task):
     table = False
     episode_length = 500
     criteria_names = ("opened",)
+    robot_weights = WEIGHTS
     """`opened`: open >= SUCCESS_OPEN wherever the hand is, the original PixMC code's success
     (it dropped the hand condition), so that runs can be compared with the paper's curves."""
 
@@ -134,64 +120,17 @@ class Cabinet(Task):
         self.pull = pull
         """Whether the reward has the `pull` term."""
         self.feature_dim = finger_feature_dim(robot) + 1  # + to_goal: Franka 16, Kuka 31
+        # The hand conditions, chosen once per robot: of the success (Franka: neither finger
+        # leaves the handle; Kuka: index and thumb tips on it) and of the pull term (Franka: the
+        # fingers also around the handle; Kuka: as its success).
+        franka = robot.name == "franka"
+        self._holds = self._franka_holds if franka else self._kuka_holds
+        self._grips = self._franka_grips if franka else self._kuka_holds
 
     # -- scene ---------------------------------------------------------------------------------
     def build(self, spec: mujoco.MjSpec) -> None:
         use_grasp_friction(spec)
-        box = mujoco.mjtGeom.mjGEOM_BOX
-        root = spec.worldbody.add_body(name="cabinet", mocap=True, pos=list(ROOT_CENTER))
-        for k, (pos, half) in enumerate(_CARCASS):
-            root.add_geom(
-                name=f"cabinet_{k}", type=box, pos=list(pos), size=list(half), rgba=CARCASS_RGBA
-            )
-        drawer = root.add_body(name="drawer")
-        drawer.add_joint(
-            name="drawer_slide",
-            type=mujoco.mjtJoint.mjJNT_SLIDE,
-            axis=[1, 0, 0],
-            range=[0.0, OPEN_MAX],
-            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-            damping=DRAWER_DAMPING,
-        )
-        for k, (pos, half) in enumerate(_DRAWER):
-            drawer.add_geom(
-                name=f"drawer_{k}",
-                type=box,
-                pos=list(pos),
-                size=list(half),
-                rgba=DRAWER_RGBA,
-                density=DRAWER_DENSITY,
-            )
-        hx, _, hz = HANDLE_POS
-        drawer.add_geom(
-            name="handle",
-            type=box,
-            pos=list(HANDLE_POS),
-            size=list(HANDLE_HALF),
-            rgba=HANDLE_RGBA,
-            friction=list(HANDLE_FRICTION),
-            condim=HANDLE_CONDIM,
-        )
-        front = _DRAWER[0][0][0] + _DRAWER[0][1][0]
-        for k, y in enumerate((-_STANDOFF_Y, _STANDOFF_Y)):
-            drawer.add_geom(
-                name=f"handle_standoff_{k}",
-                type=box,
-                pos=[(front + hx - HANDLE_HALF[0]) / 2, y, hz],
-                size=[(hx - HANDLE_HALF[0] - front) / 2, 0.006, 0.006],
-                rgba=HANDLE_RGBA,
-            )
-        drawer.add_site(name="handle", pos=list(HANDLE_POS), size=[0.005] * 3, group=5)
-        for k in range(4):
-            prop = spec.worldbody.add_body(name=f"prop{k}")
-            prop.add_freejoint(name=f"prop{k}")
-            prop.add_geom(
-                name=f"prop{k}",
-                type=box,
-                size=[PROP_SIZE / 2] * 3,
-                density=PROP_DENSITY,
-                rgba=PROP_RGBA[k],
-            )
+        add_cabinet(spec, ROOT_CENTER)
         add_task_sensor(
             spec, "handle", mujoco.mjtSensor.mjSENS_FRAMEPOS, mujoco.mjtObj.mjOBJ_SITE, "handle"
         )
@@ -248,29 +187,24 @@ class Cabinet(Task):
             [finger_features(self.robot, r, self.handle(r)), to_goal[:, None]], axis=-1
         )
 
-    def reward_terms(self, r: Readings) -> dict[str, np.ndarray]:
-        robot = self.robot.name
+    def raw_terms(self, r: Readings) -> dict[str, np.ndarray]:
         h, open_ = self.handle(r), self.opening(r)
         dist = finger_distances(self.robot, r, h)
-        terms = finger_terms(dist, FINGER_WEIGHTS[robot], FINGER_EPS[robot], FINGER_DMIN)
-        if robot == "franka":
-            around = self._around(r, h)
-            holds = around * ~self._leaves(dist)
-            terms["around"] = AROUND_WEIGHT * around
-        else:
-            holds = self._kuka_holds(dist)
-        terms["opened_bonus"] = OPENED_WEIGHT * 0.5 * (open_ > OPENED)
-        terms["open"] = OPEN_WEIGHT * open_
+        terms = finger_raw_terms(dist, FINGER_EPS[self.robot.name], FINGER_DMIN)
+        if self.weights.around:
+            terms["around"] = self._around(r, h).astype(np.float64)
+        terms["opened_bonus"] = (open_ > OPENED).astype(np.float64)
+        terms["open"] = open_
         if self.pull:
-            terms["pull"] = PULL_WEIGHT * holds * 2.0 * open_
-        terms["goal_bonus"] = GOAL_WEIGHT * 0.5 * (OPEN_MAX - open_ <= GOAL_DIST)
+            terms["pull"] = self._grips(r, dist) * open_
+        terms["goal_bonus"] = (OPEN_MAX - open_ <= GOAL_DIST).astype(np.float64)
         return terms
 
     @staticmethod
     def _around(r: Readings, h: np.ndarray) -> np.ndarray:
-        """(N,) 0.5 where the handle is between the two finger points in height, else 0."""
+        """(N,) bool: the handle is between the two finger points in height."""
         lz, rz, hz = r.points["lf"][:, 2], r.points["rf"][:, 2], h[:, 2]
-        return 0.5 * ((np.minimum(lz, rz) < hz) & (hz < np.maximum(lz, rz)))
+        return (np.minimum(lz, rz) < hz) & (hz < np.maximum(lz, rz))
 
     @staticmethod
     def _leaves(dist: dict[str, np.ndarray]) -> np.ndarray:
@@ -279,15 +213,25 @@ class Cabinet(Task):
             np.maximum(dist["rf"], FINGER_DMIN) >= LEAVE_DIST
         )
 
+    @classmethod
+    def _franka_holds(cls, r: Readings, dist: dict[str, np.ndarray]) -> np.ndarray:
+        """(N,) the Franka success's hand condition: neither finger point leaves the handle."""
+        return ~cls._leaves(dist)
+
+    @classmethod
+    def _franka_grips(cls, r: Readings, dist: dict[str, np.ndarray]) -> np.ndarray:
+        """(N,) the Franka pull term's condition: the handle between the fingers in height and
+        neither finger leaving it."""
+        return cls._around(r, r.extra["handle"]) & ~cls._leaves(dist)
+
     @staticmethod
-    def _kuka_holds(dist: dict[str, np.ndarray]) -> np.ndarray:
+    def _kuka_holds(r: Readings, dist: dict[str, np.ndarray]) -> np.ndarray:
         """(N,) Kuka: the index and thumb tips are both within HOLD_DIST of the handle."""
         return (dist["index"] <= HOLD_DIST) & (dist["thumb"] <= HOLD_DIST)
 
     def success(self, r: Readings) -> np.ndarray:
         dist = finger_distances(self.robot, r, self.handle(r))
-        holds = ~self._leaves(dist) if self.robot.name == "franka" else self._kuka_holds(dist)
-        return holds * self.opening(r) >= SUCCESS_OPEN
+        return self._holds(r, dist) * self.opening(r) >= SUCCESS_OPEN
 
     def criteria(self, r: Readings) -> dict[str, np.ndarray]:
         return {"opened": self.opening(r) >= SUCCESS_OPEN}

@@ -2,7 +2,8 @@
 
 The Franka is rewarded through its two finger grasp points `lf`, `rf`; the Kuka through its four
 fingertips `index`, `middle`, `ring`, `thumb`. Each point gets one inverse-distance term
-`weight / (eps + max(d, d_min))` toward the task's target point (the drawer handle, the object).
+`weight / (eps + max(d, d_min))` toward the task's target point (the drawer handle, the object):
+the raw term `1 / (eps + max(d, d_min))` times the point's weight.
 """
 
 from __future__ import annotations
@@ -39,13 +40,17 @@ def finger_distances(robot: Robot, r: Readings, target: np.ndarray) -> dict[str,
     return {p: np.linalg.norm(target - r.points[p], axis=-1) for p in finger_points(robot)}
 
 
-def finger_terms(
-    distances: dict[str, np.ndarray], weights: dict[str, float], eps: float, d_min: float
+def finger_raw_terms(
+    distances: dict[str, np.ndarray], eps: float, d_min: float
 ) -> dict[str, np.ndarray]:
-    """One reward term `<point>_distance = weight / (eps + max(d, d_min))` per finger point."""
-    return {
-        f"{p}_distance": weights[p] * inverse_distance(d, eps, d_min) for p, d in distances.items()
-    }
+    """One raw term `<point>_distance = 1 / (eps + max(d, d_min))` per finger point (its weight
+    is the point's in the task's weights)."""
+    return {f"{p}_distance": inverse_distance(d, eps, d_min) for p, d in distances.items()}
+
+
+def finger_weights(weights: dict[str, float]) -> dict[str, float]:
+    """Per-point weights as term weights: `<point>_distance` -> weight."""
+    return {f"{p}_distance": w for p, w in weights.items()}
 
 
 def finger_features(robot: Robot, r: Readings, target: np.ndarray) -> np.ndarray:

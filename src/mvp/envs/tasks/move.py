@@ -7,19 +7,20 @@ og_d = ||goal - obj||; the goal bonus holds within 0.04 (Franka) / 0.06 (Kuka), 
 place of Pick's height to go (Franka 21, Kuka 36, as in the spec's sizes).
 
 Option `carry_reward`, version 1's Move shaping (docs/tasks.md, "Versions"; the runs behind it:
-docs/notes/move-shaping.md): a term `carry = CARRY_WEIGHT * clip(1 - og_d / og_d0, 0, 1)`, paid
-while the object is held (a finger point within HELD_DIST of its centre) and lifted, og_d0
-being the goal distance at the episode's start. Why: the paper's goal term, 1.28 / (0.04 +
-og_d), is nearly flat far from the goal (its slope at 0.3 m is a fourteenth of its slope at
-0.05 m), so a policy that has learned to lift the box earns almost as much holding it where it
-was lifted as carrying it part way; every early-lifting FrankaMove run stopped there
-("parked"). The carry term pays the first centimetres toward the goal as much as the last.
-Written once for both robots; None (the default) is the version's rule (v0 none, v1 on);
-`carry_reward=true` / `false` sets it.
+docs/notes/move-shaping.md): a term `carry = 4.0 * clip(1 - og_d / og_d0, 0, 1)` (the weight:
+MoveWeights.carry), paid while the object is held (a finger point within HELD_DIST of its
+centre) and lifted, og_d0 being the goal distance at the episode's start. Why: the paper's goal
+term, 1.28 / (0.04 + og_d), is nearly flat far from the goal (its slope at 0.3 m is a fourteenth
+of its slope at 0.05 m), so a policy that has learned to lift the box earns almost as much
+holding it where it was lifted as carrying it part way; every early-lifting FrankaMove run
+stopped there ("parked"). The carry term pays the first centimetres toward the goal as much as
+the last. Written once for both robots; None (the default) is the version's rule (v0 none, v1
+on); `carry_reward=true` / `false` sets it.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -28,21 +29,36 @@ import numpy as np
 from mvp.envs.robots import Robot
 from mvp.envs.tasks.base import Readings, check_flag
 from mvp.envs.tasks.goal import GoalSphere
-from mvp.envs.tasks.pick import Pick, in_hand
+from mvp.envs.tasks.pick import WEIGHTS as PICK_WEIGHTS
+from mvp.envs.tasks.pick import Pick, PickWeights, in_hand
 
 GOAL_CENTER = (0.5, 0.0, 0.7)
 GOAL_RANGE = (0.1, 0.2, 0.1)
 """Goal reset: centre + U(-range, range) per axis."""
 GOAL_BONUS_DIST = {"franka": 0.04, "kuka": 0.06}  # goal bonus within this distance
 SUCCESS_DIST = {"franka": 0.04, "kuka": 0.0675}
-CARRY_WEIGHT = 4.0
-"""v1: `carry` pays up to this per step (at the goal), the paper's lift and goal bonus weight."""
+
+
+@dataclass(frozen=True)
+class MoveWeights(PickWeights):
+    """Move's reward weights: Pick's, and v1's `carry`."""
+
+    carry: float = 4.0
+    """x clip(1 - og_d / og_d0, 0, 1) while held and lifted (v1): up to this per step, at the
+    goal; the paper's lift and goal bonus weight."""
+
+    def terms(self) -> dict[str, float]:
+        return super().terms() | {"carry": self.carry}
+
+
+WEIGHTS = {robot: MoveWeights(w.fingers) for robot, w in PICK_WEIGHTS.items()}
 
 
 class Move(GoalSphere, Pick):
     """Bring the object to the goal sphere. Options as Pick, and `carry_reward`."""
 
     state_arrays = ("goal", "object_start", "start_distance")
+    robot_weights = WEIGHTS
     success_dist = SUCCESS_DIST
     goal_bonus_dist = GOAL_BONUS_DIST
     goal_feature_dim = 6  # goal, goal - obj (in place of Pick's height to go): Franka 21, Kuka 36
@@ -81,10 +97,10 @@ class Move(GoalSphere, Pick):
         obj = self.object_pos(r)
         return np.concatenate([self.goal, self.goal - obj], axis=-1)
 
-    def reward_terms(self, r: Readings) -> dict[str, np.ndarray]:
-        terms = super().reward_terms(r)
+    def raw_terms(self, r: Readings) -> dict[str, np.ndarray]:
+        terms = super().raw_terms(r)
         if self.carry_reward:
             held = self.lifted(r) & in_hand(self.robot, r, self.object_pos(r))
             progress = 1.0 - self.goal_distance(r) / np.maximum(self.start_distance, 1e-6)
-            terms["carry"] = CARRY_WEIGHT * np.clip(progress, 0.0, 1.0) * held
+            terms["carry"] = np.clip(progress, 0.0, 1.0) * held
         return terms

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -57,7 +58,8 @@ from mvp.envs.tasks.fingers import (
     finger_distances,
     finger_feature_dim,
     finger_features,
-    finger_terms,
+    finger_raw_terms,
+    finger_weights,
     use_grasp_friction,
 )
 
@@ -90,17 +92,39 @@ ABOVE = {"franka": 0.015, "kuka": 0.02}
 DROP = {"franka": 0.04, "kuka": 0.06}
 """Terminated when the object is this far below its start height."""
 
-# Reward weights (docs/tasks.md, Pick).
-FINGER_WEIGHTS = {
-    "franka": {"lf": 0.08, "rf": 0.08},  # pull each finger point toward the object
-    "kuka": {"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08},  # thumb counts double
-}
-FINGER_EPS = 0.04  # weight / (FINGER_EPS + max(d, FINGER_DMIN))
+FINGER_EPS = 0.04
 FINGER_DMIN = {"franka": 0.02, "kuka": 0.03}
-LIFT_WEIGHT = 4.0  # 4.0 * 0.5 while the object is lifted
-GOAL_DIST_WEIGHT = 1.28  # 1.28 / (0.04 + og_d) while lifted: pull the object to the goal
+"""Finger terms: weight / (FINGER_EPS + max(d, FINGER_DMIN))."""
 GOAL_DIST_EPS = 0.04
-GOAL_WEIGHT = 4.0  # 4.0 * 0.5 within GOAL_BONUS_DIST of the goal
+
+
+@dataclass(frozen=True)
+class PickWeights:
+    """Pick's (and Move's) reward weights for one robot (docs/tasks.md, Pick): reward = sum of
+    weight x raw term."""
+
+    fingers: dict[str, float]
+    """finger point -> weight of its pull toward the object (x 1 / (0.04 + max(d, d_min)))."""
+    lift_bonus: float = 2.0
+    """x 1 while the object is lifted (the spec's 4.0 x 0.5)."""
+    goal_distance: float = 1.28
+    """x 1 / (0.04 + og_d) while lifted: the pull of the object to the goal."""
+    goal_bonus: float = 2.0
+    """x 1 within the goal-bonus distance (the spec's 4.0 x 0.5)."""
+
+    def terms(self) -> dict[str, float]:
+        return finger_weights(self.fingers) | {
+            "lift_bonus": self.lift_bonus,
+            "goal_distance": self.goal_distance,
+            "goal_bonus": self.goal_bonus,
+        }
+
+
+WEIGHTS = {
+    "franka": PickWeights({"lf": 0.08, "rf": 0.08}),
+    "kuka": PickWeights({"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08}),
+}
+"""The thumb counts double: it opposes the three fingers."""
 GOAL_BONUS_DIST = {"franka": 0.04, "kuka": 0.06}
 SUCCESS_DIST = {"franka": 0.1, "kuka": 0.1}
 """Success: og_d <= SUCCESS_DIST (the object at least 0.7 m high)."""
@@ -120,6 +144,7 @@ class Pick(Task):
 
     episode_length = 500
     state_arrays = ("object_start",)
+    robot_weights = WEIGHTS
     test_time_options = ("object", "distractor", "mesh_scale")
     variants = {
         "none": (),
@@ -291,19 +316,18 @@ class Pick(Task):
             [finger_features(self.robot, r, obj), self.to_goal_features(r)], axis=-1
         )
 
-    def reward_terms(self, r: Readings) -> dict[str, np.ndarray]:
-        robot = self.robot.name
+    def raw_terms(self, r: Readings) -> dict[str, np.ndarray]:
         dist = finger_distances(self.robot, r, self.object_pos(r))
-        terms = finger_terms(dist, FINGER_WEIGHTS[robot], FINGER_EPS, FINGER_DMIN[robot])
+        terms = finger_raw_terms(dist, FINGER_EPS, FINGER_DMIN[self.robot.name])
         above = self.lifted(r)
         og_d = self.goal_distance(r)
-        bonus = og_d <= self.goal_bonus_dist[robot]
+        bonus = og_d <= self.goal_bonus_dist[self.robot.name]
         if self.held_reward:
             hand = _nearest(dist) <= HELD_DIST
             above, bonus = above & hand, bonus & hand
-        terms["lift_bonus"] = LIFT_WEIGHT * 0.5 * above
-        terms["goal_distance"] = GOAL_DIST_WEIGHT * inverse_distance(og_d, GOAL_DIST_EPS) * above
-        terms["goal_bonus"] = GOAL_WEIGHT * 0.5 * bonus
+        terms["lift_bonus"] = above.astype(np.float64)
+        terms["goal_distance"] = inverse_distance(og_d, GOAL_DIST_EPS) * above
+        terms["goal_bonus"] = bonus.astype(np.float64)
         return terms
 
     def success(self, r: Readings) -> np.ndarray:

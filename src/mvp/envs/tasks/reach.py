@@ -4,6 +4,8 @@ fingertip) to a green goal sphere. Episode length 200 steps; the arm starts from
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import mujoco
 import numpy as np
 
@@ -14,10 +16,21 @@ GOAL_CENTER = {"franka": (0.55, 0.0, 0.7), "kuka": (0.45, 0.0, 0.65)}
 GOAL_RANGE = (0.2, 0.3, 0.2)
 """Goal reset: centre + U(-range, range) per axis."""
 
-DIST_WEIGHT = 0.08  # dense pull toward the goal: DIST_WEIGHT / (DIST_EPS + d)
 DIST_EPS = 0.04
-BONUS_WEIGHT = 0.4  # BONUS_WEIGHT * 0.5 while the hand is within SUCCESS_DIST
 SUCCESS_DIST = 0.04
+
+
+@dataclass(frozen=True)
+class ReachWeights:
+    """Reach's reward weights (docs/tasks.md, Reach): reward = sum of weight x raw term."""
+
+    distance: float = 0.08
+    """x 1 / (DIST_EPS + d): the dense pull toward the goal."""
+    goal_bonus: float = 0.2
+    """x 1 while the hand is within SUCCESS_DIST (the spec's 0.4 x 0.5)."""
+
+    def terms(self) -> dict[str, float]:
+        return {"distance": self.distance, "goal_bonus": self.goal_bonus}
 
 
 LOOKOUT_POSE = {
@@ -37,6 +50,7 @@ class Reach(GoalSphere, Task):
     lookout_pose = LOOKOUT_POSE
     feature_dim = 9  # p, goal, goal - p
     state_arrays = ("goal",)
+    robot_weights = {"franka": ReachWeights(), "kuka": ReachWeights()}
 
     def build(self, spec: mujoco.MjSpec) -> None:
         self.build_goal(spec)
@@ -59,11 +73,11 @@ class Reach(GoalSphere, Task):
         p = r.points[self.robot.reach_point]
         return np.concatenate([p, self.goal, self.goal - p], axis=-1)
 
-    def reward_terms(self, r: Readings) -> dict[str, np.ndarray]:
+    def raw_terms(self, r: Readings) -> dict[str, np.ndarray]:
         d = self.distance(r)
         return {
-            "distance": DIST_WEIGHT * inverse_distance(d, DIST_EPS),
-            "goal_bonus": BONUS_WEIGHT * 0.5 * (d <= SUCCESS_DIST),
+            "distance": inverse_distance(d, DIST_EPS),
+            "goal_bonus": (d <= SUCCESS_DIST).astype(np.float64),
         }
 
     def success(self, r: Readings) -> np.ndarray:
