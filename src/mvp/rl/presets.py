@@ -40,7 +40,8 @@ NORMALIZE_VALUE = {"Move": True}
 (`--ppo.normalize-value`). Move: a carrying policy's returns reach thousands, and with the
 paper's value clip (0.1 per update) the critic's error stays large where the policy must learn
 to stop at the goal; with standardised returns FrankaMove-v1 learned to lift and carry about
-three times sooner and to stop at the goal (docs/notes/move-shaping.md)."""
+three times sooner and to stop at the goal (docs/notes/move-shaping.md). KukaMove has the same
+preset by analogy (its returns are as large); no KukaMove-v1 run has measured it yet."""
 
 
 def preset_normalize_value(task: str, version: int) -> bool:
