@@ -230,3 +230,29 @@ def test_study_file_errors_name_the_file(tmp_path) -> None:
     bad.write_text("name = \n")
     with pytest.raises(StudyError, match="not valid TOML"):
         load_study(str(bad))
+
+
+def test_bc_study_collects_demos_once_and_reports(tmp_path) -> None:
+    study = parse_study(
+        tiny(
+            method="bc",
+            tasks=["FrankaReach"],
+            seeds=[0],
+            iterations=0,
+            args=[],
+            encoders={"mae": ENCODER, "state": "state"},
+            bc={"demos": [2], "collect": 3, "steps": 5, "val_episodes": 1},
+        )
+    )
+    states = run_study(study, str(tmp_path))
+    assert sorted(states) == [
+        "FrankaReach-v1-pixels-mae-d2-lrpreset-s0",
+        "FrankaReach-v1-pixels-state-d2-lrpreset-s0",
+    ]
+    assert set(states.values()) == {"finished"}
+    demos = tmp_path / "demos" / "FrankaReach-v1"
+    assert sorted(p.name for p in demos.glob("demos-*.hdf5")) == ["demos-00000.hdf5"]
+    summary = json.loads((tmp_path / "runs" / sorted(states)[1] / "summary.json").read_text())
+    assert summary["obs"] == "state" and summary["train_episodes"] == 2
+    data = report(str(tmp_path), str(tmp_path / "report"), reps=50)
+    assert {(r["encoder"], r["demos"]) for r in data["table"]} == {("mae", 2), ("state", 2)}

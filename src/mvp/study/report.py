@@ -59,6 +59,7 @@ def _json(path: str) -> dict[str, Any] | None:
 
 def study_results(study_dir: str) -> list[Result]:
     """The runs of a study folder (evaluated or not)."""
+    from mvp.imitation.bc import BCConfig
     from mvp.rl.presets import preset_learning_rate
     from mvp.study.execute import load_manifest
 
@@ -70,7 +71,9 @@ def study_results(study_dir: str) -> list[Result]:
             continue
         ev = _json(os.path.join(folder, "eval.json"))
         method = manifest["definition"]["method"]
-        lr = r["learning_rate"] or (preset_learning_rate(r["task"]) if method == "ppo" else 0.0)
+        lr = r["learning_rate"] or (
+            preset_learning_rate(r["task"]) if method == "ppo" else BCConfig.learning_rate
+        )
         out.append(
             Result(
                 task=r["task"],

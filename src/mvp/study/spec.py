@@ -180,8 +180,8 @@ class Run:
 
     @property
     def name(self) -> str:
-        parts = [f"{self.task}-v{self.version}", self.study.obs]
-        if self.encoder:
+        parts = [f"{self.task}-v{self.version}", self.obs]
+        if self.encoder and not self.encoder.is_state:
             parts.append(self.encoder.label)
         if self.demos is not None:
             parts.append(f"d{self.demos}")
