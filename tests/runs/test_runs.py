@@ -3,6 +3,7 @@ files, the device choice, checkpoint kinds."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -132,7 +133,8 @@ def test_a_new_run_never_overwrites_a_run_folder_and_a_resume_changes_only_what_
     runner = Runner(TrainConfig(resume=run, iterations=3, progress=False))  # a larger budget
     try:
         assert runner.iteration == 2 and runner.cfg.total_iterations == 3
-        assert runner.cfg.num_envs == 4 and runner.cfg.ppo == ppo  # the run's own settings
+        own = dataclasses.replace(ppo, normalize_value=False)  # FrankaReach's preset, resolved
+        assert runner.cfg.num_envs == 4 and runner.cfg.ppo == own  # the run's own settings
         runner.train()
     finally:
         runner.close()

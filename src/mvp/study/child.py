@@ -8,6 +8,23 @@ import json
 import sys
 
 
+def die_with_parent() -> None:
+    """Get SIGTERM when the study process that started this one dies (Linux), so that a killed
+    study does not leave its runs going on; if it died already, stop now."""
+    import contextlib
+    import ctypes
+    import os
+    import signal
+
+    parent = os.environ.get("MVP_STUDY_PARENT")
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != int(parent):  # the study died before the signal was asked for
+        sys.exit(128 + signal.SIGTERM)
+
+
 def main(argvs: list[list[str]]) -> int:
     from mvp.cli import main as mvp
 
@@ -23,4 +40,5 @@ def main(argvs: list[list[str]]) -> int:
 
 
 if __name__ == "__main__":
+    die_with_parent()
     sys.exit(main(json.loads(sys.argv[1])))

@@ -23,7 +23,6 @@ import contextlib
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -35,6 +34,9 @@ from mvp.files import write_text_atomic
 from mvp.study.spec import Run, Study, StudyError
 
 MANIFEST = "manifest.json"
+PARENT_ENV = "MVP_STUDY_PARENT"
+"""The pid of the study process, for its runs' processes (mvp.study.child): they stop when it
+dies."""
 MAX_ATTEMPTS = 2
 """A run is tried at most this many times (a first failure is retried once)."""
 
@@ -128,25 +130,18 @@ def state(study_dir: str, name: str) -> str:
 
 
 # -- one run -----------------------------------------------------------------------------------
-def _die_with_parent() -> None:
-    """In the child: get SIGTERM when the process that started it dies (Linux), so that a
-    killed study does not leave its runs going on."""
-    with contextlib.suppress(Exception):
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
 def _mvp(argvs: Sequence[Sequence[str]], log: str) -> int:
     """Run the `mvp` commands `argvs` one after the other in one new process, output appended
     to `log`; its exit status (negative: killed by that signal)."""
     os.makedirs(os.path.dirname(log), exist_ok=True)
     with open(log, "a") as out:
+        # No preexec_fn: between fork and exec in a process with threads (the local
+        # executor's pool) it can deadlock; the child asks for its own parent-death signal.
         proc = subprocess.Popen(
             [sys.executable, "-m", "mvp.study.child", json.dumps([list(a) for a in argvs])],
             stdout=out,
             stderr=subprocess.STDOUT,
-            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+            env={**os.environ, PARENT_ENV: str(os.getpid())},
         )
         try:
             return proc.wait()
