@@ -247,7 +247,7 @@ def test_bc_study_collects_demos_once_and_reports(tmp_path) -> None:
     states = run_study(study, str(tmp_path))
     assert sorted(states) == [
         "FrankaReach-v1-pixels-mae-d2-lrpreset-s0",
-        "FrankaReach-v1-pixels-state-d2-lrpreset-s0",
+        "FrankaReach-v1-state-d2-lrpreset-s0",
     ]
     assert set(states.values()) == {"finished"}
     demos = tmp_path / "demos" / "FrankaReach-v1"
