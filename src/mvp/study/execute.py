@@ -35,7 +35,7 @@ from mvp.study.spec import Run, Study, StudyError
 
 MANIFEST = "manifest.json"
 PARENT_ENV = "MVP_STUDY_PARENT"
-"""The pid of the study process, for its runs' processes (mvp.study.child): they stop when it
+"""The pid of the study process, for its runs' processes (mvp.cli.batch): they stop when it
 dies."""
 MAX_ATTEMPTS = 2
 """A run is tried at most this many times (a first failure is retried once)."""
@@ -138,7 +138,7 @@ def _mvp(argvs: Sequence[Sequence[str]], log: str) -> int:
         # No preexec_fn: between fork and exec in a process with threads (the local
         # executor's pool) it can deadlock; the child asks for its own parent-death signal.
         proc = subprocess.Popen(
-            [sys.executable, "-m", "mvp.study.child", json.dumps([list(a) for a in argvs])],
+            [sys.executable, "-m", "mvp.cli.batch", json.dumps([list(a) for a in argvs])],
             stdout=out,
             stderr=subprocess.STDOUT,
             env={**os.environ, PARENT_ENV: str(os.getpid())},

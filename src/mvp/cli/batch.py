@@ -1,6 +1,6 @@
-"""`python -m mvp.study.child '[["train", ...], ["eval", ...]]'`: run `mvp` commands one after
-the other in one process (a study's run: one interpreter start instead of one per command);
-exits with the first failing command's status."""
+"""`python -m mvp.cli.batch '[["train", ...], ["eval", ...]]'`: run `mvp` commands one after
+the other in one process (a study's run, mvp.study.execute: one interpreter start instead of
+one per command); exits with the first failing command's status. Not a command of its own."""
 
 from __future__ import annotations
 
