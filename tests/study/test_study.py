@@ -256,3 +256,43 @@ def test_bc_study_collects_demos_once_and_reports(tmp_path) -> None:
     assert summary["obs"] == "state" and summary["train_episodes"] == 2
     data = report(str(tmp_path), str(tmp_path / "report"), reps=50)
     assert {(r["encoder"], r["demos"]) for r in data["table"]} == {("mae", 2), ("state", 2)}
+
+
+def test_slurm_settings_from_the_command_line_override_the_study_file(tmp_path, monkeypatch):
+    from mvp.cli import main
+    from mvp.study import execute
+
+    path = write(
+        tmp_path / "s.toml", tiny(obs="state", encoders={}, tasks=["FrankaReach"], seeds=[0])
+    )
+    seen = {}
+
+    def fake_submit(study, study_dir, runs, cluster=None):
+        seen["slurm"], seen["runs"] = study.executor.slurm, [r.name for r in runs]
+        return []
+
+    monkeypatch.setattr(execute, "submit_slurm", fake_submit)
+    main(
+        [
+            "study",
+            "run",
+            path,
+            "--out",
+            str(tmp_path / "out"),
+            "--executor",
+            "slurm",
+            "--partition",
+            "a100",
+            "--time-min",
+            "90",
+            "--account",
+            "lab",
+            "--gpus",
+            "2",
+        ]
+    )
+    s = seen["slurm"]
+    assert (s.partition, s.time_min, s.account, s.gpus) == ("a100", 90, "lab", 2)
+    assert seen["runs"] == ["FrankaReach-v1-state-lrpreset-s0"]
+    ex = execute.slurm_executor(parse_study(tiny()), str(tmp_path), cluster="debug")
+    assert ex.cluster == "debug"

@@ -29,13 +29,38 @@ class StudyRunConfig:
     """Override the study file's executor."""
     parallel: int = 0
     """Local executor: runs at once (0: the study file's)."""
+    partition: str = ""
+    """SLURM partition (default: the study file's [executor.slurm])."""
+    account: str = ""
+    """SLURM account (default: the study file's)."""
+    gpus: int = -1
+    """GPUs per job (-1: the study file's)."""
+    time_min: int = 0
+    """Job time limit in minutes (0: the study file's); a run past it is requeued and resumed."""
 
 
 def main_run(cfg: StudyRunConfig) -> None:
+    import dataclasses
+
     from mvp.study.execute import run_study
     from mvp.study.spec import load_study
 
     study = load_study(cfg.study)
+    slurm = {
+        k: v
+        for k, v, unset in (
+            ("partition", cfg.partition, ""),
+            ("account", cfg.account, ""),
+            ("gpus", cfg.gpus, -1),
+            ("time_min", cfg.time_min, 0),
+        )
+        if v != unset
+    }
+    if slurm:  # the command line over the study file (not part of the study's definition)
+        executor = dataclasses.replace(
+            study.executor, slurm=dataclasses.replace(study.executor.slurm, **slurm)
+        )
+        study = dataclasses.replace(study, executor=executor)
     out = cfg.out or _default_dir(cfg.study)
     states = run_study(study, out, cfg.parallel or None, cfg.executor or None)
     counts: dict[str, int] = {}
