@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from mvp.imitation.demos import IMAGE_KEY, DemoError, DemoSet, read_demos
+from mvp.imitation.demos import DemoError, DemoSet, read_demos, shard_frames
 from mvp.runs.checkpoint import CheckpointError, save_checkpoint
 from mvp.runs.checks import check_numbers
 from mvp.runs.errors import NonFiniteLossError
@@ -197,12 +197,11 @@ def cached_features(demos: DemoSet, encoder: Any, dtype: str) -> list[np.ndarray
     for shard in demos.shards:
         name = f"{os.path.basename(shard['path'])}.{shard['uid']}.npy"
         path = os.path.join(folder, name)
-        episodes = demos.episodes[k : k + shard["episodes"]]
-        lengths = [len(e.actions) for e in episodes]
+        lengths = [len(e.actions) for e in demos.episodes[k : k + shard["episodes"]]]
         if os.path.isfile(path):
             flat = np.load(path)
-        else:
-            frames = np.concatenate([e.obs[IMAGE_KEY] for e in episodes])  # (T, H, W, 3)
+        else:  # the shard's frames, read from its file only now that they are needed
+            frames = np.concatenate(shard_frames(shard["path"]))  # (T, H, W, 3)
             out = []
             for i in range(0, len(frames), 512):
                 x = torch.from_numpy(frames[i : i + 512]).permute(0, 3, 1, 2).contiguous()
@@ -257,12 +256,12 @@ def train(cfg: BCConfig) -> dict[str, Any]:
     """Train a BC policy; writes the run folder (config, metrics, checkpoint, summary)."""
     from mvp.envs import make_task
 
-    keys = ("state",) if cfg.obs == "state" else (IMAGE_KEY, "proprio")
-    demos = read_demos(cfg.demos, keys=keys)
+    # The frames stay on disk: the feature cache reads a shard's frames only to encode them.
+    demos = read_demos(cfg.demos, keys=("state",) if cfg.obs == "state" else ("proprio",))
     if cfg.obs == "pixels" and demos.image_size is None:
         raise DemoError(
-            f"{cfg.demos} holds no wrist-camera images (collected with --no-pixels); train "
-            "with --obs state, or collect pixel demos"
+            f"{cfg.demos} holds no wrist-camera images (obs/wrist_image: collected with "
+            "--no-pixels); train with --obs state, or collect pixel demos"
         )
     run_dir = cfg.run_dir or default_run_dir(
         f"bc-{demos.task}-v{demos.task_version}-{cfg.obs}-s{cfg.seed}"
@@ -275,7 +274,7 @@ def train(cfg: BCConfig) -> dict[str, Any]:
     proprio_dim = 2 * robot.dof
     state_dim = proprio_dim + task.feature_dim
     with torch_threads(cfg.threads):
-        size = demos.image_size or 64
+        size = demos.image_size or 64  # state demos have none; a state env renders no images
         policy, encoder = build_policy(cfg, proprio_dim, state_dim, robot.action_dim, size)
         features = None
         identity = None
@@ -294,7 +293,7 @@ def train(cfg: BCConfig) -> dict[str, Any]:
             "task": demos.task,
             "task_version": demos.task_version,
             "task_options": list(demos.task_options),
-            "image_size": demos.image_size or 64,
+            "image_size": size,
             "visual": "fast",
         }
         demos_info = {
@@ -401,10 +400,10 @@ def bc_config(ckpt: dict[str, Any]) -> BCConfig:
 def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Any:
     """A BC run's policy as an evaluation Actor (mvp.rl.evaluate): the action mean, clipped."""
     from mvp.rl.build import check_encoder, encoder_identity
-    from mvp.rl.evaluate import Actor, TaskSetup, test_options
+    from mvp.rl.evaluate import Actor, run_setup, test_options
 
     cfg = bc_config(ckpt)
-    setup = TaskSetup(**{**ckpt["setup"], "task_options": tuple(ckpt["setup"]["task_options"])})
+    setup = run_setup(ckpt)
     extra = test_options(setup, options)
     obs = ("state",) if cfg.obs == "state" else ("pixels", "proprio")
     env = setup.make_env(num_envs, seed, obs, extra)

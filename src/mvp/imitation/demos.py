@@ -145,12 +145,14 @@ class DemoSet:
         return tuple(self.episodes[0].obs) if self.episodes else ()
 
 
-def read_header(path: str) -> tuple[dict, dict]:
-    """(env_args, mvp metadata) of one shard, with a clear error for a file that is not one."""
+def read_header(path: str) -> tuple[dict, dict, int]:
+    """(env_args, mvp metadata, episode count) of one shard, with a clear error for a file that
+    is not one."""
     h5py = _h5py()
     try:
         with h5py.File(path, "r") as h5:
-            return json.loads(h5["data"].attrs["env_args"]), json.loads(h5["data"].attrs["mvp"])
+            data = h5["data"]
+            return json.loads(data.attrs["env_args"]), json.loads(data.attrs["mvp"]), len(data)
     except (OSError, KeyError, ValueError) as err:
         raise DemoError(
             f"{path} is not a readable mvp demo shard ({type(err).__name__}: {err}); delete it "
@@ -173,7 +175,7 @@ def read_demos(folder: str, keys: Sequence[str] | None = None) -> DemoSet:
     shards: list[dict[str, Any]] = []
     first: tuple | None = None
     for path in paths:
-        args, meta = read_header(path)
+        args, meta, _ = read_header(path)
         kwargs = args["env_kwargs"]
         ident = (
             args["env_name"],
@@ -190,7 +192,7 @@ def read_demos(folder: str, keys: Sequence[str] | None = None) -> DemoSet:
             )
         with h5py.File(path, "r") as h5:
             data = h5["data"]
-            names = sorted(data, key=lambda n: int(n.split("_")[1]))
+            names = _demo_names(data)
             for name in names:
                 g = data[name]
                 want = list(g["obs"]) if keys is None else list(keys)
@@ -214,6 +216,19 @@ def read_demos(folder: str, keys: Sequence[str] | None = None) -> DemoSet:
             shards.append({"path": path, "uid": meta["uid"], "episodes": len(names)})
     assert first is not None
     return DemoSet(folder, first[0], first[1], first[2], first[3], episodes, shards)
+
+
+def _demo_names(data: Any) -> list[str]:
+    """A shard's demo groups in episode order (demo_2 before demo_10)."""
+    return sorted(data, key=lambda n: int(n.split("_")[1]))
+
+
+def shard_frames(path: str) -> list[np.ndarray]:
+    """The wrist-camera frames (T, H, W, 3) of each episode of one shard, in episode order: what
+    a feature cache computes from without loading the folder's images all at once."""
+    with _h5py().File(path, "r") as h5:
+        data = h5["data"]
+        return [data[name]["obs"][IMAGE_KEY][()] for name in _demo_names(data)]
 
 
 def _describe(ident: tuple) -> str:
@@ -255,7 +270,8 @@ def collect(
             raise DemoError(
                 f"{out} misses shard {SHARD.format(k)} (it holds {path}); use a new --out"
             )
-        found, _ = read_header(path)
+        found, _, count = read_header(path)
+        have += count
         if found != args:
             raise DemoError(
                 f"{out} holds demos of another setup ({path}: {found['env_name']}-v"
@@ -263,8 +279,6 @@ def collect(
                 f"{args['env_name']}-v{version} {args['env_kwargs']} there would mix them: use "
                 "a new --out"
             )
-    if paths:
-        have = len(read_demos(out, keys=()).episodes)
     start, successes, collected = time.perf_counter(), 0, 0
     bar = None
     if progress:

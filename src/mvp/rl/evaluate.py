@@ -103,7 +103,8 @@ def run_setup(ckpt: dict[str, Any]) -> TaskSetup:
     """The TaskSetup of a checkpoint of any kind in ACTOR_LOADERS."""
     if ckpt["kind"] == "ppo":
         return TaskSetup.of_config(config_from_dict(ckpt["config"]))
-    return TaskSetup(**ckpt["setup"])
+    setup = ckpt["setup"]
+    return TaskSetup(**{**setup, "task_options": tuple(setup["task_options"])})
 
 
 def load_actor(run_dir: str, num_envs: int, seed: int, options: Sequence[str] = ()) -> Actor:

@@ -60,11 +60,12 @@ def run_version(path: str) -> int | None:
     e.g. metrics alone)."""
     if path.endswith(".json") and os.path.isfile(path):
         return config_version(load_record(path)["config"], path)
-    config = _json_or_none(os.path.join(path, "config.json"))
+    config = json_or_none(os.path.join(path, "config.json"))
     return None if config is None else config_version(config, path)
 
 
-def _json_or_none(path: str) -> dict[str, Any] | None:
+def json_or_none(path: str) -> dict[str, Any] | None:
+    """The JSON file at `path`, or None where there is none (a run's summary, eval, ...)."""
     if not os.path.exists(path):
         return None
     with open(path) as f:
@@ -84,17 +85,17 @@ def make_record(run_dir: str) -> dict[str, Any]:
         raise RecordError(f"{run_dir}: metrics.jsonl has no rows; nothing to record")
     kept = (k for row in rows for k in row if k in RECORD_KEYS or k.startswith(RECORD_PREFIXES))
     keys = list(dict.fromkeys(kept))  # first-logged order
-    config = _json_or_none(os.path.join(run_dir, "config.json"))
+    config = json_or_none(os.path.join(run_dir, "config.json"))
     if config is None:
         raise RecordError(f"{run_dir}: no config.json; is this a run folder of `mvp train`?")
     return {
         "format": RECORD_FORMAT,
         "run": os.path.basename(os.path.normpath(run_dir)),
         "config": config,
-        "summary": _json_or_none(os.path.join(run_dir, "summary.json")),
-        "eval": _json_or_none(os.path.join(run_dir, "eval.json")),
+        "summary": json_or_none(os.path.join(run_dir, "summary.json")),
+        "eval": json_or_none(os.path.join(run_dir, "eval.json")),
         # `mvp eval --sample`: the same evaluation with sampled actions
-        "eval_sampled": _json_or_none(os.path.join(run_dir, "eval-sampled.json")),
+        "eval_sampled": json_or_none(os.path.join(run_dir, "eval-sampled.json")),
         "metrics": {k: [_short(r.get(k)) for r in rows] for k in keys},
     }
 

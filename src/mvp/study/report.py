@@ -50,17 +50,11 @@ def _rows(path: str) -> list[dict[str, Any]]:
         return []
 
 
-def _json(path: str) -> dict[str, Any] | None:
-    if not os.path.isfile(path):
-        return None
-    with open(path) as f:
-        return json.load(f)
-
-
 def study_results(study_dir: str) -> list[Result]:
     """The runs of a study folder (evaluated or not)."""
     from mvp.imitation.bc import BCConfig
     from mvp.rl.presets import preset_learning_rate
+    from mvp.rl.records import json_or_none
     from mvp.study.execute import load_manifest
 
     manifest = load_manifest(study_dir)
@@ -69,7 +63,7 @@ def study_results(study_dir: str) -> list[Result]:
         folder = os.path.join(study_dir, "runs", r["name"])
         if not os.path.isdir(folder):
             continue
-        ev = _json(os.path.join(folder, "eval.json"))
+        ev = json_or_none(os.path.join(folder, "eval.json"))
         method = manifest["definition"]["method"]
         lr = r["learning_rate"] or (
             preset_learning_rate(r["task"]) if method == "ppo" else BCConfig.learning_rate

@@ -222,7 +222,7 @@ class Cabinet(Task):
     def _franka_grips(cls, r: Readings, dist: dict[str, np.ndarray]) -> np.ndarray:
         """(N,) the Franka pull term's condition: the handle between the fingers in height and
         neither finger leaving it."""
-        return cls._around(r, r.extra["handle"]) & ~cls._leaves(dist)
+        return cls._around(r, cls.handle(r)) & ~cls._leaves(dist)
 
     @staticmethod
     def _kuka_holds(r: Readings, dist: dict[str, np.ndarray]) -> np.ndarray:
