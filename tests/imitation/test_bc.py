@@ -146,7 +146,7 @@ def test_feature_cache_is_keyed_by_the_encoders_weights(reach_demos: str, monkey
 
     demos = read_demos(reach_demos, keys=("wrist_image",))
     enc = load_encoder(ENCODER, image_size=32, dtype="fp32")
-    first = cached_features(demos, enc, "fp32")
+    first = cached_features(demos, enc)
     assert [len(f) for f in first] == [len(e.actions) for e in demos.episodes]
     np.testing.assert_allclose(
         first[4][:3],
@@ -155,16 +155,19 @@ def test_feature_cache_is_keyed_by_the_encoders_weights(reach_demos: str, monkey
     )
     # Reused: the second call does not run the encoder.
     monkeypatch.setattr(type(enc), "forward", lambda *a: pytest.fail("features recomputed"))
-    again = cached_features(demos, enc, "fp32")
+    again = cached_features(demos, enc)
     for x, y in zip(first, again, strict=True):
         np.testing.assert_array_equal(x, y)
     monkeypatch.undo()
     # Other weights under the same architecture: another cache entry, other features.
     other = load_encoder(ENCODER, image_size=32, dtype="fp32", random_weights=True, seed=3)
-    assert encoder_key(other, "fp32", 32) != encoder_key(enc, "fp32", 32)
-    fresh = cached_features(demos, other, "fp32")
+    assert encoder_key(other, 32) != encoder_key(enc, 32)
+    fresh = cached_features(demos, other)
     assert not np.allclose(fresh[0], first[0])
     assert len(os.listdir(os.path.join(reach_demos, "features"))) >= 2
+    # The same weights in another precision: another entry, named by the resolved precision.
+    bf16 = load_encoder(ENCODER, image_size=32, dtype="bf16")
+    assert encoder_key(bf16, 32) == encoder_key(enc, 32).replace("-fp32-", "-bf16-")
 
 
 def test_collect_train_eval_loop_from_pixels(reach_demos: str, tmp_path, capsys) -> None:

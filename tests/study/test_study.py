@@ -252,6 +252,9 @@ def test_bc_study_collects_demos_once_and_reports(tmp_path) -> None:
     assert set(states.values()) == {"finished"}
     demos = tmp_path / "demos" / "FrankaReach-v1"
     assert sorted(p.name for p in demos.glob("demos-*.hdf5")) == ["demos-00000.hdf5"]
+    # The second run finds the demos complete: no collect process of its own.
+    logs = [(tmp_path / "logs" / f"{n}.log").read_text() for n in sorted(states)]
+    assert sum("$ mvp demos collect" in log for log in logs) == 1
     summary = json.loads((tmp_path / "runs" / sorted(states)[1] / "summary.json").read_text())
     assert summary["obs"] == "state" and summary["train_episodes"] == 2
     data = report(str(tmp_path), str(tmp_path / "report"), reps=50)

@@ -224,6 +224,15 @@ register_weights(
         sha256="c85963ab39e1d0e80e76fb9b641005118667ee101d1487bd5ec266e8f3f08f50",
         description="our MAE (cpu_tiny, 64 px) on 7,680 PixMC wrist frames",
     ),
+    WeightSpec(
+        "vit_patch8.mae_synthetic_cpu_tiny",
+        "package",
+        {"embed_dim": 128, "depth": 4, "num_heads": 4},
+        input_size=64,
+        file_name="mae_synthetic_cpu_tiny.safetensors",
+        sha256="5eaf6e3cd6b1c7c6e570ca9c342410e7d7d93633be85a3560dbe0d2f2e5bba0b",
+        description="our MAE (cpu_tiny, 64 px) on 7,680 synthetic images of shapes",
+    ),
     # -- timm checkpoints on the Hugging Face hub ------------------------------------------------
     WeightSpec(
         "vit_small_patch16.augreg_in21k_ft_in1k",

@@ -63,8 +63,10 @@ class BCConfig:
     """Local weights file of a registered encoder name."""
     encoder_random: bool = False
     """--encoder's architecture with random weights (seeded by --seed)."""
-    encoder_dtype: str = "fp32"
-    """Frozen-encoder precision (`auto`, `fp32`, `bf16`); part of the feature cache's key."""
+    encoder_dtype: str = "auto"
+    """Frozen-encoder precision (`auto`: bf16 where the hardware computes it natively, as PPO's
+    `--encoder-dtype`; `fp32`, `bf16`); the precision it resolves to is part of the feature
+    cache's key."""
     episodes: int = 0
     """Successful demonstrations to train on, the folder's first (0: all but the held-out)."""
     val_episodes: int = 5
@@ -181,17 +183,25 @@ def _load_encoder(cfg: BCConfig, image_size: int) -> Any:
         ) from err
 
 
-def encoder_key(encoder: Any, dtype: str, image_size: int) -> str:
-    """The feature cache's folder name for an encoder (see the module docstring)."""
+def encoder_key(encoder: Any, image_size: int) -> str:
+    """The feature cache's folder name for an encoder (see the module docstring): its weights'
+    hash and the precision it computes in (`auto` resolved, so that a cache made under bf16 is
+    not read by an fp32 run on other hardware)."""
+    dtype = "bf16" if encoder.uses_bf16 else "fp32"
     return f"{encoder.fingerprint()[:16]}-{dtype}-{image_size}px"
 
 
+FEATURE_BATCH = 128
+"""Frames per encoder call when caching features (on 2 CPU cores cpu_tiny encodes about 1.4x
+faster in batches of 64-128 than of 512)."""
+
+
 @torch.no_grad()
-def cached_features(demos: DemoSet, encoder: Any, dtype: str) -> list[np.ndarray]:
+def cached_features(demos: DemoSet, encoder: Any) -> list[np.ndarray]:
     """(T, D) float32 frozen features of every episode, from the cache or computed (and cached)."""
     from mvp.files import write_atomic
 
-    folder = os.path.join(demos.folder, "features", encoder_key(encoder, dtype, demos.image_size))
+    folder = os.path.join(demos.folder, "features", encoder_key(encoder, demos.image_size))
     features: list[np.ndarray] = []
     k = 0
     for shard in demos.shards:
@@ -203,8 +213,9 @@ def cached_features(demos: DemoSet, encoder: Any, dtype: str) -> list[np.ndarray
         else:  # the shard's frames, read from its file only now that they are needed
             frames = np.concatenate(shard_frames(shard["path"]))  # (T, H, W, 3)
             out = []
-            for i in range(0, len(frames), 512):
-                x = torch.from_numpy(frames[i : i + 512]).permute(0, 3, 1, 2).contiguous()
+            for i in range(0, len(frames), FEATURE_BATCH):
+                x = torch.from_numpy(frames[i : i + FEATURE_BATCH]).permute(0, 3, 1, 2)
+                x = x.contiguous()
                 out.append(encoder(x).float().numpy())
             flat = np.concatenate(out)
             write_atomic(path, lambda f, flat=flat: np.save(f, flat))
@@ -279,7 +290,7 @@ def train(cfg: BCConfig) -> dict[str, Any]:
         features = None
         identity = None
         if encoder is not None:
-            features = cached_features(demos, encoder, cfg.encoder_dtype)
+            features = cached_features(demos, encoder)
             from mvp.rl.build import encoder_identity
 
             identity = encoder_identity(encoder)
@@ -329,7 +340,10 @@ def _fit(
     identity: dict[str, Any] | None,
 ) -> dict[str, Any]:
     params = [p for p in policy.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
+    # fused: one kernel per step for all parameters (about 17 % faster steps on 2 CPU cores)
+    opt = torch.optim.AdamW(
+        params, lr=cfg.learning_rate, weight_decay=cfg.weight_decay, fused=True
+    )
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps))
     )

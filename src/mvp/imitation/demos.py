@@ -160,6 +160,11 @@ def read_header(path: str) -> tuple[dict, dict, int]:
         ) from err
 
 
+def held_episodes(folder: str) -> int:
+    """Episodes a demo folder holds, from its shards' headers (0 for a missing folder)."""
+    return sum(read_header(path)[2] for path in shard_paths(folder))
+
+
 def read_demos(folder: str, keys: Sequence[str] | None = None) -> DemoSet:
     """Every episode of a demo folder (`keys`: the observations to load; None: all)."""
     h5py = _h5py()

@@ -13,6 +13,7 @@ import json
 import math
 import os
 import re
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -232,6 +233,7 @@ def _evaluate(
     options: Sequence[str],
     name: str,
 ) -> dict[str, Any]:
+    start = time.perf_counter()
     quota = EpisodeQuota(num_envs, episodes)
     stem = os.path.join(run_dir, _stem(sample, options, name))
     if os.path.isdir(run_dir):  # (a missing folder: load_policy says there is no checkpoint)
@@ -286,6 +288,7 @@ def _evaluate(
             for k, v in criteria.items()
         },
         **progress,
+        "seconds": round(time.perf_counter() - start, 2),
     }
     write_text_atomic(stem + ".json", json.dumps(result, indent=2) + "\n")
     if frames:

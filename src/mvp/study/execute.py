@@ -190,7 +190,8 @@ def _attempt(study_dir: str, run: Run, folder: str, log: str) -> None:
     if run.study.method == "bc":
         demos = demos_dir(study_dir, run)
         with _locked(os.path.join(study_dir, "demos", f".{run.task}.lock")):
-            _step(study_dir, run, [run.demos_argv(demos)], log)
+            if not _demos_complete(demos, run.study.bc.collect):
+                _step(study_dir, run, [run.demos_argv(demos)], log)
         if not os.path.isfile(os.path.join(folder, "summary.json")):
             shutil.rmtree(folder, ignore_errors=True)  # a killed BC run restarts (minutes)
             steps.append(run.train_argv(folder, demos))
@@ -201,6 +202,18 @@ def _attempt(study_dir: str, run: Run, folder: str, log: str) -> None:
         steps.append(run.resume_argv(folder) if has_checkpoint else run.train_argv(folder))
     steps.append(run.eval_argv(folder))
     _step(study_dir, run, steps, log)
+
+
+def _demos_complete(folder: str, episodes: int) -> bool:
+    """Whether a task's demo folder holds its episodes already (read from the shards' headers
+    here: no `mvp demos collect` process per run once they are there). The folder is the
+    study's own, so its setup is the study's (the manifest's hash guards the definition)."""
+    from mvp.imitation.demos import DemoError, held_episodes
+
+    try:
+        return held_episodes(folder) >= episodes
+    except DemoError:  # an unreadable shard: `mvp demos collect` says what to do
+        return False
 
 
 def _step(study_dir: str, run: Run, argvs: list[list[str]], log: str) -> None:
