@@ -5,7 +5,7 @@ proprio, random weights' features + proprio, and the oracle state. The error is 
 episodes' first 40 steps (the approach, where the action depends on where the goal or object
 is) and the rest.
 
-    python docs/notes/bc_probe.py runs/study-bc-ranking/demos/FrankaReach-v1 ...
+    python diagnostics/bc_probe.py runs/study-bc-ranking/demos/FrankaReach-v1 ...
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ import tempfile
 import numpy as np
 import torch
 
-from mvp.encoders import load_encoder
 from mvp.envs import make_task
 from mvp.imitation import bc
 from mvp.imitation.demos import read_demos
@@ -37,12 +36,22 @@ def probe(folder: str) -> list[tuple[str, float, float]]:
     }
     for label, (obs, encoder, random, zero) in inputs.items():
         cfg = bc.BCConfig(
-            demos=folder, obs=obs, encoder=encoder, encoder_random=random, episodes=100,
-            steps=2000, progress=False, tensorboard=False, run_dir=tempfile.mkdtemp(),
+            demos=folder,
+            obs=obs,
+            encoder=encoder,
+            encoder_random=random,
+            episodes=100,
+            steps=2000,
+            progress=False,
+            tensorboard=False,
+            run_dir=tempfile.mkdtemp(),
         )
         train_ids, val_ids = bc.split_episodes(demos, cfg)
         policy, enc = bc.build_policy(
-            cfg, proprio_dim, proprio_dim + task.feature_dim, task.robot.action_dim,
+            cfg,
+            proprio_dim,
+            proprio_dim + task.feature_dim,
+            task.robot.action_dim,
             demos.image_size or 64,
         )
         feats = bc.cached_features(demos, enc) if enc is not None else None
@@ -56,7 +65,7 @@ def probe(folder: str) -> list[tuple[str, float, float]]:
         with torch.no_grad():
             for i in val_ids:
                 one = bc._tensors(demos, [i], feats, obs)
-                err = (policy({k: v for k, v in one.items() if k != "actions"}) - one["actions"])
+                err = policy({k: v for k, v in one.items() if k != "actions"}) - one["actions"]
                 err = err.pow(2).mean(-1).numpy()
                 early.append(err[:EARLY])
                 late.append(err[EARLY:])
