@@ -341,9 +341,7 @@ def _fit(
 ) -> dict[str, Any]:
     params = [p for p in policy.parameters() if p.requires_grad]
     # fused: one kernel per step for all parameters (about 17 % faster steps on 2 CPU cores)
-    opt = torch.optim.AdamW(
-        params, lr=cfg.learning_rate, weight_decay=cfg.weight_decay, fused=True
-    )
+    opt = torch.optim.AdamW(params, lr=cfg.learning_rate, weight_decay=cfg.weight_decay, fused=True)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps))
     )
