@@ -358,7 +358,8 @@ def test_eval_sample_draws_actions_seeded_and_keeps_eval_json(tmp_path) -> None:
     assert (tmp_path / "eval.json").read_text() == eval_json  # the benchmark's result stays
     assert json.loads((tmp_path / "eval-sampled.json").read_text()) == runs[2]
     assert mean["actions"] == "mean" and runs[0]["actions"] == "sampled"
-    assert runs[0] == runs[1]  # seeded: the same draws
+    timeless = [{k: v for k, v in r.items() if k != "seconds"} for r in runs]
+    assert timeless[0] == timeless[1]  # seeded: the same draws
     assert runs[0]["mean_return"] != runs[2]["mean_return"]
     assert runs[0]["mean_return"] != mean["mean_return"]
 
