@@ -147,6 +147,8 @@ def weights_dirs() -> list[str]:
 
 # MVP's ViT-S checkpoints were built with 12 heads (head dim 32), not DeiT's 6 (spec §5).
 _MVP_SMALL = {"num_heads": 12}
+_CPU_TINY = {"embed_dim": 128, "depth": 4, "num_heads": 4}
+"""mvp.pretrain's `cpu_tiny` preset (patch 8): the released CPU encoders' architecture."""
 
 register_weights(
     # -- random initialisation (timm's init, seeded) ---------------------------------------------
@@ -218,7 +220,7 @@ register_weights(
     WeightSpec(
         "vit_patch8.mae_pixmc_cpu_tiny",
         "package",
-        {"embed_dim": 128, "depth": 4, "num_heads": 4},
+        _CPU_TINY,
         input_size=64,
         file_name="mae_pixmc_cpu_tiny.safetensors",
         sha256="c85963ab39e1d0e80e76fb9b641005118667ee101d1487bd5ec266e8f3f08f50",
@@ -227,7 +229,7 @@ register_weights(
     WeightSpec(
         "vit_patch8.mae_synthetic_cpu_tiny",
         "package",
-        {"embed_dim": 128, "depth": 4, "num_heads": 4},
+        _CPU_TINY,
         input_size=64,
         file_name="mae_synthetic_cpu_tiny.safetensors",
         sha256="5eaf6e3cd6b1c7c6e570ca9c342410e7d7d93633be85a3560dbe0d2f2e5bba0b",
