@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
+import torch
 
 _MENAGERIE = pathlib.Path(__file__).resolve().parents[2] / "shared" / "menagerie"
 if _MENAGERIE.is_dir():
@@ -66,6 +67,23 @@ def shared_env() -> Iterator[MakeEnv]:
     yield get
     for env in envs.values():
         env.close()
+
+
+@pytest.fixture
+def another_random_draw(monkeypatch: pytest.MonkeyPatch) -> Callable[[], None]:
+    """Call it, and from then on random encoder weights of any seed come out other than before
+    (as they once did in one training process: docs/notes/bc-ranking.md)."""
+    from mvp.encoders import loading
+
+    build = loading.build_for_spec
+
+    def other_draw(spec: Any, image_size: int | None = None) -> Any:
+        vit = build(spec, image_size)
+        with torch.no_grad():
+            vit.pos_embed.add_(1.0)
+        return vit
+
+    return lambda: monkeypatch.setattr(loading, "build_for_spec", other_draw)
 
 
 def _free_port() -> int:

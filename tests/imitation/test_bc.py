@@ -254,6 +254,29 @@ def test_state_bc_learns_the_demos_and_evaluates_under_variants(tmp_path, capsys
         main(["bc", "eval", "--run", run, "--episodes", "1", "--task-options", "held_reward=true"])
 
 
+def test_bc_eval_uses_the_random_encoder_weights_trained_on(
+    reach_demos: str, tmp_path, another_random_draw, capsys
+) -> None:
+    run = str(tmp_path / "bc")
+    cfg = BCConfig(
+        demos=reach_demos,
+        encoder=ENCODER,
+        encoder_random=True,
+        steps=4,
+        eval_every=4,
+        val_episodes=1,
+        run_dir=run,
+        progress=False,
+        tensorboard=False,
+    )
+    bc.train(cfg)
+    another_random_draw()
+    main(
+        ["bc", "eval", "--run", run, "--episodes", "1", "--num-envs", "1", "--video-episodes", "0"]
+    )
+    assert "success" in capsys.readouterr().out.splitlines()[-1]
+
+
 def test_bc_run_folder_is_not_overwritten(reach_demos: str, tmp_path) -> None:
     cfg = dict(
         demos=reach_demos,

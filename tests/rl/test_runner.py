@@ -532,6 +532,42 @@ def test_a_changed_encoder_file_is_refused_at_eval_and_resume(tmp_path) -> None:
         Runner(TrainConfig(resume=str(tmp_path / "run"), iterations=2, progress=False))
 
 
+def test_random_encoder_weights_travel_in_the_checkpoint(tmp_path, another_random_draw) -> None:
+    run = str(tmp_path / "run")
+    cfg = small(
+        run,
+        obs="pixels",
+        encoder="vit_patch8.mae_pixmc_cpu_tiny",
+        encoder_random=True,
+        image_size=32,
+        num_envs=2,
+        iterations=1,
+        ppo=PPOConfig(num_steps=4, epochs=1, num_minibatches=1),
+    )
+    train(cfg)
+    ckpt = load_checkpoint(os.path.join(run, "checkpoint.pt"), "ppo")
+    assert set(ckpt["encoder_weights"]) >= {"vit.pos_embed", "norm.weight"}
+    another_random_draw()
+    # Evaluation and --resume use the weights trained on, not a new draw of the seed.
+    assert evaluate(run, episodes=1, num_envs=1, video_episodes=0)["episodes"] >= 1
+    Runner(TrainConfig(resume=run, iterations=2, progress=False)).close()
+    # A checkpoint without them (made before they were kept) is still checked, and refused.
+    del ckpt["encoder_weights"]
+    save_checkpoint(os.path.join(run, "checkpoint.pt"), ckpt, "ppo")
+    with pytest.raises(CheckpointError, match="other weights"):
+        evaluate(run, episodes=1, num_envs=1, video_episodes=0)
+
+
+def test_loaded_encoder_weights_are_not_copied_into_the_checkpoint(tmp_path) -> None:
+    from mvp.encoders import load_encoder
+    from mvp.rl.build import random_encoder_weights
+
+    assert random_encoder_weights(load_encoder("vit_patch8.mae_pixmc_cpu_tiny")) is None
+    drawn = load_encoder("vit_patch8.mae_pixmc_cpu_tiny", random_weights=True)
+    assert random_encoder_weights(drawn) is not None
+    assert random_encoder_weights(drawn.unfreeze()) is None  # in the model's state already
+
+
 def test_minibatches_of_one_sample_are_refused(tmp_path) -> None:
     with pytest.raises(ValueError, match="fewer than 2 samples per minibatch"):
         Runner(small(str(tmp_path), num_envs=1, ppo=PPOConfig(num_steps=4, num_minibatches=4)))

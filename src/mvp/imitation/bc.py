@@ -288,12 +288,13 @@ def train(cfg: BCConfig) -> dict[str, Any]:
         size = demos.image_size or 64  # state demos have none; a state env renders no images
         policy, encoder = build_policy(cfg, proprio_dim, state_dim, robot.action_dim, size)
         features = None
-        identity = None
+        identity = weights = None
         if encoder is not None:
             features = cached_features(demos, encoder)
-            from mvp.rl.build import encoder_identity
+            from mvp.rl.build import encoder_identity, random_encoder_weights
 
             identity = encoder_identity(encoder)
+            weights = random_encoder_weights(encoder)
         data = _tensors(demos, train_ids, features, cfg.obs)
         val = _tensors(demos, val_ids, features, cfg.obs) if val_ids else None
         if cfg.obs == "state":
@@ -316,7 +317,7 @@ def train(cfg: BCConfig) -> dict[str, Any]:
             "val_episodes": len(val_ids),
             "train_frames": len(data["actions"]),
         }
-        result = _fit(cfg, policy, data, val, run_dir, setup, demos_info, identity)
+        result = _fit(cfg, policy, data, val, run_dir, setup, demos_info, identity, weights)
     summary = {
         **result,
         "task": f"{demos.task}-v{demos.task_version}",
@@ -338,6 +339,7 @@ def _fit(
     setup: dict[str, Any],
     demos_info: dict[str, Any],
     identity: dict[str, Any] | None,
+    encoder_weights: dict[str, torch.Tensor] | None = None,
 ) -> dict[str, Any]:
     params = [p for p in policy.parameters() if p.requires_grad]
     # fused: one kernel per step for all parameters (about 17 % faster steps on 2 CPU cores)
@@ -384,6 +386,7 @@ def _fit(
                     "setup": setup,
                     "demos": demos_info,
                     "encoder": identity,
+                    "encoder_weights": encoder_weights,
                     "step": step,
                 }
                 save_checkpoint(os.path.join(run_dir, CHECKPOINT), payload, "bc")
@@ -411,7 +414,7 @@ def bc_config(ckpt: dict[str, Any]) -> BCConfig:
 
 def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Any:
     """A BC run's policy as an evaluation Actor (mvp.rl.evaluate): the action mean, clipped."""
-    from mvp.rl.build import check_encoder, encoder_identity
+    from mvp.rl.build import check_encoder, encoder_identity, restore_random_encoder
     from mvp.rl.evaluate import Actor, run_setup, test_options
 
     cfg = bc_config(ckpt)
@@ -426,6 +429,7 @@ def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[s
         )
         if encoder is not None:
             saved = ckpt.get("encoder")
+            restore_random_encoder(encoder, ckpt.get("encoder_weights"))
             check_encoder(saved, encoder_identity(encoder), cfg)  # type: ignore[arg-type]
         try:
             policy.load_state_dict(ckpt["model"])

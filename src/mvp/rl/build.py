@@ -88,6 +88,39 @@ def encoder_identity(encoder: Any) -> dict[str, Any] | None:
     }
 
 
+RANDOM_WEIGHTS_MAX_BYTES = 256 * 2**20
+"""Largest random encoder a checkpoint keeps the weights of (ViT-S is 88 MB in fp32, ViT-B 344
+MB); a larger one is drawn again from its seed, and `check_encoder` refuses it if the draw
+differs."""
+
+
+def random_encoder_weights(encoder: Any) -> dict[str, torch.Tensor] | None:
+    """The weights of a frozen encoder with random weights, for the run's checkpoint: evaluation
+    and `--resume` then use the very weights the policy was trained on instead of drawing them
+    again from the seed (a training process once drew other weights than every later draw of the
+    same seed, docs/notes/bc-ranking.md). None for loaded weights (their file is the record),
+    unfrozen encoders (part of the model's state) and encoders over RANDOM_WEIGHTS_MAX_BYTES."""
+    report = getattr(encoder, "load_report", None)
+    if encoder is None or encoder.trainable or report is None or report.format != "random":
+        return None
+    state = encoder.state_dict()
+    if sum(t.numel() * t.element_size() for t in state.values()) > RANDOM_WEIGHTS_MAX_BYTES:
+        return None
+    return {k: t.detach().to("cpu").clone() for k, t in state.items()}
+
+
+def restore_random_encoder(encoder: Any, saved: dict[str, torch.Tensor] | None) -> None:
+    """Put a checkpoint's random encoder weights (`random_encoder_weights`) into `encoder`."""
+    if encoder is None or not saved:
+        return
+    try:
+        encoder.load_state_dict(saved)
+    except RuntimeError as err:
+        raise CheckpointError(
+            f"the checkpoint's random encoder weights do not fit {encoder.name}: {err}"
+        ) from err
+
+
 def check_encoder(
     saved: dict[str, Any] | None, current: dict[str, Any] | None, cfg: TrainConfig
 ) -> None:

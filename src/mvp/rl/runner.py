@@ -13,7 +13,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from mvp.rl.build import build_model, check_encoder, encoder_identity, make_run_env, model_obs
+from mvp.rl.build import (
+    build_model,
+    check_encoder,
+    encoder_identity,
+    make_run_env,
+    model_obs,
+    random_encoder_weights,
+    restore_random_encoder,
+)
 from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.gae import compute_gae
 from mvp.rl.ppo import PPO
@@ -184,6 +192,7 @@ class Runner:
             "config": dataclasses.asdict(self.cfg),
             "model": self.model.state_dict(),
             "encoder": self.encoder_identity,
+            "encoder_weights": random_encoder_weights(self.encoder),
             "optimizer": self.ppo.optimizer.state_dict(),
             "iteration": self.iteration,
             "env_steps": self.env_steps,
@@ -224,6 +233,9 @@ class Runner:
                 f"version (start afresh, or pass --task-version {version} to train on under the "
                 "checkpoint's rules)"
             )
+        if ckpt.get("encoder_weights"):  # random weights: the very ones trained on
+            restore_random_encoder(self.encoder, ckpt["encoder_weights"])
+            self.encoder_identity = encoder_identity(self.encoder)
         check_encoder(ckpt.get("encoder"), self.encoder_identity, self.cfg)
         try:
             self.model.load_state_dict(ckpt["model"])
