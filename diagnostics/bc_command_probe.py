@@ -7,6 +7,7 @@ action units: what a controller that keeps its own commands knows), trains the B
 state alone and on state + command, and evaluates both closed loop.
 
     python diagnostics/bc_command_probe.py FrankaPick --demos 100 --episodes 64
+    python diagnostics/bc_command_probe.py FrankaPick --modes state --chunk 8
 """
 
 from __future__ import annotations
@@ -98,11 +99,21 @@ def labels(ep: dict[str, np.ndarray], absolute: bool) -> np.ndarray:
     return ep["actions"] + ep["command"] if absolute else ep["actions"]
 
 
-def fit(demos: list[dict[str, np.ndarray]], mode: str, steps: int, seed: int) -> Head:
+def chunked(y: np.ndarray, chunk: int) -> np.ndarray:
+    """(T, chunk * A): each step's label and the next chunk - 1 (the last one repeated)."""
+    idx = np.minimum(np.arange(len(y))[:, None] + np.arange(chunk), len(y) - 1)
+    return y[idx].reshape(len(y), -1)
+
+
+def fit(
+    demos: list[dict[str, np.ndarray]], mode: str, steps: int, seed: int, chunk: int = 1
+) -> Head:
     with_command, absolute = MODES[mode]
+    if absolute and chunk > 1:
+        raise ValueError("--chunk is for action labels")
     torch.manual_seed(seed)
     x = torch.from_numpy(np.concatenate([inputs(e, with_command) for e in demos]))
-    y = torch.from_numpy(np.concatenate([labels(e, absolute) for e in demos]))
+    y = torch.from_numpy(np.concatenate([chunked(labels(e, absolute), chunk) for e in demos]))
     head = Head(x, y.shape[1])
     opt = torch.optim.AdamW(head.parameters(), 1e-3, weight_decay=0.0)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
@@ -116,7 +127,9 @@ def fit(demos: list[dict[str, np.ndarray]], mode: str, steps: int, seed: int) ->
     return head
 
 
-def evaluate(task: str, head: Head, mode: str, episodes: int) -> float:
+def evaluate(task: str, head: Head, mode: str, episodes: int, chunk: int = 1) -> float:
+    """Closed-loop success; with chunks each env acts out its chunk of `chunk` actions, then
+    plans again (and at each episode's start)."""
     with_command, absolute = MODES[mode]
     n = min(episodes, 32)
     results: list[bool] = []
@@ -124,13 +137,22 @@ def evaluate(task: str, head: Head, mode: str, episodes: int) -> float:
         obs = env.reset(seed=12345)
         counted = np.zeros(n, dtype=np.int64)
         per_env = -(-episodes // n)
+        plan = np.zeros((n, chunk, env.action_dim), dtype=np.float32)
+        age = np.full(n, chunk)
         while len(results) < episodes:
             x, cmd = obs["state"].numpy(), command_state(env)
             if with_command:
                 x = np.concatenate([x, cmd], -1)
             with torch.no_grad():
                 y = head(torch.from_numpy(x)).numpy()
-            a = np.clip(y - cmd if absolute else y, -1, 1).astype(np.float32)
+            if chunk == 1:
+                a = np.clip(y - cmd if absolute else y, -1, 1).astype(np.float32)
+            else:
+                replan = (age >= chunk) | (env.episode_step == 0)
+                plan[replan] = y[replan].reshape(-1, chunk, env.action_dim)
+                age[replan] = 0
+                a = np.clip(plan[np.arange(n), age], -1, 1).astype(np.float32)
+                age += 1
             obs, _, _, _, info = env.step(a)
             for i in np.flatnonzero(info["done"].numpy()):
                 if counted[i] < per_env and len(results) < episodes:
@@ -148,15 +170,17 @@ def main() -> None:
     p.add_argument("--noise", type=float, default=0.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--modes", nargs="*", choices=list(MODES))
+    p.add_argument("--chunk", type=int, default=1, help="actions per prediction (action chunks)")
     args = p.parse_args()
     torch.set_num_threads(1)
     t = time.perf_counter()
     demos = collect(args.task, args.demos, args.seed, args.noise)
     print(f"{args.task}: {len(demos)} demos (noise {args.noise}), {time.perf_counter() - t:.0f} s")
     for mode in args.modes or MODES:
-        head = fit(demos, mode, args.steps, args.seed)
-        rate = evaluate(args.task, head, mode, args.episodes)
-        print(f"| {args.task} | {mode} | {args.demos} | {args.noise} | {rate:.3f} |", flush=True)
+        head = fit(demos, mode, args.steps, args.seed, args.chunk)
+        rate = evaluate(args.task, head, mode, args.episodes, args.chunk)
+        row = f"{args.task} | {mode} | {args.demos} | {args.noise} | {args.chunk} | {rate:.3f}"
+        print(f"| {row} |", flush=True)
 
 
 if __name__ == "__main__":
