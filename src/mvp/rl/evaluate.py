@@ -348,8 +348,12 @@ TABLE_KEYS = ("success_rate", "success_ci95", "criteria", "episodes")
 def variant_frames(
     setup: TaskSetup, variants: dict[str, tuple[str, ...]], out: str, seed: int = 0
 ) -> None:
-    """A PNG with one row per variant: the wrist and third-person views of env 0 at reset."""
-    import imageio.v3 as iio
+    """A PNG with one row per variant, labelled with its name and test-time options: the wrist
+    and third-person views of env 0 at reset."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
 
     rows = []
     for options in variants.values():
@@ -357,9 +361,23 @@ def variant_frames(
         try:
             env.reset(seed=seed)
             wrist = env.render_camera(0, "wrist", (192, 192))
-            third = env.render_camera(0, "third", (192, 256))
-            rows.append(np.concatenate([wrist, third], axis=1))
+            rows.append((wrist, env.render_camera(0, "third", (192, 256))))
         finally:
             env.close()
+    fig, axes = plt.subplots(
+        len(rows), 2, figsize=(4.6, 2.1 * len(rows)), width_ratios=(3, 4), squeeze=False
+    )
+    for (name, options), (wrist, third), (a, b) in zip(variants.items(), rows, axes, strict=True):
+        a.imshow(wrist)
+        b.imshow(third)
+        for ax in (a, b):
+            ax.set_xticks([])
+            ax.set_yticks([])
+        a.set_ylabel(name + ("\n" + " ".join(options) if options else ""), fontsize=8)
+    axes[0, 0].set_title("wrist camera", fontsize=9)
+    axes[0, 1].set_title("third person", fontsize=9)
+    fig.suptitle(f"{setup.task}-v{setup.task_version}: test-time variants at reset", fontsize=9)
+    fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    iio.imwrite(out, np.concatenate(rows, axis=0))
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
