@@ -414,7 +414,7 @@ def bc_config(ckpt: dict[str, Any]) -> BCConfig:
 
 def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Any:
     """A BC run's policy as an evaluation Actor (mvp.rl.evaluate): the action mean, clipped."""
-    from mvp.rl.build import check_encoder, encoder_identity, restore_random_encoder
+    from mvp.rl.build import restore_and_check_encoder
     from mvp.rl.evaluate import Actor, run_setup, test_options
 
     cfg = bc_config(ckpt)
@@ -428,9 +428,7 @@ def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[s
             cfg, env.proprio_dim, env.state_dim, robot.action_dim, setup.image_size
         )
         if encoder is not None:
-            saved = ckpt.get("encoder")
-            restore_random_encoder(encoder, ckpt.get("encoder_weights"))
-            check_encoder(saved, encoder_identity(encoder), cfg)  # type: ignore[arg-type]
+            restore_and_check_encoder(ckpt, encoder, cfg)
         try:
             policy.load_state_dict(ckpt["model"])
         except RuntimeError as err:

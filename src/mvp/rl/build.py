@@ -106,7 +106,7 @@ def random_encoder_weights(encoder: Any) -> dict[str, torch.Tensor] | None:
     state = encoder.state_dict()
     if sum(t.numel() * t.element_size() for t in state.values()) > RANDOM_WEIGHTS_MAX_BYTES:
         return None
-    return {k: t.detach().to("cpu").clone() for k, t in state.items()}
+    return {k: t.detach().to("cpu") for k, t in state.items()}  # frozen: no copy needed
 
 
 def restore_random_encoder(encoder: Any, saved: dict[str, torch.Tensor] | None) -> None:
@@ -119,6 +119,13 @@ def restore_random_encoder(encoder: Any, saved: dict[str, torch.Tensor] | None) 
         raise CheckpointError(
             f"the checkpoint's random encoder weights do not fit {encoder.name}: {err}"
         ) from err
+
+
+def restore_and_check_encoder(ckpt: dict[str, Any], encoder: Any, cfg: Any) -> None:
+    """The checkpoint's random encoder weights put back into `encoder` (if it kept them), then
+    `check_encoder` of the result against the identity the checkpoint recorded."""
+    restore_random_encoder(encoder, ckpt.get("encoder_weights"))
+    check_encoder(ckpt.get("encoder"), encoder_identity(encoder), cfg)
 
 
 def check_encoder(

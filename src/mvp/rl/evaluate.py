@@ -24,14 +24,7 @@ import torch
 from mvp.envs import EpisodeQuota, PixMCEnv
 from mvp.envs.tasks import Task, make_task, parse_task_options
 from mvp.files import write_text_atomic
-from mvp.rl.build import (
-    build_model,
-    check_encoder,
-    encoder_identity,
-    make_run_env,
-    model_obs,
-    restore_random_encoder,
-)
+from mvp.rl.build import build_model, make_run_env, model_obs, restore_and_check_encoder
 from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.networks import ActorCritic
 from mvp.runs.checkpoint import CheckpointError
@@ -166,8 +159,7 @@ def _ppo_policy(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequenc
     env = make_run_env(env_cfg, num_envs, seed)
     try:
         model, encoder = build_model(cfg, env)
-        restore_random_encoder(encoder, ckpt.get("encoder_weights"))
-        check_encoder(ckpt.get("encoder"), encoder_identity(encoder), cfg)
+        restore_and_check_encoder(ckpt, encoder, cfg)
         try:
             model.load_state_dict(ckpt["model"])
         except RuntimeError as err:
