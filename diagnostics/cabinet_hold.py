@@ -4,8 +4,10 @@ from the handle centre of the points the success condition reads (Franka: both f
 Kuka: index and thumb tips), and where those points sit relative to the handle over the last 50
 steps (Franka: the pinch the `around` term asks for puts them on opposite sides in height); and
 in how many envs the drawer reaches the success opening at all, and with the hand on the handle.
+`--close-from T` (Franka) overrides the gripper action with "close" (-1) from step T on: whether
+the policy's hold is one gripper action away from the success's grasp.
 
-    python diagnostics/cabinet_hold.py RUN_DIR [--envs 16] [--seed 7]
+    python diagnostics/cabinet_hold.py RUN_DIR [--envs 16] [--seed 7] [--close-from T]
 """
 
 from __future__ import annotations
@@ -27,12 +29,16 @@ def main() -> None:
     parser.add_argument("run_dir")
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--close-from", type=int, default=0, help="Franka: close from step T")
     args = parser.parse_args()
     ckpt, cfg, env, model, encoder = load_policy(args.run_dir, args.envs, args.seed)
     if not cfg.task.endswith("Cabinet"):
         env.close()
         raise SystemExit(f"{args.run_dir} is a {cfg.task} run, not a Cabinet task")
     points = ("lf", "rf") if cfg.task.startswith("Franka") else ("index", "thumb")
+    if args.close_from and points != ("lf", "rf"):
+        env.close()
+        raise SystemExit("--close-from is for the Franka gripper; the Kuka hand has 16 actions")
     obs = env.reset(seed=args.seed)
     print(f"{cfg.task}, checkpoint at iteration {ckpt['iteration']}, {args.envs} envs")
     offsets = []
@@ -41,6 +47,8 @@ def main() -> None:
     for t in range(1, STEPS + 1):
         with torch.no_grad():
             actions, _, _ = model.act(model_obs(obs, encoder), deterministic=True)
+        if args.close_from and t >= args.close_from and points == ("lf", "rf"):
+            actions[:, -1] = -1.0  # the Franka gripper's action: +1 open, -1 close
         obs, _, terminated, _, _ = env.step(actions)
         if terminated.any():
             print(f"step {t}: envs {np.flatnonzero(terminated).tolist()} terminated (reset)")
