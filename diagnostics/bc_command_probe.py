@@ -8,6 +8,10 @@ state alone and on state + command, and evaluates both closed loop.
 
     python diagnostics/bc_command_probe.py FrankaPick --demos 100 --episodes 64
     python diagnostics/bc_command_probe.py FrankaPick --modes state --chunk 8
+    python diagnostics/bc_command_probe.py FrankaPick --modes state --expert RUN_DIR
+
+`--expert RUN_DIR` takes the demonstrations from a trained oracle-state PPO run's mean action
+instead of the solver: a demonstrator whose actions are a function of the state by construction.
 """
 
 from __future__ import annotations
@@ -27,9 +31,33 @@ def command_state(env: PixMCEnv) -> np.ndarray:
     return ((env.targets - env.target_q) / env.target_step).astype(np.float32)
 
 
-def collect(task: str, episodes: int, seed: int, noise: float) -> list[dict[str, np.ndarray]]:
-    """Successful solver episodes; `noise` (action units) perturbs the executed actions (DART)
-    while the label stays the solver's."""
+def expert_envs(run_dir: str):
+    """(make(seed) -> (env, act)) for a state PPO run: its env (the run's task and options) and
+    its deterministic policy."""
+    from mvp.rl.build import model_obs
+    from mvp.rl.evaluate import load_policy
+
+    def make(seed: int):
+        _, cfg, env, model, encoder = load_policy(run_dir, 16, seed)
+        if cfg.obs != "state":
+            env.close()
+            raise SystemExit(f"{run_dir} is not an oracle-state run (obs {cfg.obs})")
+
+        def act(obs):
+            with torch.no_grad():
+                return model.act(model_obs(obs, encoder), deterministic=True)[0].numpy()
+
+        return env, act
+
+    return make
+
+
+def collect(
+    task: str, episodes: int, seed: int, noise: float, expert: str | None = None
+) -> list[dict[str, np.ndarray]]:
+    """Successful solver episodes (or the `expert` run's); `noise` (action units) perturbs the
+    executed actions (DART) while the label stays the demonstrator's."""
+    make = expert_envs(expert) if expert else None
     out, shard = [], 0
     rng = np.random.default_rng(seed)
     while len(out) < episodes:
@@ -38,13 +66,20 @@ def collect(task: str, episodes: int, seed: int, noise: float) -> list[dict[str,
                 f"{len(out)} successful episodes in {shard * 16}: the solver fails under noise "
                 f"{noise}; lower --noise"
             )
-        with PixMCEnv(task, 16, obs=("state",), seed=seed + shard) as env:
+        if make:
+            env, policy = make(seed + shard)
+            if env.task.name != task:
+                env.close()
+                raise SystemExit(f"the expert run is a {env.task.name} run, not {task}")
+        else:
+            env = PixMCEnv(task, 16, obs=("state",), seed=seed + shard)
             solver = make_solver(env)
+        with env:
             obs = env.reset(seed=seed + shard)
             logs = [{"state": [], "command": [], "actions": []} for _ in range(16)]
             finished = [False] * 16
             while not all(finished):
-                label = solver.act().astype(np.float32)
+                label = (policy(obs) if make else solver.act()).astype(np.float32)
                 state, cmd = obs["state"].numpy(), command_state(env)
                 act = label
                 if noise:
@@ -171,11 +206,16 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--modes", nargs="*", choices=list(MODES))
     p.add_argument("--chunk", type=int, default=1, help="actions per prediction (action chunks)")
+    p.add_argument("--expert", help="a state PPO run folder to demonstrate instead of the solver")
     args = p.parse_args()
     torch.set_num_threads(1)
     t = time.perf_counter()
-    demos = collect(args.task, args.demos, args.seed, args.noise)
-    print(f"{args.task}: {len(demos)} demos (noise {args.noise}), {time.perf_counter() - t:.0f} s")
+    demos = collect(args.task, args.demos, args.seed, args.noise, args.expert)
+    who = f"expert {args.expert}" if args.expert else "solver"
+    print(
+        f"{args.task}: {len(demos)} demos from the {who} (noise {args.noise}), "
+        f"{time.perf_counter() - t:.0f} s"
+    )
     for mode in args.modes or MODES:
         head = fit(demos, mode, args.steps, args.seed, args.chunk)
         rate = evaluate(args.task, head, mode, args.episodes, args.chunk)

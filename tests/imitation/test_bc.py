@@ -83,6 +83,72 @@ def test_collect_refuses_a_folder_of_another_setup(tmp_path) -> None:
         collect("FrankaReach", 2, out, version=0, pixels=False, num_envs=1, progress=False)
 
 
+def _state_run(run_dir: pathlib.Path, **kw) -> str:
+    """A 1-iteration PPO run: an expert in name only, but a real run folder and policy."""
+    from mvp.rl.config import TrainConfig
+    from mvp.rl.ppo import PPOConfig
+    from mvp.rl.runner import train
+
+    base = dict(task="FrankaReach", num_envs=4, iterations=1, run_dir=str(run_dir))
+    ppo = PPOConfig(num_steps=8, epochs=1, num_minibatches=1)
+    train(TrainConfig(**{**base, **kw}, progress=False, tensorboard=False, ppo=ppo))
+    return str(run_dir)
+
+
+def test_an_expert_run_demonstrates_with_its_mean_action(tmp_path) -> None:
+    from mvp.rl.build import build_model
+    from mvp.rl.config import config_from_dict
+    from mvp.runs.checkpoint import load_checkpoint
+
+    run = _state_run(tmp_path / "expert")
+    out = str(tmp_path / "d")
+    result = collect("FrankaReach", 2, out, pixels=False, num_envs=2, progress=False, expert=run)
+    assert result["episodes"] == 2
+    _, meta, _ = read_header_of(out)
+    assert meta["demonstrator"] == f"ppo:{os.path.abspath(run)}@1"
+    # The stored actions are the policy's mean action on the stored state, clipped.
+    ckpt = load_checkpoint(os.path.join(run, "checkpoint.pt"), "ppo")
+    from mvp.envs import PixMCEnv
+
+    with PixMCEnv("FrankaReach", 1, obs=("state",)) as env:
+        model, _ = build_model(config_from_dict(ckpt["config"]), env)
+    model.load_state_dict(ckpt["model"])
+    model.eval()
+    ep = read_demos(out).episodes[0]
+    with torch.no_grad():
+        mean = model.act({"state": torch.from_numpy(ep.obs["state"])}, deterministic=True)[0]
+    np.testing.assert_allclose(ep.actions, mean.clamp(-1, 1).numpy(), atol=1e-6)
+    assert not np.allclose(ep.actions, read_demos(_solver_demos(tmp_path)).episodes[0].actions)
+    # One folder, one demonstrator: the solver's demos do not go where the expert's are.
+    with pytest.raises(DemoError, match="another demonstrator"):
+        collect("FrankaReach", 3, out, pixels=False, num_envs=1, progress=False)
+
+
+def _solver_demos(tmp_path: pathlib.Path) -> str:
+    out = str(tmp_path / "solver")
+    collect("FrankaReach", 1, out, pixels=False, num_envs=1, progress=False)
+    return out
+
+
+def read_header_of(folder: str):
+    from mvp.imitation.demos import read_header, shard_paths
+
+    return read_header(shard_paths(folder)[0])
+
+
+def test_an_expert_of_another_task_or_from_pixels_is_refused(tmp_path) -> None:
+    run = _state_run(tmp_path / "expert")
+    with pytest.raises(DemoError, match="trained on FrankaReach-v1 .* not KukaReach-v1"):
+        collect("KukaReach", 1, str(tmp_path / "a"), pixels=False, progress=False, expert=run)
+    with pytest.raises(DemoError, match="not FrankaReach-v0"):
+        collect("FrankaReach", 1, str(tmp_path / "b"), version=0, progress=False, expert=run)
+    pix = _state_run(tmp_path / "pix", obs="pixels", image_size=32, encoder=ENCODER)
+    with pytest.raises(DemoError, match="an expert must be an oracle-state run"):
+        collect("FrankaReach", 1, str(tmp_path / "c"), progress=False, expert=pix)
+    with pytest.raises(DemoError, match="--expert .*no checkpoint at .*mvp train --task"):
+        collect("FrankaReach", 1, str(tmp_path / "d"), progress=False, expert=str(tmp_path / "x"))
+
+
 def test_bad_demo_folders_are_explained(tmp_path) -> None:
     with pytest.raises(DemoError, match="no demo folder"):
         read_demos(str(tmp_path / "missing"))

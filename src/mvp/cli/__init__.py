@@ -41,7 +41,8 @@ COMMANDS: dict[str, Any] = {
             "bc",
             "DemosConfig",
             "main_collect",
-            "Scripted-solver demonstrations (pixels, proprio, state, actions) as HDF5 shards.",
+            "Demonstrations (pixels, proprio, state, actions) of the scripted solver or of a "
+            "state PPO run, as HDF5 shards.",
         ),
     },
     "bc": {

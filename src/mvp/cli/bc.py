@@ -1,6 +1,6 @@
-"""The imitation track: `mvp demos collect` (scripted-solver demonstrations), `mvp bc train`
-(behaviour cloning on frozen features or oracle state), `mvp bc eval` (closed loop, with
-`mvp eval`'s code and files)."""
+"""The imitation track: `mvp demos collect` (scripted-solver or expert demonstrations),
+`mvp bc train` (behaviour cloning on frozen features or oracle state), `mvp bc eval` (closed
+loop, with `mvp eval`'s code and files)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from mvp.runs.checks import check_numbers
 
 @dataclass
 class DemosConfig:
-    """Collect scripted-solver demonstrations (robomimic HDF5 shards) into a folder."""
+    """Collect demonstrations (robomimic HDF5 shards) into a folder: the scripted solver's, or a
+    trained oracle-state PPO run's (`--expert RUN`)."""
 
     task: str
     """Registered task name (see `mvp tasks`)."""
@@ -34,6 +35,9 @@ class DemosConfig:
     """Envs stepped together: one shard per batch."""
     seed: int = 0
     """Shard k is reset with seed + k."""
+    expert: str = ""
+    """An oracle-state PPO run folder (`mvp train --obs state`) of the same task, version and
+    options, whose mean action demonstrates instead of the scripted solver ('': the solver)."""
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -54,6 +58,7 @@ def main_collect(cfg: DemosConfig) -> None:
         num_envs=cfg.num_envs,
         seed=cfg.seed,
         progress=cfg.progress,
+        expert=cfg.expert or None,
     )
     print(
         f"{result['task']}: {cfg.out} holds {result['episodes']} episodes; collected "

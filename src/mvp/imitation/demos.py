@@ -1,4 +1,5 @@
-"""Demonstrations from the scripted solvers, stored in robomimic's HDF5 layout.
+"""Demonstrations from the scripted solvers (or from a trained oracle-state PPO policy),
+stored in robomimic's HDF5 layout.
 
 A demo folder holds shards, each one batch of episodes collected together and each a complete
 robomimic dataset file (https://robomimic.github.io/docs/datasets/overview.html):
@@ -7,7 +8,7 @@ robomimic dataset file (https://robomimic.github.io/docs/datasets/overview.html)
         data/                          attrs: total (samples), env_args (JSON: task, version,
                                        options, image size), mvp (JSON: what collected it)
         data/demo_<k>/                 attrs: num_samples, success, terminated, seed
-            actions        (T, A) float32   the solver's actions, clipped to [-1, 1]
+            actions        (T, A) float32   the demonstrator's actions, clipped to [-1, 1]
             rewards        (T,)   float32
             dones          (T,)   uint8     1 at the episode's last step
             obs/proprio    (T, P) float32
@@ -22,6 +23,14 @@ images as videos, which a frozen-encoder cache would decode again). `next_obs` a
 and `dones`; robomimic loads `next_obs` only when a config asks for it. Demo names are global
 over a folder's shards (demo_0 ... demo_<N-1>), so the shards merge into one robomimic file by
 copying their `data/demo_*` groups.
+
+Demonstrators. The scripted solvers (the default) succeed on every task, but they act on what
+no observation holds (their planned configuration, the servo targets, phase timers), so their
+actions are not a function of the observation and a memoryless policy clones them poorly
+(docs/notes/bc-ranking.md). An expert, `expert=RUN_DIR`, is a trained oracle-state PPO run of
+the same task, version and options acting with its mean action: its actions are a function of
+the state by construction. A folder's shards all come from one demonstrator (`mvp` attrs:
+`demonstrator`).
 
 Interrupt-safe: each shard is written to a temporary file and renamed when complete, so a killed
 collection keeps every finished shard, and `collect` run again on the folder collects only the
@@ -255,10 +264,12 @@ def collect(
     seed: int = 0,
     visual: str = "fast",
     progress: bool = True,
+    expert: str | None = None,
 ) -> dict[str, Any]:
-    """Collect `episodes` scripted-solver episodes into the folder `out` (see the module
-    docstring); a folder that holds some already gets only the missing ones, and one that holds
-    demos of another setup is refused. Returns a summary (episodes, successes, seconds)."""
+    """Collect `episodes` episodes of the scripted solver (or of the `expert` run's policy) into
+    the folder `out` (see the module docstring); a folder that holds some already gets only the
+    missing ones, and one that holds demos of another setup or demonstrator is refused. Returns
+    a summary (episodes, successes, seconds)."""
     from mvp.envs import VERSION, PixMCEnv, make_task
     from mvp.envs.scripted import make_solver
     from mvp.envs.tasks import parse_task_options
@@ -267,6 +278,8 @@ def collect(
     task_obj = make_task(task, version, **parse_task_options(task, options))
     size = image_size if pixels else None
     args = env_args(task_obj.name, version, options, size)
+    demonstrator = Expert(expert, task_obj.name, version, options) if expert else None
+    who = demonstrator.name if demonstrator else SOLVER
     os.makedirs(out, exist_ok=True)
     have = 0
     paths = shard_paths(out)
@@ -275,7 +288,7 @@ def collect(
             raise DemoError(
                 f"{out} misses shard {SHARD.format(k)} (it holds {path}); use a new --out"
             )
-        found, _, count = read_header(path)
+        found, found_meta, count = read_header(path)
         have += count
         if found != args:
             raise DemoError(
@@ -283,6 +296,12 @@ def collect(
                 f"{found['env_kwargs']['task_version']} {found['env_kwargs']}); collecting "
                 f"{args['env_name']}-v{version} {args['env_kwargs']} there would mix them: use "
                 "a new --out"
+            )
+        if found_meta.get("demonstrator", SOLVER) != who:
+            raise DemoError(
+                f"{out} holds demos of another demonstrator ({path}: "
+                f"{found_meta.get('demonstrator', SOLVER)}); collecting {who}'s there would mix "
+                "them: use a new --out"
             )
     start, successes, collected = time.perf_counter(), 0, 0
     bar = None
@@ -297,10 +316,15 @@ def collect(
         with PixMCEnv(
             task_obj, n, obs=obs_keys, image_size=image_size, seed=seed + shard, visual=visual
         ) as env:
-            batch = _collect_batch(env, make_solver(env), seed + shard)
+            if demonstrator:
+                act = demonstrator.actor(env)
+            else:
+                solver = make_solver(env)  # it reads the env's true state, not the observation
+                act = lambda obs, solver=solver: solver.act()  # noqa: E731
+            batch = _collect_batch(env, act, seed + shard)
         meta = {
             "uid": f"{time.time_ns():x}-{os.getpid()}",
-            "solver": "mvp.envs.scripted",
+            "demonstrator": who,
             "seed": seed + shard,
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
@@ -322,8 +346,60 @@ def collect(
     }
 
 
-def _collect_batch(env: Any, solver: Any, seed: int) -> list[Episode]:
-    """Every env's first episode, from a reset with `seed`."""
+SOLVER = "mvp.envs.scripted"
+"""The `demonstrator` of scripted-solver demos (and of shards from before it was recorded)."""
+
+
+class Expert:
+    """A trained oracle-state PPO run as a demonstrator: its deterministic (mean) action."""
+
+    def __init__(self, run_dir: str, task: str, version: int, options: Sequence[str]):
+        from mvp.rl.config import config_from_dict
+        from mvp.runs.checkpoint import CheckpointError
+        from mvp.runs.folder import read_checkpoint
+
+        try:
+            self.ckpt = read_checkpoint(run_dir, "ppo")
+        except CheckpointError as err:
+            raise DemoError(
+                f"--expert {run_dir}: {err}; give the folder of a trained oracle-state run "
+                f"(mvp train --task {task} --obs state --run-dir DIR)"
+            ) from err
+        self.cfg = cfg = config_from_dict(self.ckpt["config"])
+        if cfg.obs != "state":
+            raise DemoError(
+                f"--expert {run_dir} is a {cfg.obs} run; an expert must be an oracle-state run "
+                f"(mvp train --task {task} --obs state)"
+            )
+        theirs = (cfg.task, cfg.task_version, tuple(cfg.task_options))
+        if theirs != (task, version, tuple(options)):
+            raise DemoError(
+                f"--expert {run_dir} was trained on {cfg.task}-v{cfg.task_version} "
+                f"{list(cfg.task_options)}, not {task}-v{version} {list(options)}: demonstrate "
+                "with a run of the same task, version and options"
+            )
+        self.name = f"ppo:{os.path.abspath(run_dir)}@{self.ckpt['iteration']}"
+        """What the demo shards record as their demonstrator: the run and its iteration."""
+
+    def actor(self, env: Any) -> Any:
+        """(obs -> (N, A) actions) on `env`, whose observations hold the oracle state."""
+        import torch
+
+        from mvp.rl.build import build_model, model_obs
+
+        model, _ = build_model(self.cfg, env)
+        model.load_state_dict(self.ckpt["model"])
+        model.eval()
+
+        def act(obs: dict[str, Any]) -> np.ndarray:
+            with torch.no_grad():
+                return model.act(model_obs(obs, None), deterministic=True)[0].numpy()
+
+        return act
+
+
+def _collect_batch(env: Any, act: Any, seed: int) -> list[Episode]:
+    """Every env's first episode, from a reset with `seed`; `act(obs)` gives the actions."""
     n = env.num_envs
     obs = env.reset(seed=seed)
     keys = {"pixels": IMAGE_KEY, "proprio": "proprio", "state": "state"}
@@ -332,7 +408,7 @@ def _collect_batch(env: Any, solver: Any, seed: int) -> list[Episode]:
     ]
     results: list[Episode | None] = [None] * n
     while any(r is None for r in results):
-        actions = solver.act().astype(np.float32)
+        actions = np.clip(act(obs), -1.0, 1.0).astype(np.float32)
         current = {k: v.cpu().numpy() for k, v in obs.items()}
         obs, reward, terminated, _, info = env.step(actions)
         done = info["done"].cpu().numpy()
