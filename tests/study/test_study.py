@@ -261,6 +261,22 @@ def test_bc_study_collects_demos_once_and_reports(tmp_path) -> None:
     assert {(r["encoder"], r["demos"]) for r in data["table"]} == {("mae", 2), ("state", 2)}
 
 
+def test_bc_experts_demonstrate_their_tasks_and_are_checked(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs" / "pick").mkdir(parents=True)
+    (tmp_path / "runs" / "pick" / "checkpoint.pt").write_bytes(b"")
+    bc = {"demos": [2], "collect": 3, "val_episodes": 1, "experts": {"FrankaPick": "runs/pick"}}
+    base = dict(method="bc", tasks=["FrankaReach", "FrankaPick"], seeds=[0], iterations=0)
+    study = parse_study(tiny(**base, bc=bc))
+    by_task = {r.task: r.demos_argv("D") for r in study.runs()}
+    assert by_task["FrankaPick"][-2:] == ["--expert", str(tmp_path / "runs" / "pick")]
+    assert "--expert" not in by_task["FrankaReach"]  # the scripted solver
+    with pytest.raises(StudyError, match="bc.experts.KukaReach: not one of the study's tasks"):
+        parse_study(tiny(**base, bc={**bc, "experts": {"KukaReach": "runs/pick"}}))
+    with pytest.raises(StudyError, match="not a run folder with a checkpoint.pt.*mvp train"):
+        parse_study(tiny(**base, bc={**bc, "experts": {"FrankaPick": "runs/none"}}))
+
+
 def test_slurm_settings_from_the_command_line_override_the_study_file(tmp_path, monkeypatch):
     from mvp.cli import main
     from mvp.study import execute

@@ -23,6 +23,9 @@ behaviour cloning) as one typed, validated TOML file, expanded into ordinary run
     demos = [25, 100]                    # demonstrations per run (a grid axis)
     collect = 105                        # episodes collected per task (the last 5 validate)
     steps = 3000
+    [bc.experts]                         # task = an oracle-state PPO run folder (relative to
+    FrankaPick = "runs/FrankaPick-v1-state-s0"   # where the study runs) that demonstrates
+                                         # instead of the scripted solver (`--expert`)
 
     [[override]]                         # runs matching every given key get more flags
     task = "FrankaMove"
@@ -108,6 +111,11 @@ class BCSettings:
     collect: int = 105
     steps: int = 3000
     val_episodes: int = 5
+    experts: tuple[tuple[str, str], ...] = ()
+    """(task, run folder): the tasks whose demos an oracle-state PPO run gives."""
+
+    def expert(self, task: str) -> str | None:
+        return dict(self.experts).get(task)
 
 
 @dataclass(frozen=True)
@@ -292,6 +300,9 @@ class Run:
         ]
         if s.task_options:
             argv += ["--task-options", *s.task_options]
+        expert = s.bc.expert(self.task)
+        if expert:
+            argv += ["--expert", expert]
         return argv
 
 
@@ -314,7 +325,7 @@ _TOP = {
     "override",
     "executor",
 }
-_BC = {"demos", "collect", "steps", "val_episodes"}
+_BC = {"demos", "collect", "steps", "val_episodes", "experts"}
 _EXECUTOR = {"kind", "parallel", "slurm"}
 _SLURM = {f.name for f in dataclasses.fields(Slurm)}
 _OVERRIDE_MATCH = {"task", "encoder", "learning_rate", "seed", "demos"}
@@ -402,7 +413,7 @@ def parse_study(data: dict[str, Any], where: str = "study") -> Study:
         if ints[key] < low:
             raise StudyError(f"{key} {ints[key]}: at least {low}")
     encoders = _encoders(data.get("encoders", {}), obs)
-    bc = _bc(data.get("bc", {}), method)
+    bc = _bc(data.get("bc", {}), method, tasks)
     overrides = tuple(_override(o, i) for i, o in enumerate(data.get("override", [])))
     study = Study(
         name=name,
@@ -468,7 +479,7 @@ def _encoders(table: Any, obs: str) -> tuple[Encoder, ...]:
     return tuple(out)
 
 
-def _bc(table: Any, method: str) -> BCSettings:
+def _bc(table: Any, method: str, tasks: Sequence[str] = ()) -> BCSettings:
     _typed(table, dict, "bc")
     _check_keys(table, _BC, "[bc]")
     if method != "bc":
@@ -481,6 +492,7 @@ def _bc(table: Any, method: str) -> BCSettings:
         collect=_typed(table.get("collect", 105), int, "bc.collect"),
         steps=_typed(table.get("steps", 3000), int, "bc.steps"),
         val_episodes=_typed(table.get("val_episodes", 5), int, "bc.val_episodes"),
+        experts=_experts(table.get("experts", {}), tasks),
     )
     if not demos or min(demos) < 1 or s.steps < 1 or s.val_episodes < 0:
         raise StudyError(f"[bc]: demos, steps must be positive, val_episodes >= 0 ({s})")
@@ -490,6 +502,24 @@ def _bc(table: Any, method: str) -> BCSettings:
             f"episodes ({max(demos)} + {s.val_episodes}); more where the solver sometimes fails"
         )
     return s
+
+
+def _experts(table: Any, tasks: Sequence[str]) -> tuple[tuple[str, str], ...]:
+    """[bc.experts]: task = run folder, checked to exist (a missing one would fail only when
+    its task's demos are collected), made absolute."""
+    _typed(table, dict, "bc.experts")
+    out = []
+    for task, path in table.items():
+        if task not in tasks:
+            raise StudyError(f"bc.experts.{task}: not one of the study's tasks {list(tasks)}")
+        _typed(path, str, f"bc.experts.{task}")
+        if not os.path.isfile(os.path.join(path, "checkpoint.pt")):
+            raise StudyError(
+                f"bc.experts.{task}: {path!r} is not a run folder with a checkpoint.pt (from "
+                f"here, {os.getcwd()}); train one with `mvp train --task {task} --obs state`"
+            )
+        out.append((task, os.path.abspath(path)))
+    return tuple(out)
 
 
 def _override(table: Any, i: int) -> Override:
