@@ -8,6 +8,12 @@ point (goal - p, 3-D: what a Reach policy must read from pixels). Each encoder's
 CLS token the policy sees) are fitted to that offset by ridge regression on the frames of 80 %
 of the episodes; the R^2 on the held-out 20 % is printed per encoder: our MAE file, and the same
 architecture with random weights (3 seeds). No training of the encoder, seconds of CPU.
+
+`--readouts` instead compares what of the last block's tokens the probe reads (FrankaReach, the
+file's weights and one random draw): the CLS token (what the policy sees), the mean patch token,
+both, and the patch tokens averaged over a 4 x 4 grid (spatial layout kept):
+
+    python diagnostics/probe_features.py vit_patch8.mae_pixmc_cpu_tiny --readouts
 """
 
 from __future__ import annotations
@@ -65,13 +71,47 @@ def ridge_r2(x: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int = 0) ->
     return r2(solve(train, lam), test)
 
 
+def readouts(encoder, frames: torch.Tensor) -> dict[str, np.ndarray]:
+    """Features from the last block's tokens (before the final norm) under four readouts."""
+    x = (frames.float() / 255.0 - encoder.mean) / encoder.std
+    with torch.no_grad():
+        tok = torch.cat([encoder.vit.forward_features(c) for c in x.split(512)])
+    n, length, dim = tok.shape
+    side = int(round((length - 1) ** 0.5))
+    grid = tok[:, 1:].reshape(n, side, side, dim).permute(0, 3, 1, 2)
+    out = {
+        "cls": tok[:, 0],
+        "mean": tok[:, 1:].mean(1),
+        "cls+mean": torch.cat([tok[:, 0], tok[:, 1:].mean(1)], 1),
+        "4x4 grid": torch.nn.functional.adaptive_avg_pool2d(grid, 4).flatten(1),
+    }
+    return {k: v.numpy().astype(np.float64) for k, v in out.items()}
+
+
+def main_readouts(args: argparse.Namespace) -> None:
+    frames, targets, groups = collect("FrankaReach", args.episodes, args.steps)
+    results = {"frames": len(frames)}
+    for name, kw in (("weights", {}), ("random_s0", {"random_weights": True, "seed": 0})):
+        encoder = load_encoder(args.encoder, 64, dtype="fp32", **kw)
+        feats = readouts(encoder, frames)
+        results[name] = {k: round(ridge_r2(v, targets, groups), 3) for k, v in feats.items()}
+        print(name, results[name], flush=True)
+    with open(args.out, "w") as f:
+        json.dump({"encoder": args.encoder, "task": "FrankaReach", "results": results}, f)
+    print(f"wrote {args.out}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("encoder")
     parser.add_argument("--out", default="out/probe_features.json")
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--steps", type=int, default=40)
+    parser.add_argument("--readouts", action="store_true", help="CLS, mean, both, a 4x4 grid")
     args = parser.parse_args()
+    if args.readouts:
+        main_readouts(args)
+        return
     results = {}
     for task in ("FrankaReach", "KukaReach"):
         frames, targets, groups = collect(task, args.episodes, args.steps)
