@@ -217,8 +217,8 @@ def test_the_projects_study_files_parse() -> None:
     for path in sorted((REPO / "studies").glob("*.toml")):
         try:
             study = load_study(str(path))
-        except StudyError as err:  # an encoder file a documented command makes first
-            assert "nor a file here" in str(err), (path, err)
+        except StudyError as err:  # an encoder file or expert run a documented command makes
+            assert "nor a file here" in str(err) or "not a run folder" in str(err), (path, err)
             continue
         assert study.runs(), path
 
