@@ -206,8 +206,9 @@ def test_report_on_the_recorded_runs(tmp_path) -> None:
     records = REPO / "docs" / "runs"
     data = report(str(records), str(tmp_path), reps=50)
     rows = {(r["task"], r["encoder"]): r for r in data["table"]}
-    reach = json.loads((records / "FrankaReach-v1-state-s0.json").read_text())["eval"]
-    assert rows[("FrankaReach", "state")]["success"] == [reach["success_rate"]]
+    seeds = sorted(records.glob("FrankaReach-v1-state-s[0-9].json"))  # one record per seed
+    reach = [json.loads(p.read_text())["eval"]["success_rate"] for p in seeds]
+    assert seeds and sorted(rows[("FrankaReach", "state")]["success"]) == sorted(reach)
     assert any(a["encoder"] == "state" for a in data["aggregates"])
     assert all(r["version"] == 1 for r in data["runs"])
     assert "| FrankaReach | state |" in (tmp_path / "report.md").read_text()
