@@ -18,9 +18,11 @@ def test_paper_budgets_and_learning_rates() -> None:
     assert preset_learning_rate("FrankaMove") == 1.5e-3 and preset_learning_rate("KukaMove") == 5e-4
 
 
-def test_move_critic_preset_is_fixed_in_the_config() -> None:
+def test_move_and_cabinet_critic_preset_is_fixed_in_the_config() -> None:
     assert preset_normalize_value("FrankaMove", 1) and preset_normalize_value("KukaMove", 1)
+    assert preset_normalize_value("FrankaCabinet", 1) and preset_normalize_value("KukaCabinet", 1)
     assert not preset_normalize_value("FrankaMove", 0)  # v0 keeps the paper's learner
+    assert not preset_normalize_value("FrankaCabinet", 0)
     assert not preset_normalize_value("FrankaPick", 1) and not preset_normalize_value("Nope", 1)
     assert tyro.cli(TrainConfig, args=["--task", "FrankaMove"]).ppo.normalize_value is True
     assert tyro.cli(TrainConfig, args=["--task", "FrankaReach"]).ppo.normalize_value is False

@@ -1,5 +1,5 @@
 """Per-task PPO presets: the paper's iteration budgets and learning rates, and the one change
-from the paper's settings a task's preset makes (the critic of the v1 Move tasks)."""
+from the paper's settings a task's preset makes (the critic of the v1 Move and Cabinet tasks)."""
 
 from __future__ import annotations
 
@@ -35,13 +35,16 @@ def preset_learning_rate(task: str) -> float:
     return LEARNING_RATES.get(task, 1e-3)
 
 
-NORMALIZE_VALUE = {"Move": True}
+NORMALIZE_VALUE = {"Cabinet": True, "Move": True}
 """Task families (rules version 1 on) whose critic fits standardised returns
 (`--ppo.normalize-value`). Move: a carrying policy's returns reach thousands, and with the
 paper's value clip (0.1 per update) the critic's error stays large where the policy must learn
 to stop at the goal; with standardised returns FrankaMove-v1 learned to lift and carry about
 three times sooner and to stop at the goal (docs/notes/move-shaping.md). KukaMove has the same
-preset by analogy (its returns are as large); no KukaMove-v1 run has measured it yet."""
+preset by analogy (its returns are as large); no KukaMove-v1 run has measured it yet.
+Cabinet: the returns reach 2,000-3,400 and the paper's critic left a value loss in the hundreds;
+FrankaCabinet-v1, seed 0, went from a one-finger hook (success 0.010) to the grasp the success
+asks for with standardised returns (docs/notes/oracle-v1.md); KukaCabinet by analogy."""
 
 
 def preset_normalize_value(task: str, version: int) -> bool:

@@ -54,8 +54,8 @@ def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
 
 def _ppo_overrides(ppo: dict, task: str, version: int) -> list[tuple[str, str]]:
     """(label, command-line flag) of each PPO setting that differs from the task preset's (the
-    paper's defaults, and the v1 Move critic: mvp.rl.presets; the learning rate is not a PPO
-    setting: the task preset sets it, `--learning-rate` overrides it)."""
+    paper's defaults, and the v1 Move and Cabinet critic: mvp.rl.presets; the learning rate is
+    not a PPO setting: the task preset sets it, `--learning-rate` overrides it)."""
     out = []
     for field in dataclasses.fields(PPOConfig):
         name, default = field.name, field.default
