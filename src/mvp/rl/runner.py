@@ -89,6 +89,8 @@ class Runner:
         if not cfg.run_dir:
             name = f"{cfg.task}-v{cfg.task_version}-{cfg.obs}-s{cfg.seed}"
             cfg = dataclasses.replace(cfg, run_dir=default_run_dir(name))
+        if cfg.ppo.normalize_value is None:  # PPO settings set after the config was made: the
+            cfg = dataclasses.replace(cfg)  # preset resolved now, so the run stores what it used
         self.cfg = cfg
         # --init-from's checkpoint, read before any env is built (as --resume's is): a missing or
         # unreadable file, or the run's own folder, fails at once.
