@@ -31,33 +31,15 @@ def command_state(env: PixMCEnv) -> np.ndarray:
     return ((env.targets - env.target_q) / env.target_step).astype(np.float32)
 
 
-def expert_envs(run_dir: str):
-    """(make(seed) -> (env, act)) for a state PPO run: its env (the run's task and options) and
-    its deterministic policy."""
-    from mvp.rl.build import model_obs
-    from mvp.rl.evaluate import load_policy
-
-    def make(seed: int):
-        _, cfg, env, model, encoder = load_policy(run_dir, 16, seed)
-        if cfg.obs != "state":
-            env.close()
-            raise SystemExit(f"{run_dir} is not an oracle-state run (obs {cfg.obs})")
-
-        def act(obs):
-            with torch.no_grad():
-                return model.act(model_obs(obs, encoder), deterministic=True)[0].numpy()
-
-        return env, act
-
-    return make
-
-
 def collect(
     task: str, episodes: int, seed: int, noise: float, expert: str | None = None
 ) -> list[dict[str, np.ndarray]]:
     """Successful solver episodes (or the `expert` run's); `noise` (action units) perturbs the
     executed actions (DART) while the label stays the demonstrator's."""
-    make = expert_envs(expert) if expert else None
+    from mvp.envs import VERSION
+    from mvp.imitation.demos import Expert
+
+    demonstrator = Expert(expert, task, VERSION, ()) if expert else None  # checks the run
     out, shard = [], 0
     rng = np.random.default_rng(seed)
     while len(out) < episodes:
@@ -66,20 +48,14 @@ def collect(
                 f"{len(out)} successful episodes in {shard * 16}: the solver fails under noise "
                 f"{noise}; lower --noise"
             )
-        if make:
-            env, policy = make(seed + shard)
-            if env.task.name != task:
-                env.close()
-                raise SystemExit(f"the expert run is a {env.task.name} run, not {task}")
-        else:
-            env = PixMCEnv(task, 16, obs=("state",), seed=seed + shard)
-            solver = make_solver(env)
-        with env:
+        with PixMCEnv(task, 16, obs=("state",), seed=seed + shard) as env:
+            policy = demonstrator.actor(env) if demonstrator else None
+            solver = None if demonstrator else make_solver(env)
             obs = env.reset(seed=seed + shard)
             logs = [{"state": [], "command": [], "actions": []} for _ in range(16)]
             finished = [False] * 16
             while not all(finished):
-                label = (policy(obs) if make else solver.act()).astype(np.float32)
+                label = (policy(obs) if policy else solver.act()).astype(np.float32)
                 state, cmd = obs["state"].numpy(), command_state(env)
                 act = label
                 if noise:
