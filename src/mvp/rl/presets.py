@@ -44,7 +44,8 @@ three times sooner and to stop at the goal (docs/notes/move-shaping.md). KukaMov
 preset by analogy (its returns are as large); no KukaMove-v1 run has measured it yet.
 Cabinet: the returns reach 2,000-3,400 and the paper's critic left a value loss in the hundreds;
 FrankaCabinet-v1, seed 0, went from a one-finger hook (success 0.010) to the grasp the success
-asks for with standardised returns (docs/notes/oracle-v1.md); KukaCabinet by analogy."""
+asks for with standardised returns, and KukaCabinet-v1, seed 0, from a hook over the drawer
+front (0.000) to the pinch (1.000) (docs/notes/oracle-v1.md)."""
 
 
 def preset_normalize_value(task: str, version: int) -> bool:
