@@ -124,3 +124,25 @@ def test_mvp_tasks_lists_each_option_with_its_type(capsys) -> None:
     assert "    carry_reward      flag            default None (v1: True)" in out
     assert "    mesh_scale        number          default 1.0" in out
     assert "    arm_target_bound  number or none  default None (v1: 0.3)" in out
+
+
+def test_a_crash_in_native_code_under_a_command_prints_every_threads_stack() -> None:
+    # A segmentation fault in a command (e.g. inside the OpenGL driver) must not die silently:
+    # the command line enables faulthandler, which prints each Python thread's stack.
+    import subprocess
+    import sys
+
+    script = (
+        "import ctypes, threading, time\n"
+        "from mvp.cli import main\n"
+        "main(['tasks'])\n"
+        "threading.Thread(target=time.sleep, args=(30,), name='idle', daemon=True).start()\n"
+        "ctypes.string_at(0)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode != 0
+    assert "Segmentation fault" in proc.stderr
+    assert "Current thread 0x" in proc.stderr  # the crashing thread's stack
+    assert "Thread 0x" in proc.stderr  # and the idle thread's

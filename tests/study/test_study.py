@@ -180,6 +180,30 @@ def test_a_failing_run_is_retried_once_then_marked_failed(tmp_path) -> None:
     assert len(attempts(str(tmp_path), name)) == 2
 
 
+def test_a_crashed_run_is_retried_and_a_stopped_one_is_not(tmp_path, monkeypatch) -> None:
+    from mvp.study import execute
+
+    study = parse_study(
+        tiny(obs="state", encoders={}, tasks=["FrankaReach"], seeds=[0], iterations=1)
+    )
+    name = study.runs()[0].name
+    real, codes = execute._mvp, []
+
+    def segfault_once(argvs, log):  # the first process dies in native code, as a GL fault does
+        codes.append(-signal.SIGSEGV if not codes else real(argvs, log))
+        return codes[-1]
+
+    monkeypatch.setattr(execute, "_mvp", segfault_once)
+    assert run_study(study, str(tmp_path / "crash")) == {name: "finished"}
+    assert codes == [-signal.SIGSEGV, 0]
+    (crash,) = attempts(str(tmp_path / "crash"), name)
+    assert crash["signal"] == "SIGSEGV" and crash["exit_status"] == -signal.SIGSEGV
+
+    monkeypatch.setattr(execute, "_mvp", lambda argvs, log: -signal.SIGTERM)  # stopped from outside
+    assert run_study(study, str(tmp_path / "stop")) == {name: "pending"}
+    assert attempts(str(tmp_path / "stop"), name) == []
+
+
 def test_slurm_executor_through_submitits_debug_executor(tmp_path) -> None:
     study = parse_study(
         tiny(

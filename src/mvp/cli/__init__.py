@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
 import os
 import sys
@@ -151,6 +152,10 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise SystemExit(2)
         prog, table = f"{prog} {name}", table[name]
     module_name, config_name, main_name, doc = table
+    # A crash in native code (a segmentation fault in the OpenGL driver, docs/notes/render-crash.md)
+    # prints every Python thread's stack to stderr instead of dying silently.
+    if not faulthandler.is_enabled():
+        faulthandler.enable(all_threads=True)
     module = importlib.import_module(f"mvp.cli.{module_name}")
     run: Callable[[Any], Any] = getattr(module, main_name)
     cfg = tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc)

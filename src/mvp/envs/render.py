@@ -60,8 +60,9 @@ def configure_backend() -> str | None:
     # one place where frames of two contexts meet across threads, the likeliest home of the race
     # that once killed a 64 px pixel run with SIGSEGV inside swrast_dri.so
     # (docs/notes/render-crash.md). LP_NUM_THREADS=0 rasterises each frame on the thread that
-    # renders it: no shared thread, and 35-45 % more env steps per second with two workers. A
-    # user setting wins; other drivers ignore it.
+    # renders it: no shared thread, and 35-45 % more env steps per second with two workers. The
+    # same fault has since recurred under LP_NUM_THREADS=0, so that thread is not the whole
+    # cause (the note keeps the hunt). A user setting wins; other drivers ignore it.
     os.environ.setdefault("LP_NUM_THREADS", "0")
     return backend
 

@@ -13,7 +13,9 @@ A run is finished when its folder holds summary.json and eval.json. `mvp study r
 finished runs, resumes killed ones from their checkpoints (`mvp train --resume`; a BC run,
 minutes long, restarts), retries a run that failed once and marks it failed after a second
 failure. A run killed by a signal (the study stopped, a preemption) has not failed: it is
-resumed on the next `mvp study run` (or, under SLURM, by submitit's requeue). A study folder
+resumed on the next `mvp study run` (or, under SLURM, by submitit's requeue). A run whose
+process crashed (SIGSEGV, SIGBUS, SIGABRT, SIGILL, SIGFPE: e.g. a fault in the OpenGL driver)
+is a failed attempt, recorded with the signal's name and retried at once. A study folder
 holds one definition: running another study file into it is refused.
 """
 
@@ -216,9 +218,14 @@ def _demos_complete(folder: str, episodes: int) -> bool:
         return False
 
 
+CRASH_SIGNALS = ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGILL", "SIGFPE")
+"""Signals by which a run's own process crashes (not a stop from outside): failed attempts."""
+
+
 def _step(study_dir: str, run: Run, argvs: list[list[str]], log: str) -> None:
     code = _mvp(argvs, log)
-    if code < 0:
+    crashed = code < 0 and _signal_name(-code) in CRASH_SIGNALS
+    if code < 0 and not crashed:
         raise Interrupted(run.name)
     if code:
         tail = ""
@@ -229,12 +236,23 @@ def _step(study_dir: str, run: Run, argvs: list[list[str]], log: str) -> None:
             {
                 "commands": [["mvp", *a] for a in argvs],
                 "exit_status": code,
+                **({"signal": _signal_name(-code)} if crashed else {}),
                 "time": time.time(),
                 "log_tail": tail,
             }
         )
         write_text_atomic(_attempts_path(study_dir, run.name), json.dumps(record, indent=2))
-        raise RunFailed(f"{run.name}: exited with status {code} (see {log})")
+        how = f"crashed ({_signal_name(-code)})" if crashed else f"exited with status {code}"
+        raise RunFailed(f"{run.name}: {how} (see {log})")
+
+
+def _signal_name(number: int) -> str:
+    import signal
+
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
 
 
 class RunFailed(Exception):
