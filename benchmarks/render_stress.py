@@ -11,11 +11,15 @@ actions, the env's render worker threads):
   torch      plus a frozen ViT's forward and an MLP update between steps, on torch's threads
              (what pixel PPO does), after a data loader with forked workers ran (as MAE
              pre-training runs before PPO in `mvp quickstart`)
+  demos      `mvp demos collect` of FrankaCabinet's scripted solver, 32 episodes at a time into
+             fresh folders (an env made and closed per 16-episode shard): the step that crashed
+             on 2026-12-17 23:50 (docs/notes/render-crash.md)
 
     python benchmarks/render_stress.py [--scenarios plain churn ...] [--seconds 60]
 
 Prints one line per scenario: its exit (0, or the signal that killed it) and the frames
-rendered. It measures robustness, not speed: the frame counts depend on the machine's load.
+rendered; a child that crashes prints each Python thread's stack (faulthandler), shown below
+its line. It measures robustness, not speed: the frame counts depend on the machine's load.
 """
 
 from __future__ import annotations
@@ -29,10 +33,11 @@ import sys
 import threading
 import time
 
-SCENARIOS = ("plain", "churn", "fork", "new-envs", "finalizer", "torch")
+SCENARIOS = ("plain", "churn", "fork", "new-envs", "finalizer", "torch", "demos")
 
 
 def child(scenario: str, seconds: float, envs: int, size: int) -> None:
+    import faulthandler
     import gc
 
     import numpy as np
@@ -40,8 +45,23 @@ def child(scenario: str, seconds: float, envs: int, size: int) -> None:
     from mvp.envs import PixMCEnv
     from mvp.envs.render import make_renderer
 
+    faulthandler.enable(all_threads=True)
     stop = time.monotonic() + seconds
     frames = 0
+    if scenario == "demos":
+        import tempfile
+
+        from mvp.imitation.demos import collect
+
+        with tempfile.TemporaryDirectory() as tmp:
+            k = 0
+            while time.monotonic() < stop:
+                out = os.path.join(tmp, str(k))
+                collect("FrankaCabinet", 32, out, image_size=size, seed=k, progress=False)
+                frames += 32 * 500  # episodes x the task's steps (500)
+                k += 1
+        print(json.dumps({"frames": frames}))
+        return
     if scenario == "new-envs":
         while time.monotonic() < stop:
             with PixMCEnv("FrankaReach", envs, obs=("pixels",), image_size=size) as env:
