@@ -37,10 +37,13 @@ class QuickstartConfig:
     """MAE optimizer steps (batch 64)."""
     task: str = "FrankaReach"
     """Task to learn from pixels."""
-    num_envs: int = 64
+    num_envs: int = 256
     """Envs for PPO."""
-    iterations: int = 100
-    """PPO iterations (num_envs x 32 steps each)."""
+    iterations: int = 70
+    """PPO iterations (num_envs x 32 steps each). 256 x 70 (0.57 M env steps) fills the 25
+    minutes the whole quick start should take on a 2-core CPU (docs/notes/pixels-v1.md, "The
+    quick start"); the policy begins to learn there (about 4 % success), and 1.2-1.3 M steps
+    (about 40 minutes in all) reach 50 % (docs/results.md, "From pixels")."""
     eval_episodes: int = 200
     """Episodes of the final evaluation."""
     seed: int = 0
