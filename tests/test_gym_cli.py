@@ -146,3 +146,23 @@ def test_a_crash_in_native_code_under_a_command_prints_every_threads_stack() -> 
     assert "Segmentation fault" in proc.stderr
     assert "Current thread 0x" in proc.stderr  # the crashing thread's stack
     assert "Thread 0x" in proc.stderr  # and the idle thread's
+
+
+def test_the_command_line_runs_where_stderr_has_no_file_descriptor(monkeypatch, capsys) -> None:
+    # A notebook's stderr has no fileno(): faulthandler cannot write there, and the command must
+    # run anyway.
+    import faulthandler
+    import io
+    import sys
+
+    was = faulthandler.is_enabled()
+    faulthandler.disable()
+    try:
+        monkeypatch.setattr(sys, "stderr", io.StringIO())
+        main(["tasks"])
+        assert not faulthandler.is_enabled()
+    finally:
+        monkeypatch.undo()
+        if was:
+            faulthandler.enable(file=sys.__stderr__, all_threads=True)
+    assert "FrankaReach" in capsys.readouterr().out

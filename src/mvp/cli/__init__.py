@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import importlib
 import os
@@ -155,7 +156,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     # A crash in native code (a segmentation fault in the OpenGL driver, docs/notes/render-crash.md)
     # prints every Python thread's stack to stderr instead of dying silently.
     if not faulthandler.is_enabled():
-        faulthandler.enable(all_threads=True)
+        # A stderr without a file descriptor (a notebook's) cannot take it: run without.
+        with contextlib.suppress(AttributeError, ValueError, OSError, RuntimeError):
+            faulthandler.enable(all_threads=True)
     module = importlib.import_module(f"mvp.cli.{module_name}")
     run: Callable[[Any], Any] = getattr(module, main_name)
     cfg = tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc)
