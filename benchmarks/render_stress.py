@@ -51,14 +51,16 @@ def child(scenario: str, seconds: float, envs: int, size: int) -> None:
     if scenario == "demos":
         import tempfile
 
+        from mvp.envs import make_task
         from mvp.imitation.demos import collect
 
+        steps = make_task("FrankaCabinet").episode_length
         with tempfile.TemporaryDirectory() as tmp:
             k = 0
             while time.monotonic() < stop:
                 out = os.path.join(tmp, str(k))
-                collect("FrankaCabinet", 32, out, image_size=size, seed=k, progress=False)
-                frames += 32 * 500  # episodes x the task's steps (500)
+                done = collect("FrankaCabinet", 32, out, image_size=size, seed=k, progress=False)
+                frames += done["collected"] * steps
                 k += 1
         print(json.dumps({"frames": frames}))
         return

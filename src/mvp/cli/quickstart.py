@@ -42,8 +42,9 @@ class QuickstartConfig:
     iterations: int = 70
     """PPO iterations (num_envs x 32 steps each). 256 x 70 (0.57 M env steps) fills the 25
     minutes the whole quick start should take on a 2-core CPU (docs/notes/pixels-v1.md, "The
-    quick start"); the policy begins to learn there (about 4 % success), and 1.2-1.3 M steps
-    (about 40 minutes in all) reach 50 % (docs/results.md, "From pixels")."""
+    quick start"); the policy begins to learn there (0.040 success, one run). The 200-iteration
+    run of docs/results.md ("From pixels") passed 0.50 at 1.25 M steps: about 40 minutes here in
+    all, not measured as a quick start."""
     eval_episodes: int = 200
     """Episodes of the final evaluation."""
     seed: int = 0

@@ -25,6 +25,7 @@ import contextlib
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -224,8 +225,9 @@ CRASH_SIGNALS = ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGILL", "SIGFPE")
 
 def _step(study_dir: str, run: Run, argvs: list[list[str]], log: str) -> None:
     code = _mvp(argvs, log)
-    crashed = code < 0 and _signal_name(-code) in CRASH_SIGNALS
-    if code < 0 and not crashed:
+    killed_by = _signal_name(-code) if code < 0 else None
+    crashed = killed_by in CRASH_SIGNALS
+    if killed_by and not crashed:
         raise Interrupted(run.name)
     if code:
         tail = ""
@@ -236,19 +238,17 @@ def _step(study_dir: str, run: Run, argvs: list[list[str]], log: str) -> None:
             {
                 "commands": [["mvp", *a] for a in argvs],
                 "exit_status": code,
-                **({"signal": _signal_name(-code)} if crashed else {}),
+                **({"signal": killed_by} if crashed else {}),
                 "time": time.time(),
                 "log_tail": tail,
             }
         )
         write_text_atomic(_attempts_path(study_dir, run.name), json.dumps(record, indent=2))
-        how = f"crashed ({_signal_name(-code)})" if crashed else f"exited with status {code}"
+        how = f"crashed ({killed_by})" if crashed else f"exited with status {code}"
         raise RunFailed(f"{run.name}: {how} (see {log})")
 
 
 def _signal_name(number: int) -> str:
-    import signal
-
     try:
         return signal.Signals(number).name
     except ValueError:
