@@ -189,8 +189,8 @@ def test_a_crashed_run_is_retried_and_a_stopped_one_is_not(tmp_path, monkeypatch
     name = study.runs()[0].name
     real, codes = execute._mvp, []
 
-    def segfault_once(argvs, log):  # the first process dies in native code, as a GL fault does
-        codes.append(-signal.SIGSEGV if not codes else real(argvs, log))
+    def segfault_once(jobs):  # the first process dies in native code, as a GL fault does
+        codes.append(-signal.SIGSEGV if not codes else real(jobs))
         return codes[-1]
 
     monkeypatch.setattr(execute, "_mvp", segfault_once)
@@ -199,7 +199,7 @@ def test_a_crashed_run_is_retried_and_a_stopped_one_is_not(tmp_path, monkeypatch
     (crash,) = attempts(str(tmp_path / "crash"), name)
     assert crash["signal"] == "SIGSEGV" and crash["exit_status"] == -signal.SIGSEGV
 
-    monkeypatch.setattr(execute, "_mvp", lambda argvs, log: -signal.SIGTERM)  # stopped from outside
+    monkeypatch.setattr(execute, "_mvp", lambda jobs: -signal.SIGTERM)  # stopped from outside
     assert run_study(study, str(tmp_path / "stop")) == {name: "pending"}
     assert attempts(str(tmp_path / "stop"), name) == []
 
@@ -257,7 +257,11 @@ def test_study_file_errors_name_the_file(tmp_path) -> None:
         load_study(str(bad))
 
 
-def test_bc_study_collects_demos_once_and_reports(tmp_path) -> None:
+def test_bc_study_runs_in_one_process_collects_once_retries_a_crash_and_reports(
+    tmp_path, monkeypatch
+) -> None:
+    from mvp.study import execute
+
     study = parse_study(
         tiny(
             method="bc",
@@ -269,18 +273,34 @@ def test_bc_study_collects_demos_once_and_reports(tmp_path) -> None:
             bc={"demos": [2], "collect": 3, "steps": 5, "val_episodes": 1},
         )
     )
+    names = ["FrankaReach-v1-pixels-mae-d2-lrpreset-s0", "FrankaReach-v1-state-d2-lrpreset-s0"]
+    real, calls = execute._mvp, []
+
+    def crash_after_the_first_run(jobs):  # the first process dies (SIGSEGV) after one run
+        calls.append([os.path.basename(log) for log, _ in jobs])
+        if len(calls) == 1:
+            assert real(jobs[:1]) == 0
+            return -signal.SIGSEGV
+        return real(jobs)
+
+    monkeypatch.setattr(execute, "_mvp", crash_after_the_first_run)
     states = run_study(study, str(tmp_path))
-    assert sorted(states) == [
-        "FrankaReach-v1-pixels-mae-d2-lrpreset-s0",
-        "FrankaReach-v1-state-d2-lrpreset-s0",
-    ]
-    assert set(states.values()) == {"finished"}
+    assert states == {n: "finished" for n in names}
+    # Both runs in one process; the crash is the attempt of the run it left unfinished, whose
+    # retry, in the next process, is all that runs again.
+    assert calls == [[f"{n}.log" for n in names], [f"{names[1]}.log"]]
+    assert attempts(str(tmp_path), names[0]) == []
+    (crash,) = attempts(str(tmp_path), names[1])
+    assert crash["signal"] == "SIGSEGV"
     demos = tmp_path / "demos" / "FrankaReach-v1"
     assert sorted(p.name for p in demos.glob("demos-*.hdf5")) == ["demos-00000.hdf5"]
-    # The second run finds the demos complete: no collect process of its own.
-    logs = [(tmp_path / "logs" / f"{n}.log").read_text() for n in sorted(states)]
-    assert sum("$ mvp demos collect" in log for log in logs) == 1
-    summary = json.loads((tmp_path / "runs" / sorted(states)[1] / "summary.json").read_text())
+    # Each run's log holds its own commands only; the demos were collected once.
+    logs = {n: (tmp_path / "logs" / f"{n}.log").read_text() for n in names}
+    for n, log in logs.items():
+        other = names[1 - names.index(n)]
+        assert f"--run-dir {tmp_path / 'runs' / n}" in log and other not in log
+    assert sum(log.count("$ mvp demos collect") for log in logs.values()) == 1
+    summary = json.loads((tmp_path / "runs" / names[1] / "summary.json").read_text())
     assert summary["obs"] == "state" and summary["train_episodes"] == 2
     data = report(str(tmp_path), str(tmp_path / "report"), reps=50)
     assert {(r["encoder"], r["demos"]) for r in data["table"]} == {("mae", 2), ("state", 2)}

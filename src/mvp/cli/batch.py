@@ -1,6 +1,8 @@
-"""`python -m mvp.cli.batch '[["train", ...], ["eval", ...]]'`: run `mvp` commands one after
-the other in one process (a study's run, mvp.study.execute: one interpreter start instead of
-one per command); exits with the first failing command's status. Not a command of its own."""
+"""`python -m mvp.cli.batch '[[LOG, [["train", ...], ["eval", ...]]], ...]'`: run `mvp` commands
+one after the other in one process (a study's runs, mvp.study.execute: one interpreter start
+instead of one per command), each job's output (Python's and native code's: file descriptors 1
+and 2) appended to its LOG; exits with the first failing command's status. Not a command of its
+own."""
 
 from __future__ import annotations
 
@@ -25,17 +27,31 @@ def die_with_parent() -> None:
         sys.exit(128 + signal.SIGTERM)
 
 
-def main(argvs: list[list[str]]) -> int:
+def _output_to(log: str) -> None:
+    """Send stdout and stderr, down to their file descriptors, to the end of `log`."""
+    import os
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+
+
+def main(jobs: list[list]) -> int:
     from mvp.cli import main as mvp
 
-    for argv in argvs:
-        print(f"$ mvp {' '.join(argv)}", flush=True)
-        try:
-            mvp(argv)
-        except SystemExit as err:
-            code = err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
-            if code:
-                return code
+    for log, argvs in jobs:
+        _output_to(log)
+        for argv in argvs:
+            print(f"$ mvp {' '.join(argv)}", flush=True)
+            try:
+                mvp(argv)
+            except SystemExit as err:
+                code = err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
+                if code:
+                    return code
     return 0
 
 

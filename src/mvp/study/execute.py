@@ -15,8 +15,10 @@ minutes long, restarts), retries a run that failed once and marks it failed afte
 failure. A run killed by a signal (the study stopped, a preemption) has not failed: it is
 resumed on the next `mvp study run` (or, under SLURM, by submitit's requeue). A run whose
 process crashed (SIGSEGV, SIGBUS, SIGABRT, SIGILL, SIGFPE: e.g. a fault in the OpenGL driver)
-is a failed attempt, recorded with the signal's name and retried at once. A study folder
-holds one definition: running another study file into it is refused.
+is a failed attempt, recorded with the signal's name and retried at once. Run one at a time,
+a BC study's runs share processes (RUNS_PER_PROCESS); a failure in such a process is the
+attempt of the run it left unfinished. A study folder holds one definition: running another
+study file into it is refused.
 """
 
 from __future__ import annotations
@@ -132,16 +134,27 @@ def state(study_dir: str, name: str) -> str:
     return "pending"
 
 
-# -- one run -----------------------------------------------------------------------------------
-def _mvp(argvs: Sequence[Sequence[str]], log: str) -> int:
-    """Run the `mvp` commands `argvs` one after the other in one new process, output appended
-    to `log`; its exit status (negative: killed by that signal)."""
-    os.makedirs(os.path.dirname(log), exist_ok=True)
-    with open(log, "a") as out:
+# -- one run ---------------------------------------------------------------------------------
+Job = tuple[str, list[list[str]]]
+"""A run's log and the `mvp` commands that bring it to finished."""
+
+
+def _mvp(jobs: Sequence[Job]) -> int:
+    """Run the jobs' `mvp` commands one after the other in one new process, each job's output
+    appended to its log; the exit status (negative: killed by that signal). The process stops
+    at the first failing command."""
+    for log, _ in jobs:
+        os.makedirs(os.path.dirname(log), exist_ok=True)
+    with open(jobs[0][0], "a") as out:
         # No preexec_fn: between fork and exec in a process with threads (the local
         # executor's pool) it can deadlock; the child asks for its own parent-death signal.
         proc = subprocess.Popen(
-            [sys.executable, "-m", "mvp.cli.batch", json.dumps([list(a) for a in argvs])],
+            [
+                sys.executable,
+                "-m",
+                "mvp.cli.batch",
+                json.dumps([[log, argvs] for log, argvs in jobs]),
+            ],
             stdout=out,
             stderr=subprocess.STDOUT,
             env={**os.environ, PARENT_ENV: str(os.getpid())},
@@ -173,6 +186,10 @@ class Interrupted(Exception):
     """A run's process was killed by a signal: not a failure of the run."""
 
 
+def log_path(study_dir: str, run: Run) -> str:
+    return os.path.join(study_dir, "logs", f"{run.name}.log")
+
+
 def run_one(study_dir: str, run: Run) -> str:
     """One attempt to bring a run to finished: start, resume or restart it, then evaluate it.
     Returns its state afterwards ("interrupted" when a signal killed its process); a failure
@@ -180,21 +197,27 @@ def run_one(study_dir: str, run: Run) -> str:
     current = state(study_dir, run.name)
     if current in ("finished", "failed"):
         return current
-    log = os.path.join(study_dir, "logs", f"{run.name}.log")
     try:
-        _attempt(study_dir, run, run_dir(study_dir, run), log)
+        if run.study.method == "bc":
+            demos = demos_dir(study_dir, run)
+            with _locked(os.path.join(study_dir, "demos", f".{run.task}.lock")):
+                if not _demos_complete(demos, run.study.bc.collect):
+                    _step(study_dir, run, [run.demos_argv(demos)])
+        _step(study_dir, run, _plan(study_dir, run, collected=True))
     except Interrupted:
         return "interrupted"
     return state(study_dir, run.name)
 
 
-def _attempt(study_dir: str, run: Run, folder: str, log: str) -> None:
+def _plan(study_dir: str, run: Run, collected: bool) -> list[list[str]]:
+    """The commands that bring an unfinished run to finished (`collected`: its demos are there
+    or collected before; else a BC run whose demos are incomplete collects them first)."""
+    folder = run_dir(study_dir, run)
     steps: list[list[str]] = []
     if run.study.method == "bc":
         demos = demos_dir(study_dir, run)
-        with _locked(os.path.join(study_dir, "demos", f".{run.task}.lock")):
-            if not _demos_complete(demos, run.study.bc.collect):
-                _step(study_dir, run, [run.demos_argv(demos)], log)
+        if not collected and not _demos_complete(demos, run.study.bc.collect):
+            steps.append(run.demos_argv(demos))
         if not os.path.isfile(os.path.join(folder, "summary.json")):
             shutil.rmtree(folder, ignore_errors=True)  # a killed BC run restarts (minutes)
             steps.append(run.train_argv(folder, demos))
@@ -204,7 +227,30 @@ def _attempt(study_dir: str, run: Run, folder: str, log: str) -> None:
             shutil.rmtree(folder)  # killed before its first checkpoint: nothing to keep
         steps.append(run.resume_argv(folder) if has_checkpoint else run.train_argv(folder))
     steps.append(run.eval_argv(folder))
-    _step(study_dir, run, steps, log)
+    return steps
+
+
+RUNS_PER_PROCESS = 16
+"""A BC study run by one local worker runs up to this many runs one after the other in one
+process: a BC run takes seconds to a minute, an interpreter start with torch, timm and MuJoCo
+about 4 s on 2 cores (about 6 of the 72 minutes of a 96-run table in one process each)."""
+
+
+def _run_group(study_dir: str, runs: Sequence[Run]) -> None:
+    """One attempt at `runs` in one process. If it fails, the failure is the attempt of the
+    first run it left unfinished (raised as for run_one); the runs before it are finished, the
+    ones after it untouched."""
+    collected: set[str] = set()
+    jobs: list[Job] = []
+    for run in runs:
+        demos = demos_dir(study_dir, run)
+        jobs.append((log_path(study_dir, run), _plan(study_dir, run, collected=demos in collected)))
+        collected.add(demos)
+    code = _mvp(jobs)
+    for run, (log, argvs) in zip(runs, jobs, strict=True):
+        if state(study_dir, run.name) != "finished":
+            _outcome(study_dir, run, argvs, log, code or 1)
+            return
 
 
 def _demos_complete(folder: str, episodes: int) -> bool:
@@ -223,29 +269,36 @@ CRASH_SIGNALS = ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGILL", "SIGFPE")
 """Signals by which a run's own process crashes (not a stop from outside): failed attempts."""
 
 
-def _step(study_dir: str, run: Run, argvs: list[list[str]], log: str) -> None:
-    code = _mvp(argvs, log)
+def _step(study_dir: str, run: Run, argvs: list[list[str]]) -> None:
+    log = log_path(study_dir, run)
+    code = _mvp([(log, argvs)])
+    if code:
+        _outcome(study_dir, run, argvs, log, code)
+
+
+def _outcome(study_dir: str, run: Run, argvs: list[list[str]], log: str, code: int) -> None:
+    """A run's process ended with status `code` (non-zero): Interrupted if a signal from outside
+    stopped it, else the failed attempt recorded and RunFailed."""
     killed_by = _signal_name(-code) if code < 0 else None
     crashed = killed_by in CRASH_SIGNALS
     if killed_by and not crashed:
         raise Interrupted(run.name)
-    if code:
-        tail = ""
-        with contextlib.suppress(OSError), open(log) as f:
-            tail = "".join(f.readlines()[-20:])
-        record = attempts(study_dir, run.name)
-        record.append(
-            {
-                "commands": [["mvp", *a] for a in argvs],
-                "exit_status": code,
-                **({"signal": killed_by} if crashed else {}),
-                "time": time.time(),
-                "log_tail": tail,
-            }
-        )
-        write_text_atomic(_attempts_path(study_dir, run.name), json.dumps(record, indent=2))
-        how = f"crashed ({killed_by})" if crashed else f"exited with status {code}"
-        raise RunFailed(f"{run.name}: {how} (see {log})")
+    tail = ""
+    with contextlib.suppress(OSError), open(log) as f:
+        tail = "".join(f.readlines()[-20:])
+    record = attempts(study_dir, run.name)
+    record.append(
+        {
+            "commands": [["mvp", *a] for a in argvs],
+            "exit_status": code,
+            **({"signal": killed_by} if crashed else {}),
+            "time": time.time(),
+            "log_tail": tail,
+        }
+    )
+    write_text_atomic(_attempts_path(study_dir, run.name), json.dumps(record, indent=2))
+    how = f"crashed ({killed_by})" if crashed else f"exited with status {code}"
+    raise RunFailed(f"{run.name}: {how} (see {log})")
 
 
 def _signal_name(number: int) -> str:
@@ -271,10 +324,36 @@ def run_study(
         submit_slurm(study, study_dir, todo)
         return {r.name: state(study_dir, r.name) for r in runs}
     workers = parallel or study.executor.parallel
+    if study.method == "bc" and workers == 1:
+        _run_grouped(study_dir, todo)
+        return {r.name: state(study_dir, r.name) for r in runs}
     with ThreadPoolExecutor(max_workers=workers) as pool:
         for run, result in zip(todo, pool.map(lambda r: _loop(study_dir, r), todo), strict=True):
             print(f"{run.name}: {result}", flush=True)
     return {r.name: state(study_dir, r.name) for r in runs}
+
+
+def _run_grouped(study_dir: str, todo: Sequence[Run]) -> None:
+    """The runs in order, RUNS_PER_PROCESS to a process; a failed run is retried in the next
+    process (at most MAX_ATTEMPTS tries), an interrupted one is left for the next study run."""
+    pending, stopped = list(todo), set()
+    while pending:
+        group = pending[:RUNS_PER_PROCESS]
+        try:
+            _run_group(study_dir, group)
+        except Interrupted as err:
+            stopped.add(err.args[0])
+        except RunFailed:
+            pass
+        for run in group:
+            now = "interrupted" if run.name in stopped else state(study_dir, run.name)
+            if now in ("finished", "failed", "interrupted"):
+                print(f"{run.name}: {now}", flush=True)
+        pending = [
+            r
+            for r in pending
+            if r.name not in stopped and state(study_dir, r.name) not in ("finished", "failed")
+        ]
 
 
 def _loop(study_dir: str, run: Run) -> str:
