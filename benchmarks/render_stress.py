@@ -2,7 +2,8 @@
 report how each child ended (a crash in the GL stack kills the process, so each runs alone).
 
 Scenarios (each for `--seconds`, PixMCEnv FrankaReach, `--envs` envs at `--size` px, random
-actions, the env's render worker threads):
+actions, the env's render workers: processes by default, `MVP_RENDER_WORKERS=threads` for the
+in-process renderers, which race on llvmpipe without their GL lock, `MVP_GL_LOCK=0`):
   plain      stepping with pixels, nothing else
   churn      plus a thread that creates, renders with and closes its own renderers meanwhile
   fork       plus a fork() every 0.2 s whose child exits at once (data-loader workers, ffmpeg)

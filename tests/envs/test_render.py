@@ -148,6 +148,7 @@ def test_render_workers_rasterise_on_their_own_threads_under_stress() -> None:
         """
     )
     env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+    env["MVP_RENDER_WORKERS"] = "threads"  # the in-process renderers (processes have their own)
     proc = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env
     )
@@ -185,3 +186,86 @@ def test_frames_are_the_same_whatever_the_worker_count() -> None:
             states.append(obs["state"].numpy())
     np.testing.assert_array_equal(frames[0], frames[1])
     np.testing.assert_array_equal(states[0], states[1])
+
+
+def test_render_processes_give_the_threads_frames(monkeypatch) -> None:
+    """The default render workers are processes, each with its own GL stack (Mesa's llvmpipe
+    races between the contexts of one process: render.serialises_gl). Their frames are the
+    in-process renderers' through steps and resets, and no thread here holds an env's context."""
+    frames = {}
+    for mode in ("threads", "processes"):
+        monkeypatch.setenv("MVP_RENDER_WORKERS", mode)
+        with PixMCEnv("FrankaCabinet", 3, obs=("pixels",), image_size=16, num_workers=2) as env:
+            out = [env.reset(seed=1)["pixels"].numpy()]
+            actions = np.random.default_rng(0).uniform(-1, 1, (4, 3, env.action_dim))
+            for k, a in enumerate(actions):
+                out.append(env.step(a)[0]["pixels"].numpy())
+                if k == 1:
+                    out.append(env.reset(seed=5)["pixels"].numpy())
+            frames[mode] = np.stack(out)
+            if mode == "processes":
+                assert all(not local for local in env._pool.local)  # no renderer on a thread
+                pids = [p.pid for p, _, _ in env._render_procs._procs]
+                assert len(pids) == 2 and os.getpid() not in pids
+    assert frames["processes"].std() > 1
+    np.testing.assert_array_equal(frames["threads"], frames["processes"])
+
+
+def test_a_render_process_that_dies_is_a_clear_error(monkeypatch) -> None:
+    monkeypatch.delenv("MVP_RENDER_WORKERS", raising=False)
+    with PixMCEnv("FrankaReach", 2, obs=("pixels",), image_size=16, num_workers=2) as env:
+        env.reset(seed=0)
+        proc = env._render_procs._procs[1][0]
+        proc.kill()
+        proc.wait()
+        with pytest.raises(RenderBackendError, match=r"a render process died \(signal 9\)"):
+            env.step(np.zeros((2, env.action_dim)))
+
+
+def test_render_settings_are_checked(monkeypatch) -> None:
+    monkeypatch.setenv("MVP_RENDER_WORKERS", "gpu")
+    with pytest.raises(RenderBackendError, match="use one of processes, threads"):
+        render.render_workers()
+    monkeypatch.setenv("MVP_GL_LOCK", "maybe")
+    with pytest.raises(RenderBackendError, match="MVP_GL_LOCK='maybe': use 1"):
+        render.serialises_gl()
+    monkeypatch.delenv("MVP_GL_LOCK")
+    monkeypatch.setattr(render, "_GL_INFO", {"renderer": "llvmpipe (LLVM 15.0.6, 256 bits)"})
+    assert render.serialises_gl()
+    monkeypatch.setattr(render, "_GL_INFO", {"renderer": "NVIDIA H100/PCIe/SSE2"})
+    assert not render.serialises_gl()
+
+
+def test_the_gl_lock_keeps_other_threads_out_of_a_renderers_gl_work() -> None:
+    def free() -> bool:  # can another thread take the lock now?
+        got: list[bool] = []
+
+        def take() -> None:
+            got.append(render.GL_LOCK.acquire(blocking=False))
+            if got[0]:
+                render.GL_LOCK.release()
+
+        t = threading.Thread(target=take)
+        t.start()
+        t.join()
+        return got[0]
+
+    class Inner:  # stands in for mujoco.Renderer: notes, in each call, whether the lock is free
+        def __init__(self) -> None:
+            self.free: list[bool] = []
+
+        def update_scene(self, data: object, camera: object) -> None:
+            self.free.append(free())
+
+        def render(self, out: object = None) -> None:
+            self.free.append(free())
+
+        def close(self) -> None:
+            self.free.append(free())
+
+    inner = Inner()
+    renderer = render.Renderer(inner, render.GL_LOCK)
+    renderer.update_scene(None, camera="wrist")
+    renderer.render()
+    renderer.close()
+    assert inner.free == [True, False, False]  # update_scene is CPU work: left unlocked

@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 import torch
 
-from mvp.envs.render import WorkerPool, gl_info, make_renderer
+from mvp.envs.render import WorkerPool, gl_info, make_renderer, note_gl_info, render_workers
 from mvp.envs.scene import SensorLayout, build_scene
 from mvp.envs.tasks import Readings, Task, make_task
 from mvp.envs.tasks.base import ACTION_PENALTY
@@ -191,6 +191,7 @@ class PixMCEnv:
         # `PixMCEnv(seed=s).reset()` equals `env.reset(seed=s)`.
         self._initial_seed: int | None = seed
         self._main_renderers: dict[tuple[int, int], Any] = {}
+        self._render_procs: Any = None  # made at the first wrist frame (render_workers())
         self.readings = self._reset_envs(np.arange(num_envs))
 
     # -- spaces --------------------------------------------------------------------------------
@@ -499,12 +500,11 @@ class PixMCEnv:
         if "pixels" in self.obs_keys:
             if reset_ids is not None:
                 # Only the reset envs changed; `final` holds its own copy of the previous frames.
-                self._pool.run(
-                    self._render,
-                    [c for c in np.array_split(reset_ids, len(self._chunks)) if len(c)],
+                self._render_wrist(
+                    [c for c in np.array_split(reset_ids, len(self._chunks)) if len(c)]
                 )
             else:
-                self._pool.run(self._render, self._chunks)
+                self._render_wrist(self._chunks)
             obs["pixels"] = self._tensor(self._pixels).permute(0, 3, 1, 2).contiguous()
         return obs
 
@@ -516,9 +516,26 @@ class PixMCEnv:
 
     def render_wrist(self) -> np.ndarray:
         """(N, H, W, 3) uint8: every env's wrist-camera frame now, at `image_size`, rendered on
-        the worker threads as the pixel observation is (for an env made without `pixels`)."""
-        self._pool.run(self._render, self._chunks)
+        the render workers as the pixel observation is (for an env made without `pixels`)."""
+        self._render_wrist(self._chunks)
         return self._pixels.copy()
+
+    def _render_wrist(self, chunks: Sequence[np.ndarray]) -> None:
+        """The wrist frames of the envs in `chunks` into `_pixels`, chunk k on render worker k:
+        a process each (mvp.envs.render_proc: no Mesa race between threads' contexts), or with
+        MVP_RENDER_WORKERS=threads the env's worker threads."""
+        if render_workers() == "threads":
+            self._pool.run(self._render, chunks)
+            return
+        if self._render_procs is None:
+            from mvp.envs.render_proc import RenderProcesses
+
+            size, k = self.image_size, len(self._chunks)
+            procs = RenderProcesses(self.model, self.num_envs, size, size, "wrist", k)
+            procs.frames[:] = self._pixels
+            self._render_procs, self._pixels = procs, procs.frames
+            note_gl_info(procs.gl_info)
+        self._render_procs.render(self.datas, chunks)
 
     def _render(self, local: dict, ids: np.ndarray) -> None:
         renderer = local.get("wrist")
@@ -560,6 +577,10 @@ class PixMCEnv:
             return
         self._closed = True
         self._pool.close(wait)
+        if self._render_procs is not None:
+            self._pixels = self._pixels.copy()  # off the shared mapping, which closes now
+            self._render_procs.close()
+            self._render_procs = None
         for r in self._main_renderers.values():
             r.close()
 

@@ -7,6 +7,7 @@ sets `MUJOCO_GL` only when the user has not.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import os
@@ -54,15 +55,11 @@ def configure_backend() -> str | None:
     if backend and "MUJOCO_GL" not in os.environ:
         os.environ["MUJOCO_GL"] = backend
     # Mesa's llvmpipe (the CPU OpenGL of a machine without a GPU) rasterises on threads of its
-    # own, shared by every context of the display (Mesa 22.3: with LP_NUM_THREADS=1, one
-    # "llvmpipe-0" thread whether 2 or 4 workers render). Our workers' contexts would then queue
-    # their frames to that one thread and wait on its fences: it serialises them, and it is the
-    # one place where frames of two contexts meet across threads, the likeliest home of the race
-    # that once killed a 64 px pixel run with SIGSEGV inside swrast_dri.so
-    # (docs/notes/render-crash.md). LP_NUM_THREADS=0 rasterises each frame on the thread that
-    # renders it: no shared thread, and 35-45 % more env steps per second with two workers. The
-    # same fault has since recurred under LP_NUM_THREADS=0, so that thread is not the whole
-    # cause (the note keeps the hunt). A user setting wins; other drivers ignore it.
+    # own, shared by every context of the process's display. LP_NUM_THREADS=0 rasterises each
+    # frame on the thread (or render process) that renders it: 35-45 % more env steps per second
+    # with two workers than one shared "llvmpipe-0" thread. (The crash once blamed on that
+    # thread is a race between contexts of one process: `serialises_gl`.) A user setting wins;
+    # other drivers ignore it.
     os.environ.setdefault("LP_NUM_THREADS", "0")
     return backend
 
@@ -75,6 +72,27 @@ def gl_info() -> dict[str, str]:
     """The OpenGL vendor, renderer and version of this process's contexts ({} before the first
     renderer is made), e.g. {"renderer": "llvmpipe (LLVM 15.0.6, 256 bits)", ...}."""
     return dict(_GL_INFO)
+
+
+def note_gl_info(info: dict[str, str]) -> None:
+    """Record the GL strings a render process read (mvp.envs.render_proc), if none are yet."""
+    if not _GL_INFO:
+        _GL_INFO.update(info)
+
+
+RENDER_WORKERS = ("processes", "threads")
+
+
+def render_workers() -> str:
+    """Where a batched env renders its wrist frames: `MVP_RENDER_WORKERS`, "processes" (the
+    default: mvp.envs.render_proc says why) or "threads" (the env's worker threads, one GL
+    context each; on Mesa's llvmpipe they race, see `serialises_gl`)."""
+    chosen = os.environ.get("MVP_RENDER_WORKERS", "processes").strip() or "processes"
+    if chosen not in RENDER_WORKERS:
+        raise RenderBackendError(
+            f"MVP_RENDER_WORKERS={chosen!r}: use one of {', '.join(RENDER_WORKERS)}"
+        )
+    return chosen
 
 
 def _read_gl_info() -> None:
@@ -104,8 +122,56 @@ def _read_gl_info() -> None:
         )
 
 
-def make_renderer(model: Any, height: int, width: int) -> Any:
-    """A `mujoco.Renderer`, or a RenderBackendError that names the system packages to install."""
+GL_LOCK = threading.RLock()
+"""Held around every OpenGL call of a renderer where contexts of different threads must not work
+at once (see `Renderer`)."""
+
+
+def serialises_gl() -> bool:
+    """Whether the renderers' GL calls take GL_LOCK: `MVP_GL_LOCK=1` / `0` decides; by default
+    on Mesa's CPU rasterisers (llvmpipe, softpipe) and while the driver is not known yet.
+
+    Mesa's llvmpipe keeps one screen for all the contexts of a process, and whenever a context
+    maps a resource (mjr_readPixels does, every frame) `llvmpipe_flush_resource` reads the
+    binned scenes of *every* context of the screen while their own threads build and free them:
+    a data race in Mesa, the segmentation fault in swrast_dri.so of docs/notes/render-crash.md.
+    Batched envs therefore render in processes of their own (mvp.envs.render_proc); renderers
+    of one process that threads use at once (MVP_RENDER_WORKERS=threads) take this lock, which
+    removes the race at the cost of rendering one frame at a time. GPU drivers go without it."""
+    setting = os.environ.get("MVP_GL_LOCK", "").strip()
+    if setting in ("0", "1"):
+        return setting == "1"
+    if setting:
+        raise RenderBackendError(f"MVP_GL_LOCK={setting!r}: use 1 (serialise GL calls) or 0")
+    renderer = _GL_INFO.get("renderer", "")
+    return not renderer or "llvmpipe" in renderer or "softpipe" in renderer
+
+
+class Renderer:
+    """A `mujoco.Renderer` whose OpenGL work (render, close) holds GL_LOCK where `serialises_gl`;
+    `update_scene` (mjv_updateScene, CPU only) does not. Other attributes are the inner
+    renderer's."""
+
+    def __init__(self, inner: Any, lock: Any):
+        self._inner, self._lock = inner, lock
+
+    def update_scene(self, data: Any, camera: Any = -1) -> None:
+        self._inner.update_scene(data, camera=camera)
+
+    def render(self, out: Any = None) -> Any:
+        with self._lock:
+            return self._inner.render(out=out)
+
+    def close(self) -> None:
+        with self._lock:
+            self._inner.close()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+def make_renderer(model: Any, height: int, width: int) -> Renderer:
+    """A `Renderer`, or a RenderBackendError that names the system packages to install."""
     import mujoco
 
     backend = os.environ.get("MUJOCO_GL")
@@ -127,15 +193,19 @@ def make_renderer(model: Any, height: int, width: int) -> Any:
     # (segmentation fault), and torch imports it lazily, e.g. when an optimiser is made.
     import torch._dynamo  # noqa: F401
 
-    try:
-        renderer = mujoco.Renderer(model, height, width)
-    except Exception as err:  # the GL stack reports failures with assorted exception types
-        raise RenderBackendError(
-            f"could not create a {backend} OpenGL context ({type(err).__name__}: {err}). Install "
-            f"{GL_PACKAGES}, or choose the other backend with MUJOCO_GL=egl / MUJOCO_GL=osmesa."
-        ) from err
-    _read_gl_info()  # the new context is current on this thread
-    return renderer
+    # A new context uploads the model's textures and meshes (resource maps): under the lock
+    # whenever the driver may need it, which before the first context is not known yet.
+    with GL_LOCK if serialises_gl() else contextlib.nullcontext():
+        try:
+            inner = mujoco.Renderer(model, height, width)
+        except Exception as err:  # the GL stack reports failures with assorted exception types
+            raise RenderBackendError(
+                f"could not create a {backend} OpenGL context ({type(err).__name__}: {err}). "
+                f"Install {GL_PACKAGES}, or choose the other backend with MUJOCO_GL=egl / "
+                "MUJOCO_GL=osmesa."
+            ) from err
+        _read_gl_info()  # the new context is current on this thread
+    return Renderer(inner, GL_LOCK if serialises_gl() else contextlib.nullcontext())
 
 
 def _bind_backend(backend: str) -> None:

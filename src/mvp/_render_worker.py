@@ -1,0 +1,101 @@
+"""The render worker process of mvp.envs.render_proc (`python -m mvp._render_worker FD...`):
+imports only numpy, mujoco and PyOpenGL, so that it starts in well under a second and holds no
+torch. Its protocol is described in mvp.envs.render_proc."""
+
+from __future__ import annotations
+
+import mmap
+import os
+import pickle
+import sys
+import traceback
+from multiprocessing.connection import Connection
+
+import numpy as np
+
+
+def _die_with_parent() -> None:
+    import contextlib
+    import ctypes
+    import signal
+
+    if not sys.platform.startswith("linux"):
+        return
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    parent = os.environ.get("MVP_RENDER_PARENT")
+    if parent and os.getppid() != int(parent):
+        sys.exit(0)
+
+
+def _child(argv: list[str]) -> None:
+    import faulthandler
+
+    faulthandler.enable()
+    _die_with_parent()
+    inbox_fd, outbox_fd, state_fd, frames_fd = map(int, argv)
+    inbox = Connection(inbox_fd, writable=False)
+    outbox = Connection(outbox_fd, readable=False)
+    try:
+        setup = pickle.loads(inbox.recv_bytes())
+        import mujoco
+
+        model, n = setup["model"], setup["num_envs"]
+        h, w = setup["height"], setup["width"]
+        row = model.nq + 7 * model.nmocap
+        state = np.frombuffer(mmap.mmap(state_fd, n * row * 8), np.float64).reshape(n, row)
+        frames = np.frombuffer(mmap.mmap(frames_fd, n * h * w * 3), np.uint8).reshape(n, h, w, 3)
+        data = mujoco.MjData(model)
+        renderer = mujoco.Renderer(model, h, w)
+        info = _gl_strings()
+    except Exception as err:
+        outbox.send_bytes(
+            pickle.dumps(
+                ("error", f"a render process could not start: {type(err).__name__}: {err}")
+            )
+        )
+        return
+    outbox.send_bytes(pickle.dumps(("ready", info)))
+    nq, nm, camera = model.nq, model.nmocap, setup["camera"]
+    try:
+        while True:
+            try:
+                ids = np.frombuffer(inbox.recv_bytes(), dtype=np.int32)
+            except EOFError:
+                return
+            try:
+                for i in ids:
+                    s = state[i]
+                    data.qpos[:] = s[:nq]
+                    if nm:
+                        data.mocap_pos[:] = s[nq : nq + 3 * nm].reshape(nm, 3)
+                        data.mocap_quat[:] = s[nq + 3 * nm :].reshape(nm, 4)
+                    mujoco.mj_fwdPosition(model, data)
+                    renderer.update_scene(data, camera=camera)
+                    renderer.render(out=frames[i])
+            except Exception:
+                outbox.send_bytes(pickle.dumps(("error", traceback.format_exc())))
+                continue
+            outbox.send_bytes(pickle.dumps(("ok", None)))
+    finally:
+        renderer.close()
+
+
+def _gl_strings() -> dict[str, str]:
+    try:
+        from OpenGL import GL
+
+        return {
+            key: (GL.glGetString(name) or b"").decode(errors="replace")
+            for key, name in (
+                ("vendor", GL.GL_VENDOR),
+                ("renderer", GL.GL_RENDERER),
+                ("version", GL.GL_VERSION),
+            )
+        }
+    except Exception as err:  # PyOpenGL without a matching platform
+        return {"renderer": f"unknown ({type(err).__name__})"}
+
+
+if __name__ == "__main__":
+    _child(sys.argv[1:])
