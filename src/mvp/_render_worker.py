@@ -5,7 +5,6 @@ torch. Its protocol is described in mvp.envs.render_proc."""
 from __future__ import annotations
 
 import mmap
-import os
 import pickle
 import sys
 import traceback
@@ -14,25 +13,10 @@ from multiprocessing.connection import Connection
 import numpy as np
 
 
-def _die_with_parent() -> None:
-    import contextlib
-    import ctypes
-    import signal
-
-    if not sys.platform.startswith("linux"):
-        return
-    with contextlib.suppress(Exception):
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    parent = os.environ.get("MVP_RENDER_PARENT")
-    if parent and os.getppid() != int(parent):
-        sys.exit(0)
-
-
 def _child(argv: list[str]) -> None:
     import faulthandler
 
     faulthandler.enable()
-    _die_with_parent()
     inbox_fd, outbox_fd, state_fd, frames_fd = map(int, argv)
     inbox = Connection(inbox_fd, writable=False)
     outbox = Connection(outbox_fd, readable=False)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import textwrap
 import threading
+import time
 
 import mujoco
 import numpy as np
@@ -269,3 +270,37 @@ def test_the_gl_lock_keeps_other_threads_out_of_a_renderers_gl_work() -> None:
     renderer.render()
     renderer.close()
     assert inner.free == [True, False, False]  # update_scene is CPU work: left unlocked
+
+
+def test_render_processes_end_with_the_process_that_made_them() -> None:
+    """A process killed without closing its env leaves no render process behind: their request
+    pipe closes with it."""
+    code = textwrap.dedent(
+        """
+        import os, numpy as np
+        from mvp.envs import PixMCEnv
+        env = PixMCEnv("FrankaReach", 2, obs=("pixels",), image_size=16, num_workers=2)
+        env.step(np.zeros((2, env.action_dim)))
+        print(*[p.pid for p, _, _ in env._render_procs._procs], flush=True)
+        os._exit(0)  # no close, no finalisers
+        """
+    )
+    env = {**os.environ, "MVP_RENDER_WORKERS": "processes"}
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env
+    )
+    pids = [int(p) for p in proc.stdout.split()]
+    assert len(pids) == 2, proc.stderr[-2000:]
+
+    def running(pid: int) -> bool:  # a zombie (exited, not yet reaped by init) has ended
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and any(running(p) for p in pids):
+        time.sleep(0.1)
+    alive = [p for p in pids if running(p)]
+    assert not alive, f"render processes {alive} outlived their env's process"

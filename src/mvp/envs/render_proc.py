@@ -18,7 +18,9 @@ OpenGL strings or an error; then each request is an int32 array of env indices, 
 those envs' frames are in the shared frame buffer. The child sets each env's `qpos`,
 `mocap_pos` and `mocap_quat` from the shared state and runs `mj_fwdPosition`, which gives the
 same poses the env's own data holds (the env runs `mj_step1` or `mj_forward` before it
-observes). Closing the request pipe ends the child; so does the parent's death (Linux).
+observes). Closing the request pipe ends the child, and so does the parent's death, which
+closes it (no parent-death signal: Linux sends that when the *thread* that started the child
+ends, and an env may be made on a thread that ends before the env).
 
 The child is `python -m mvp._render_worker`, which imports only numpy, mujoco and PyOpenGL (not
 mvp.envs, torch or timm): a render process starts in well under a second.
@@ -107,7 +109,6 @@ class RenderProcesses:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "mvp._render_worker", *map(str, keep)],
                 pass_fds=keep,
-                env={**os.environ, "MVP_RENDER_PARENT": str(os.getpid())},
             )
         finally:
             os.close(to_child_r)
