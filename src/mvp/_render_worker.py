@@ -31,7 +31,7 @@ def _child(argv: list[str]) -> None:
         frames = np.frombuffer(mmap.mmap(frames_fd, n * h * w * 3), np.uint8).reshape(n, h, w, 3)
         data = mujoco.MjData(model)
         renderer = mujoco.Renderer(model, h, w)
-        info = _gl_strings()
+        info = gl_strings()
     except Exception as err:
         outbox.send_bytes(
             pickle.dumps(
@@ -65,7 +65,9 @@ def _child(argv: list[str]) -> None:
         renderer.close()
 
 
-def _gl_strings() -> dict[str, str]:
+def gl_strings() -> dict[str, str]:
+    """The current context's OpenGL vendor, renderer and version (also read by mvp.envs.render
+    in the env's own process)."""
     try:
         from OpenGL import GL
 
@@ -77,7 +79,7 @@ def _gl_strings() -> dict[str, str]:
                 ("version", GL.GL_VERSION),
             )
         }
-    except Exception as err:  # PyOpenGL without a matching platform
+    except Exception as err:  # PyOpenGL without a matching platform: not worth failing a run
         return {"renderer": f"unknown ({type(err).__name__})"}
 
 

@@ -168,6 +168,10 @@ def test_the_gl_renderer_is_known_once_a_frame_is_rendered(shared_env, monkeypat
     monkeypatch.setattr("OpenGL.GL.glGetString", lambda name: b"llvmpipe (LLVM 15.0.6)")
     with pytest.warns(UserWarning, match="__EGL_VENDOR_LIBRARY_FILENAMES"):
         render._read_gl_info()
+    # So is one whose render processes report Mesa's rasteriser (the strings come from them).
+    monkeypatch.setattr(render, "_GL_INFO", {})
+    with pytest.warns(UserWarning, match="__EGL_VENDOR_LIBRARY_FILENAMES"):
+        render.note_gl_info({"vendor": "Mesa", "renderer": "llvmpipe (LLVM 15.0.6, 256 bits)"})
 
 
 def test_frames_are_the_same_whatever_the_worker_count() -> None:

@@ -74,12 +74,6 @@ def gl_info() -> dict[str, str]:
     return dict(_GL_INFO)
 
 
-def note_gl_info(info: dict[str, str]) -> None:
-    """Record the GL strings a render process read (mvp.envs.render_proc), if none are yet."""
-    if not _GL_INFO:
-        _GL_INFO.update(info)
-
-
 RENDER_WORKERS = ("processes", "threads")
 
 
@@ -96,26 +90,27 @@ def render_workers() -> str:
 
 
 def _read_gl_info() -> None:
-    """Read the GL strings once, with a fresh context current on this thread; warn when a
-    machine with an NVIDIA driver renders on Mesa's CPU rasteriser."""
+    """Read the GL strings once, with a fresh context current on this thread."""
+    if not _GL_INFO:
+        from mvp._render_worker import gl_strings
+
+        note_gl_info(gl_strings())
+
+
+def note_gl_info(info: dict[str, str]) -> None:
+    """Record this process's GL strings (read here or by a render process, mvp.envs.render_proc)
+    if none are yet; warn when a machine with an NVIDIA driver renders on Mesa's CPU rasteriser."""
     if _GL_INFO:
         return
-    try:
-        from OpenGL import GL
-
-        for key, name in (("vendor", GL.GL_VENDOR), ("renderer", GL.GL_RENDERER)):
-            _GL_INFO[key] = (GL.glGetString(name) or b"").decode(errors="replace")
-        _GL_INFO["version"] = (GL.glGetString(GL.GL_VERSION) or b"").decode(errors="replace")
-    except Exception as err:  # PyOpenGL without a matching platform: not worth failing a run
-        _GL_INFO["renderer"] = f"unknown ({type(err).__name__})"
-        return
-    software = "llvmpipe" in _GL_INFO["renderer"] or "softpipe" in _GL_INFO["renderer"]
+    _GL_INFO.update(info)
+    renderer = _GL_INFO.get("renderer", "")
+    software = "llvmpipe" in renderer or "softpipe" in renderer
     if software and os.path.exists("/proc/driver/nvidia/version"):
         import warnings
 
         warnings.warn(
             f"this machine has an NVIDIA driver but OpenGL renders on the CPU "
-            f"({_GL_INFO['renderer']}): glvnd found no NVIDIA EGL vendor file. Point "
+            f"({renderer}): glvnd found no NVIDIA EGL vendor file. Point "
             f"__EGL_VENDOR_LIBRARY_FILENAMES at it (e.g. {NVIDIA_EGL_VENDOR}, shipped with the "
             "driver's libEGL_nvidia) and choose the GPU with MUJOCO_EGL_DEVICE_ID=N.",
             stacklevel=3,

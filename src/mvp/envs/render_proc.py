@@ -63,7 +63,7 @@ class RenderProcesses:
     def __init__(
         self, model: Any, num_envs: int, height: int, width: int, camera: str, workers: int
     ):
-        self.num_envs, self.nq, self.nmocap = num_envs, model.nq, model.nmocap
+        self.nq, self.nmocap = model.nq, model.nmocap
         self._row = model.nq + 7 * model.nmocap
         fds, maps = [], []
         try:
