@@ -2,13 +2,16 @@
 (the renderer's crash of docs/notes/render-crash.md killed runs after minutes to hours).
 
     python benchmarks/soak_pixels.py --hours 2 --out runs/soak
+    python benchmarks/soak_pixels.py --iterations 500 --out runs/soak   # a real schedule
 
 Runs `mvp train --obs pixels` (FrankaReach, 256 envs, the in-domain `cpu_tiny` MAE by default)
-in a child process with an iteration count it will not reach, stops it with SIGTERM once
-`--hours` have passed, and prints one JSON line: how the child ended (a crash signal, or
-"stopped at the time limit"), the seconds it ran, the iterations it logged, and the render
-workers it used (`MVP_RENDER_WORKERS`, processes by default). Exit status 1 if the child
-crashed or failed before the time limit. It measures robustness, not speed.
+in a child process. Without `--iterations` the child gets an iteration count it will not reach
+and is stopped with SIGTERM once `--hours` have passed; with `--iterations N` it trains a real
+N-iteration schedule (so the soak is also a training run whose checkpoint `mvp eval` can
+score) and the soak waits for it to finish. Prints one JSON line: how the child ended (a crash
+signal, "stopped at the time limit" or "finished"), the seconds it ran, the iterations it
+logged, the run folder and the render workers it used (`MVP_RENDER_WORKERS`, processes by
+default). Exit status 1 if the child crashed or failed. It measures robustness, not speed.
 """
 
 from __future__ import annotations
@@ -29,6 +32,9 @@ def main() -> int:
     p.add_argument("--num-envs", type=int, default=256)
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--encoder", default="vit_patch8.mae_pixmc_cpu_tiny")
+    p.add_argument("--iterations", type=int, default=0, help="0: train until --hours")
+    p.add_argument("--learning-rate", type=float, default=0.0, help="0: the task preset")
+    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/soak", help="folder for the run (made fresh)")
     args = p.parse_args()
 
@@ -36,7 +42,8 @@ def main() -> int:
     cmd = [
         sys.executable, "-m", "mvp.cli", "train", "--task", args.task, "--obs", "pixels",
         "--image-size", str(args.image_size), "--encoder", args.encoder,
-        "--num-envs", str(args.num_envs), "--iterations", "1000000", "--no-progress",
+        "--num-envs", str(args.num_envs), "--iterations", str(args.iterations or 1000000),
+        "--learning-rate", str(args.learning_rate), "--seed", str(args.seed), "--no-progress",
         "--run-dir", run_dir,
     ]  # fmt: skip
     os.makedirs(args.out, exist_ok=True)
@@ -45,7 +52,7 @@ def main() -> int:
     with open(log, "w") as out:
         child = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
         try:
-            code = child.wait(timeout=args.hours * 3600)
+            code = child.wait(timeout=None if args.iterations else args.hours * 3600)
             stopped = False
         except subprocess.TimeoutExpired:
             child.send_signal(signal.SIGTERM)
@@ -59,6 +66,8 @@ def main() -> int:
             iterations = sum(1 for _ in f)
     if stopped:
         ended = "stopped at the time limit"
+    elif code == 0 and args.iterations:
+        ended = "finished"
     elif code < 0:
         ended = f"killed by {signal.Signals(-code).name}"
     else:
@@ -67,6 +76,7 @@ def main() -> int:
         "ended": ended,
         "seconds": round(seconds, 1),
         "iterations": iterations,
+        "run_dir": run_dir,
         "task": args.task,
         "num_envs": args.num_envs,
         "image_size": args.image_size,
@@ -75,7 +85,7 @@ def main() -> int:
         "log": log,
     }
     print(json.dumps(result), flush=True)
-    return 0 if stopped else 1
+    return 0 if stopped or ended == "finished" else 1
 
 
 if __name__ == "__main__":
