@@ -6,12 +6,13 @@
 
 Runs `mvp train --obs pixels` (FrankaReach, 256 envs, the in-domain `cpu_tiny` MAE by default)
 in a child process. Without `--iterations` the child gets an iteration count it will not reach
-and is stopped with SIGTERM once `--hours` have passed; with `--iterations N` it trains a real
-N-iteration schedule (so the soak is also a training run whose checkpoint `mvp eval` can
-score) and the soak waits for it to finish. Prints one JSON line: how the child ended (a crash
-signal, "stopped at the time limit" or "finished"), the seconds it ran, the iterations it
-logged, the run folder and the render workers it used (`MVP_RENDER_WORKERS`, processes by
-default). Exit status 1 if the child crashed or failed. It measures robustness, not speed.
+and is stopped with SIGTERM once `--hours` have passed (2 by default); with `--iterations N`
+it trains a real N-iteration schedule (so the soak is also a training run whose checkpoint
+`mvp eval` can score) and the soak waits for it to finish, or stops it at `--hours` if given.
+Prints one JSON line: how the child ended (a crash signal, "stopped at the time limit" or
+"finished"), the seconds it ran, the iterations it logged, the run folder and the render
+workers it used (`MVP_RENDER_WORKERS`, processes by default). Exit status 1 if the child
+crashed or failed. It measures robustness, not speed.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import time
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--hours", type=float, default=2.0)
+    p.add_argument("--hours", type=float, default=None, help="2 without --iterations")
     p.add_argument("--task", default="FrankaReach")
     p.add_argument("--num-envs", type=int, default=256)
     p.add_argument("--image-size", type=int, default=64)
@@ -37,6 +38,8 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/soak", help="folder for the run (made fresh)")
     args = p.parse_args()
+    if args.hours is None and not args.iterations:
+        args.hours = 2.0
 
     run_dir = os.path.join(args.out, f"{args.task}-pixels-{int(time.time())}")
     cmd = [
@@ -52,7 +55,7 @@ def main() -> int:
     with open(log, "w") as out:
         child = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
         try:
-            code = child.wait(timeout=None if args.iterations else args.hours * 3600)
+            code = child.wait(timeout=None if args.hours is None else args.hours * 3600)
             stopped = False
         except subprocess.TimeoutExpired:
             child.send_signal(signal.SIGTERM)

@@ -360,3 +360,20 @@ def test_slurm_settings_from_the_command_line_override_the_study_file(tmp_path, 
     assert seen["runs"] == ["FrankaReach-v1-state-lrpreset-s0"]
     ex = execute.slurm_executor(parse_study(tiny()), str(tmp_path), cluster="debug")
     assert ex.cluster == "debug"
+
+
+def test_only_runs_the_selected_runs_and_their_records_report_together(tmp_path) -> None:
+    from mvp.study.report import write_study_records
+
+    study = parse_study(
+        tiny(obs="state", encoders={}, tasks=["FrankaReach"], seeds=[0, 1], iterations=1)
+    )
+    s0, s1 = (r.name for r in study.runs())
+    with pytest.raises(StudyError, match=f"--only Kuka\\* matches none of the study's runs: {s0}"):
+        run_study(study, str(tmp_path / "study"), only=["Kuka*"])
+    states = run_study(study, str(tmp_path / "study"), only=["*-s1"])
+    assert states == {s0: "pending", s1: "finished"}
+    paths = write_study_records(str(tmp_path / "study"), str(tmp_path / "records"))
+    assert [os.path.basename(p) for p in paths] == [f"{s1}.json"]
+    data = report(str(tmp_path / "records"), str(tmp_path / "report"), reps=50)
+    assert [r["seed"] for r in data["runs"]] == [1]

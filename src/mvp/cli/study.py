@@ -37,6 +37,10 @@ class StudyRunConfig:
     """GPUs per job (-1: the study file's)."""
     time_min: int = 0
     """Job time limit in minutes (0: the study file's); a run past it is requeued and resumed."""
+    only: tuple[str, ...] = ()
+    """Run only the runs whose names match one of these shell patterns (quoted), e.g.
+    `'KukaCabinet-*-s1' 'FrankaPick-*'`; the others are left as they are (their names:
+    `mvp study status`, or the error a pattern that matches none gives)."""
 
 
 def main_run(cfg: StudyRunConfig) -> None:
@@ -62,7 +66,7 @@ def main_run(cfg: StudyRunConfig) -> None:
         )
         study = dataclasses.replace(study, executor=executor)
     out = cfg.out or _default_dir(cfg.study)
-    states = run_study(study, out, cfg.parallel or None, cfg.executor or None)
+    states = run_study(study, out, cfg.parallel or None, cfg.executor or None, cfg.only)
     counts: dict[str, int] = {}
     for s in states.values():
         counts[s] = counts.get(s, 0) + 1
@@ -105,11 +109,17 @@ class StudyReportConfig:
     """Task version to report (-1: the benchmark's)."""
     reps: int = 2000
     """Bootstrap resamples."""
+    records: str = ""
+    """Also write each finished run's record into this folder (a study folder's PPO runs):
+    `mvp study report FOLDER` then reports the parts of a study run on several machines."""
 
 
 def main_report(cfg: StudyReportConfig) -> None:
-    from mvp.study.report import report
+    from mvp.study.report import report, write_study_records
 
+    if cfg.records:
+        paths = write_study_records(cfg.source, cfg.records)
+        print(f"wrote {len(paths)} run records into {cfg.records}")
     out = cfg.out or os.path.join(cfg.source, "report")
     data = report(cfg.source, out, None if cfg.version == -1 else cfg.version, cfg.reps)
     with open(os.path.join(out, "report.md")) as f:

@@ -24,6 +24,7 @@ study file into it is refused.
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import json
 import os
 import shutil
@@ -313,13 +314,34 @@ class RunFailed(Exception):
 
 
 # -- executors ---------------------------------------------------------------------------------
+def select_runs(runs: Sequence[Run], only: Sequence[str]) -> list[Run]:
+    """The runs whose names match one of the shell patterns `only` (all runs when it is
+    empty); a pattern that matches no run is refused with the run names."""
+    if not only:
+        return list(runs)
+    names = [r.name for r in runs]
+    unmatched = [p for p in only if not fnmatch.filter(names, p)]
+    if unmatched:
+        raise StudyError(
+            f"--only {' '.join(unmatched)} matches none of the study's runs: " + ", ".join(names)
+        )
+    return [r for r in runs if any(fnmatch.fnmatchcase(r.name, p) for p in only)]
+
+
 def run_study(
-    study: Study, study_dir: str, parallel: int | None = None, executor: str | None = None
+    study: Study,
+    study_dir: str,
+    parallel: int | None = None,
+    executor: str | None = None,
+    only: Sequence[str] = (),
 ) -> dict[str, str]:
-    """Run every run that is not finished or failed; returns run name -> state."""
+    """Run every run that is not finished or failed (of those `only` selects: select_runs);
+    returns run name -> state for every run of the study."""
     runs = prepare(study, study_dir)
     kind = executor or study.executor.kind
-    todo = [r for r in runs if state(study_dir, r.name) not in ("finished", "failed")]
+    todo = [
+        r for r in select_runs(runs, only) if state(study_dir, r.name) not in ("finished", "failed")
+    ]
     if kind == "slurm":
         submit_slurm(study, study_dir, todo)
         return {r.name: state(study_dir, r.name) for r in runs}

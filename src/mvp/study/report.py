@@ -116,6 +116,30 @@ def record_results(records_dir: str) -> list[Result]:
     return out
 
 
+def write_study_records(study_dir: str, records_dir: str) -> list[str]:
+    """Writes the record (`mvp.rl.records`) of each finished run of a PPO study folder into
+    `records_dir` as <run name>.json, and returns their paths: records outlive the run
+    folders, so the parts of a study run on several machines (`mvp study run --only`) can be
+    reported together from one records folder."""
+    from mvp.rl.records import write_record
+    from mvp.study.execute import finished, load_manifest
+
+    manifest = load_manifest(study_dir)
+    if manifest["definition"]["method"] != "ppo":
+        raise StudyError(
+            f"{study_dir} is a {manifest['definition']['method']} study: run records are written "
+            "for PPO runs (a BC study's report.json holds its runs)"
+        )
+    os.makedirs(records_dir, exist_ok=True)
+    paths = []
+    for r in manifest["runs"]:
+        folder = os.path.join(study_dir, "runs", r["name"])
+        if finished(folder):
+            paths.append(os.path.join(records_dir, f"{r['name']}.json"))
+            write_record(folder, paths[-1])
+    return paths
+
+
 def _encoder_label(cfg: Any) -> str:
     if cfg.obs == "state":
         label = "state"
