@@ -304,6 +304,10 @@ def test_bc_study_runs_in_one_process_collects_once_retries_a_crash_and_reports(
     assert summary["obs"] == "state" and summary["train_episodes"] == 2
     data = report(str(tmp_path), str(tmp_path / "report"), reps=50)
     assert {(r["encoder"], r["demos"]) for r in data["table"]} == {("mae", 2), ("state", 2)}
+    from mvp.study.report import write_study_records
+
+    with pytest.raises(StudyError, match="is a bc study: run records are written for PPO runs"):
+        write_study_records(str(tmp_path), str(tmp_path / "records"))
 
 
 def test_bc_experts_demonstrate_their_tasks_and_are_checked(tmp_path, monkeypatch) -> None:
