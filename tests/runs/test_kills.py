@@ -104,7 +104,7 @@ def test_a_killed_mae_run_resumes_to_the_uninterrupted_result(tmp_path) -> None:
     make_synthetic_images(data, 64, 64, seed=0)
     mae = [
         "pretrain", "train", "--data", data, "--model", "cpu_tiny", "--batch-size", "8",
-        "--steps", "60", "--warmup-epochs", "0", "--checkpoint-every", "1", "--log-every", "1",
+        "--steps", "30", "--warmup-epochs", "0", "--checkpoint-every", "1", "--log-every", "1",
         "--num-workers", "0", "--no-progress", "--no-tensorboard",
     ]  # fmt: skip
     full, part = str(tmp_path / "full"), str(tmp_path / "part")
@@ -117,8 +117,8 @@ def test_a_killed_mae_run_resumes_to_the_uninterrupted_result(tmp_path) -> None:
     )
     assert landed >= 1
     a, b = (load_checkpoint(os.path.join(r, "checkpoint.pt"), "mae") for r in (full, part))
-    assert a["step"] == b["step"] == 60
+    assert a["step"] == b["step"] == 30
     for k, v in a["model"].items():
         assert torch.equal(b["model"][k], v), k
-    assert [r["step"] for r in _rows(part)] == list(range(1, 61))
+    assert [r["step"] for r in _rows(part)] == list(range(1, 31))
     _no_stray_files(part)

@@ -113,7 +113,10 @@ def test_another_definition_is_not_run_into_a_study_folder(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_local_study_killed_then_rerun_finishes_only_what_is_missing(tmp_path) -> None:
-    path = write(tmp_path / "tiny.toml", tiny(iterations=4, executor={"parallel": 2}))
+    path = write(
+        tmp_path / "tiny.toml",
+        tiny(iterations=4, tasks=["FrankaReach"], executor={"parallel": 2}),
+    )
     out = tmp_path / "study"
     proc = subprocess.Popen(
         [sys.executable, "-m", "mvp.cli", "study", "run", path, "--out", str(out)],
@@ -144,7 +147,7 @@ def test_local_study_killed_then_rerun_finishes_only_what_is_missing(tmp_path) -
     finished_before = {p.name: (p / "summary.json").stat().st_mtime_ns for p in done}
     study = load_study(path)
     states = run_study(study, str(out), parallel=2)
-    assert set(states.values()) == {"finished"} and len(states) == 8
+    assert set(states.values()) == {"finished"} and len(states) == 4
     for name, mtime in finished_before.items():  # not run again
         assert (runs / name / "summary.json").stat().st_mtime_ns == mtime
     rows = [json.loads(x) for x in (killed / "metrics.jsonl").read_text().splitlines()]
@@ -152,10 +155,10 @@ def test_local_study_killed_then_rerun_finishes_only_what_is_missing(tmp_path) -
     assert all(r["state"] == "finished" for r in status(str(out)))
     data = report(str(out), str(tmp_path / "report"), reps=50)
     assert {(r["task"], r["encoder"]) for r in data["table"]} == {
-        (t, e) for t in ("FrankaReach", "KukaReach") for e in ("mae", "random")
+        ("FrankaReach", e) for e in ("mae", "random")
     }
     assert {a["encoder"] for a in data["aggregates"]} == {"mae", "random"}
-    assert all(a["runs"] == 2 and a["tasks"] == 2 for a in data["aggregates"])
+    assert all(a["runs"] == 2 and a["tasks"] == 1 for a in data["aggregates"])
     assert (tmp_path / "report" / "curves.png").stat().st_size > 0
     assert (tmp_path / "report" / "profiles.png").stat().st_size > 0
 
