@@ -31,32 +31,32 @@ def main() -> None:
 
     from mvp.encoders.frozen import load_encoder
 
-    def encoder(**kw: object):
-        return load_encoder(args.encoder, args.image_size, chunk_size=args.batch, **kw)
+    def encoder(dtype: str, chunk: int = args.batch):
+        return load_encoder(args.encoder, args.image_size, chunk_size=chunk, dtype=dtype)
 
     images = torch.randint(
         0, 255, (args.batch, 3, args.image_size, args.image_size), dtype=torch.uint8
     )
     variants: dict[str, Callable[[], torch.Tensor]] = {}
-    fp32 = encoder(dtype="fp32")
+    fp32 = encoder("fp32")
     variants["fp32"] = lambda: fp32(images)
-    bf16 = encoder(dtype="bf16")
+    bf16 = encoder("bf16")
     variants["bf16 autocast"] = lambda: bf16(images)
-    compiled = encoder(dtype="fp32")
+    compiled = encoder("fp32")
     compiled.vit.forward_features = torch.compile(compiled.vit.forward_features)
     variants["torch.compile"] = lambda: compiled(images)
-    quantised = encoder(dtype="fp32")
+    quantised = encoder("fp32")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         quantised.vit = torch.ao.quantization.quantize_dynamic(
             quantised.vit, {torch.nn.Linear}, dtype=torch.qint8
         )
     variants["int8 dynamic"] = lambda: quantised(images)
-    onednn = encoder(dtype="fp32")
+    onednn = encoder("fp32")
     onednn.vit = torch.utils.mkldnn.to_mkldnn(onednn.vit)
     variants["oneDNN modules"] = lambda: onednn(images)
     for chunk in (args.batch // 2, args.batch // 8):
-        small = load_encoder(args.encoder, args.image_size, chunk_size=chunk, dtype="fp32")
+        small = encoder("fp32", chunk)
         variants[f"fp32, chunks of {chunk}"] = lambda small=small: small(images)
 
     times: dict[str, list[float]] = {k: [] for k in variants}

@@ -320,7 +320,7 @@ def select_runs(runs: Sequence[Run], only: Sequence[str]) -> list[Run]:
     if not only:
         return list(runs)
     names = [r.name for r in runs]
-    unmatched = [p for p in only if not fnmatch.filter(names, p)]
+    unmatched = [p for p in only if not any(fnmatch.fnmatchcase(n, p) for n in names)]
     if unmatched:
         raise StudyError(
             f"--only {' '.join(unmatched)} matches none of the study's runs: " + ", ".join(names)
