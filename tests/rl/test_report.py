@@ -47,6 +47,10 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
         ppo={"clip_value_loss": False, "hidden": [64, 64]},
     )
     _run(runs, "FrankaMove-v1-state-s0", "FrankaMove", evaluated=True, task_version=1)
+    # A study's run (named with its learning-rate column) is a run too; a BC run is not.
+    _run(runs, "FrankaMove-v1-state-lrpreset-s1", "FrankaMove", evaluated=True, task_version=1)
+    (runs / "bc-expert-FrankaMove-v1-state-d100-s0").mkdir()
+    (runs / "bc-expert-FrankaMove-v1-state-d100-s0" / "metrics.jsonl").write_text("{}\n")
     # The v0 runs (the first two) are reported without the v1 run.
     oracle_report.oracle_report(str(runs), str(figs), str(records), version=0)
     table = capsys.readouterr().out.splitlines()
@@ -71,15 +75,20 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     assert (figs / "oracle_FrankaMove-v0.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(os.listdir(records)) == [
         "FrankaMove-state-s0.json",
+        "FrankaMove-v1-state-lrpreset-s1.json",
         "FrankaMove-v1-state-s0.json",
         "FrankaMove-x-state-s0.json",
     ]
     oracle_report.oracle_report(str(runs), str(figs), str(records))  # the benchmark's: v1 alone
-    (v1_row,) = capsys.readouterr().out.splitlines()[2:]
-    assert v1_row.startswith("| FrankaMove | v1 | 2 |") and "--task-version 1 " in v1_row
+    v1_rows = capsys.readouterr().out.splitlines()[2:]
+    assert len(v1_rows) == 2
+    assert all(r.startswith("| FrankaMove | v1 | 2 |") and "--task-version 1 " in r for r in v1_rows)
     assert (figs / "oracle_FrankaMove-v1.png").exists()
 
-    # The run folders are gone: the records alone give the same table.
+    # The run folders are gone: the records alone give the same table, and the other files of
+    # a records folder (docs/runs: `mvp eval --variants` lists) are not taken for records.
+    (records / "FrankaMove-state-s0.variants.json").write_text("[]")
+    (records / "bc-expert-FrankaMove-v1-state-d100-s0.json").write_text("{}")
     empty = tmp_path / "empty"
     empty.mkdir()
     os.remove(figs / "oracle_FrankaMove-v0.png")

@@ -15,7 +15,8 @@ class OracleReportConfig:
     """Print the markdown table of oracle-state runs and write oracle_<Task>-v<version>.png."""
 
     runs_dir: Positional[str]
-    """Folder of run folders named <Task>[-<variant>]-state-s<seed>."""
+    """Folder of run folders named <Task>[-<variant>]-state[-<variant>]-s<seed> (a study's
+    runs/ folder too)."""
     fig_dir: Positional[str]
     """Where the figures go (docs/figures for the results page)."""
     records: str = ""

@@ -2,8 +2,8 @@
 
     mvp report oracle RUNS_DIR docs/figures [--records docs/runs] [--version 1]
 
-Reads every RUNS_DIR/<Task>[-<variant>]-state-s<seed>/ (config.json, metrics.jsonl,
-summary.json, eval.json, eval-sampled.json) and prints a markdown table, one row per run. A run
+Reads every RUNS_DIR/<Task>[-<variant>]-state[-<variant>]-s<seed>/ (a study's runs too;
+config.json, metrics.jsonl, summary.json, eval.json, eval-sampled.json) and prints a markdown table, one row per run. A run
 with task options (e.g. `--task-options pull=true`) is named with them, and so are a learning
 rate or an iteration budget other than the preset's, the run it
 started from (`--init-from`; its env steps count on from that run's), and PPO settings other
@@ -25,22 +25,36 @@ from __future__ import annotations
 import dataclasses
 import glob
 import os
+import re
 
-from mvp.envs.tasks import VERSION
+from mvp.envs.tasks import TASKS, VERSION
 from mvp.rl.plots import plot_success
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.presets import preset_normalize_value
 from mvp.rl.records import config_version, load_record, make_record, record_rows, write_record
 
 
+# <Task>[-<variant>]-state[-<variant>]-s<seed>: the names of `mvp train` runs made by hand and
+# of a study's runs (e.g. KukaCabinet-v1-state-lrpreset-s1); not BC runs (bc-...).
+_RUN_NAME = rf"(?:{'|'.join(TASKS)})(-[^.]+)?-state(-[^.]+)?-s\d+"
+_RECORD_NAME = re.compile(_RUN_NAME + r"(\.partial)?\.json")
+
+
 def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
     """name -> record (of the run folder where it is there, else the record file), by name."""
     runs: dict[str, dict] = {}
     if records_dir:
-        for path in glob.glob(os.path.join(records_dir, "*-state-s*.json")):
+        for path in glob.glob(os.path.join(records_dir, "*-state*-s*.json")):
+            # A records folder also holds other files (docs/runs: pixel and BC records, the
+            # `.variants.json` lists of `mvp eval --variants`); a run record is named
+            # <run>.json, or <run>.partial.json while its run is unfinished.
+            if not _RECORD_NAME.fullmatch(os.path.basename(path)):
+                continue
             record = load_record(path)
             runs[record["run"]] = record
-    for run in glob.glob(os.path.join(runs_dir, "*-state-s*")):
+    for run in glob.glob(os.path.join(runs_dir, "*-state*-s*")):
+        if not re.fullmatch(_RUN_NAME, os.path.basename(run)):
+            continue
         if not os.path.isfile(os.path.join(run, "metrics.jsonl")):
             continue
         name = os.path.basename(run)
