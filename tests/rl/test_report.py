@@ -82,7 +82,8 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
     oracle_report.oracle_report(str(runs), str(figs), str(records))  # the benchmark's: v1 alone
     v1_rows = capsys.readouterr().out.splitlines()[2:]
     assert len(v1_rows) == 2
-    assert all(r.startswith("| FrankaMove | v1 | 2 |") and "--task-version 1 " in r for r in v1_rows)
+    for row in v1_rows:
+        assert row.startswith("| FrankaMove | v1 | 2 |") and "--task-version 1 " in row
     assert (figs / "oracle_FrankaMove-v1.png").exists()
 
     # The run folders are gone: the records alone give the same table, and the other files of

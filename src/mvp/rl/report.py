@@ -3,17 +3,16 @@
     mvp report oracle RUNS_DIR docs/figures [--records docs/runs] [--version 1]
 
 Reads every RUNS_DIR/<Task>[-<variant>]-state[-<variant>]-s<seed>/ (a study's runs too;
-config.json, metrics.jsonl, summary.json, eval.json, eval-sampled.json) and prints a markdown table, one row per run. A run
-with task options (e.g. `--task-options pull=true`) is named with them, and so are a learning
-rate or an iteration budget other than the preset's, the run it
+config.json, metrics.jsonl, summary.json, eval.json, eval-sampled.json) and prints a markdown
+table, one row per run. A run with task options (e.g. `--task-options pull=true`) is named with
+them, and so are a learning rate or an iteration budget other than the preset's, the run it
 started from (`--init-from`; its env steps count on from that run's), and PPO settings other
-than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval column adds a task's
-other criteria (e.g. Cabinet `opened`) and, where `mvp eval --sample` ran, the success with
-sampled actions; a run without summary.json (still running, or stopped before its budget) is
-marked unfinished. Writes docs/figures/oracle_<Task>-v<version>.png with the curves of every
-run of the task. Only runs of one task version are reported (`--version`, default the
-benchmark's): a table or figure never mixes
-the rules of two versions.
+than the paper's (e.g. `--ppo.no-clip-value-loss`); the eval column adds a task's other
+criteria (e.g. Cabinet `opened`) and, where `mvp eval --sample` ran, the success with sampled
+actions; a run without summary.json (still running, or stopped before its budget) is marked
+unfinished. Writes docs/figures/oracle_<Task>-v<version>.png with the curves of every run of
+the task. Only runs of one task version are reported (`--version`, default the benchmark's): a
+table or figure never mixes the rules of two versions.
 
 With `--records DIR`, each run folder's record (`mvp.rl.records`: config, summary, eval and
 curves, a few hundred kB) is written to DIR/<run>.json, and the records already in DIR whose run
@@ -32,7 +31,6 @@ from mvp.rl.plots import plot_success
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.presets import preset_normalize_value
 from mvp.rl.records import config_version, load_record, make_record, record_rows, write_record
-
 
 # <Task>[-<variant>]-state[-<variant>]-s<seed>: the names of `mvp train` runs made by hand and
 # of a study's runs (e.g. KukaCabinet-v1-state-lrpreset-s1); not BC runs (bc-...).
