@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 
 from mvp.cli import main as cli_main
 from mvp.rl import report as oracle_report
@@ -134,3 +135,20 @@ def test_study_report_ranks_encoders_of_recorded_pixel_runs_over_seeds(tmp_path)
     assert (tmp_path / "out" / "curves.png").read_bytes()[:4] == b"\x89PNG"
     lo, hi = bootstrap_interval([0.7, 0.8, 0.9])
     assert 0.7 - 1e-9 <= lo < 0.8 < hi <= 0.9 + 1e-9
+
+
+def test_run_and_record_names_the_report_reads() -> None:
+    runs = [
+        "FrankaMove-state-s0",
+        "FrankaMove-lead0.3-state-s2",
+        "KukaCabinet-v1-state-normvalue-s0",
+    ]
+    runs += ["KukaCabinet-v1-state-lrpreset-s1"]
+    for name in runs:
+        assert re.fullmatch(oracle_report._RUN_NAME, name), name
+        assert oracle_report._RECORD_NAME.fullmatch(name + ".json"), name
+        assert oracle_report._RECORD_NAME.fullmatch(name + ".partial.json"), name
+    others = ["FrankaPick-v1-state-s0.variants.json", "bc-expert-FrankaPick-v1-state-d100-s0.json"]
+    others += ["FrankaReach-v1-pixels-maepixmc-s0.json", "Nothing-state-s0.json"]
+    for name in others:
+        assert not oracle_report._RECORD_NAME.fullmatch(name), name

@@ -34,7 +34,7 @@ from mvp.rl.records import config_version, load_record, make_record, record_rows
 
 # <Task>[-<variant>]-state[-<variant>]-s<seed>: the names of `mvp train` runs made by hand and
 # of a study's runs (e.g. KukaCabinet-v1-state-lrpreset-s1); not BC runs (bc-...).
-_RUN_NAME = rf"(?:{'|'.join(TASKS)})(-[^.]+)?-state(-[^.]+)?-s\d+"
+_RUN_NAME = rf"(?:{'|'.join(TASKS)})(-.+)?-state(-.+)?-s\d+"
 _RECORD_NAME = re.compile(_RUN_NAME + r"(\.partial)?\.json")
 
 
