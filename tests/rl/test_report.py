@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import re
 
 from mvp.cli import main as cli_main
 from mvp.rl import report as oracle_report
@@ -145,7 +144,7 @@ def test_run_and_record_names_the_report_reads() -> None:
     ]
     runs += ["KukaCabinet-v1-state-lrpreset-s1"]
     for name in runs:
-        assert re.fullmatch(oracle_report._RUN_NAME, name), name
+        assert oracle_report._RUN_NAME.fullmatch(name), name
         assert oracle_report._RECORD_NAME.fullmatch(name + ".json"), name
         assert oracle_report._RECORD_NAME.fullmatch(name + ".partial.json"), name
     others = ["FrankaPick-v1-state-s0.variants.json", "bc-expert-FrankaPick-v1-state-d100-s0.json"]

@@ -34,15 +34,15 @@ from mvp.rl.records import config_version, load_record, make_record, record_rows
 
 # <Task>[-<variant>]-state[-<variant>]-s<seed>: the names of `mvp train` runs made by hand and
 # of a study's runs (e.g. KukaCabinet-v1-state-lrpreset-s1); not BC runs (bc-...).
-_RUN_NAME = rf"(?:{'|'.join(TASKS)})(-.+)?-state(-.+)?-s\d+"
-_RECORD_NAME = re.compile(_RUN_NAME + r"(\.partial)?\.json")
+_RUN_NAME = re.compile(rf"(?:{'|'.join(TASKS)})(-.+)?-state(-.+)?-s\d+")
+_RECORD_NAME = re.compile(_RUN_NAME.pattern + r"(\.partial)?\.json")
 
 
 def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
     """name -> record (of the run folder where it is there, else the record file), by name."""
     runs: dict[str, dict] = {}
     if records_dir:
-        for path in glob.glob(os.path.join(records_dir, "*-state*-s*.json")):
+        for path in glob.glob(os.path.join(records_dir, "*.json")):
             # A records folder also holds other files (docs/runs: pixel and BC records, the
             # `.variants.json` lists of `mvp eval --variants`); a run record is named
             # <run>.json, or <run>.partial.json while its run is unfinished.
@@ -50,12 +50,10 @@ def _runs(runs_dir: str, records_dir: str | None) -> dict[str, dict]:
                 continue
             record = load_record(path)
             runs[record["run"]] = record
-    for run in glob.glob(os.path.join(runs_dir, "*-state*-s*")):
-        if not re.fullmatch(_RUN_NAME, os.path.basename(run)):
-            continue
-        if not os.path.isfile(os.path.join(run, "metrics.jsonl")):
-            continue
+    for run in glob.glob(os.path.join(runs_dir, "*")):
         name = os.path.basename(run)
+        if not _RUN_NAME.fullmatch(name) or not os.path.isfile(os.path.join(run, "metrics.jsonl")):
+            continue
         if records_dir:
             record = write_record(run, os.path.join(records_dir, f"{name}.json"))
         else:
