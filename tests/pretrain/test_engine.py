@@ -264,3 +264,22 @@ def test_tar_shards_too_few_for_a_batch_per_worker_are_refused(
     two = Pretrainer(tiny_config(shards, tmp_path / "ok", batch_size=4, num_workers=2, steps=2))
     assert two.steps_per_epoch == 4  # 8 images per worker: 2 batches each
     assert two.train()["steps"] == 2
+
+
+def test_image_size_sets_the_token_count_through_to_the_frozen_encoder(
+    images: pathlib.Path, tmp_path
+) -> None:
+    from mvp.encoders import load_encoder
+
+    run = tmp_path / "run32"
+    summary = Pretrainer(tiny_config(images, run, image_size=32, steps=2)).train()
+    assert summary["image_size"] == 32
+    meta = read_encoder_metadata(run / "encoder.safetensors")
+    assert (meta["img_size"], meta["patch_size"]) == (32, 8)
+    encoder = load_encoder(run / "encoder.safetensors")
+    assert encoder.image_size == 32 and encoder.vit.patch_embed.num_patches == 16
+    assert encoder(torch.zeros(2, 3, 32, 32, dtype=torch.uint8)).shape == (2, 128)
+    # The preset's own size when not given, and a size the patches do not tile is refused.
+    assert build_mae("cpu_tiny").arch.img_size == 64
+    with pytest.raises(ValueError, match="not a multiple of cpu_tiny's patch size 8"):
+        Pretrainer(tiny_config(images, tmp_path / "bad", image_size=36))

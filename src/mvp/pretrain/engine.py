@@ -66,6 +66,10 @@ class PretrainConfig:
     """Size: cpu_tiny (64 px, patch 8, 128 x 4, decoder 64 x 2; minutes on a CPU), vit_tiny
     (ViT-Ti/16 at 64 px: 192 x 12, 3 heads, decoder 128 x 4), or ViT-S/B/L/16 at 224 px with the
     paper's decoder (512 x 8 x 16 heads)."""
+    image_size: int = 0
+    """Image side in pixels, a multiple of the model's patch size; 0: the model's (cpu_tiny and
+    vit_tiny 64, the others 224). Fewer pixels, fewer tokens: cpu_tiny at 32 px has 16 patches,
+    and its encoder runs about 4x faster than at 64 (docs/pretrain.md)."""
     mask_ratio: float = 0.75
     """Fraction of patches removed from every image."""
     norm_pix_loss: bool = True
@@ -143,6 +147,7 @@ class PretrainConfig:
                 "num_workers",
                 "threads",
                 "tar_images",
+                "image_size",
             ),
             ranges={"mask_ratio": (0.0, 0.99)},
         )
@@ -238,7 +243,8 @@ class Pretrainer:
         self.bf16 = use_bf16(cfg.precision, self.device, MAE_PRESETS[cfg.model].embed_dim)
 
         torch.manual_seed(cfg.seed)  # the same initial weights on every rank
-        self.model = build_mae(cfg.model, cfg.mask_ratio, cfg.norm_pix_loss).to(self.device)
+        self.model = build_mae(cfg.model, cfg.mask_ratio, cfg.norm_pix_loss, cfg.image_size)
+        self.model.to(self.device)
         self.ddp: torch.nn.Module = self.model
         if self.dist.world_size > 1:
             # DDP broadcasts rank 0's weights at construction and averages gradients in backward.
@@ -536,6 +542,7 @@ class Pretrainer:
                 log.close()
         summary = {
             "model": cfg.model,
+            "image_size": self.model.arch.img_size,
             "steps": self.step,
             "total_steps": self.total_steps,
             "epoch": self.step / self.steps_per_epoch,

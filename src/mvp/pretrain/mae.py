@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from typing import Any
 
@@ -331,14 +331,21 @@ class MaskedAutoencoderViT(nn.Module):
 
 
 def build_mae(
-    preset: str, mask_ratio: float = 0.75, norm_pix_loss: bool = True
+    preset: str, mask_ratio: float = 0.75, norm_pix_loss: bool = True, img_size: int = 0
 ) -> MaskedAutoencoderViT:
-    """An MAE of a named size (see MAE_PRESETS)."""
+    """An MAE of a named size (see MAE_PRESETS); `img_size` (0: the preset's) changes the image
+    side and with it the token count, the patch size staying the preset's."""
     if preset not in MAE_PRESETS:
         raise ValueError(f"unknown MAE preset '{preset}'; choose one of: {', '.join(MAE_PRESETS)}")
-    return MaskedAutoencoderViT(
-        **asdict(MAE_PRESETS[preset]), mask_ratio=mask_ratio, norm_pix_loss=norm_pix_loss
-    )
+    arch = MAE_PRESETS[preset]
+    if img_size:
+        if img_size % arch.patch_size:
+            raise ValueError(
+                f"image size {img_size} is not a multiple of {preset}'s patch size "
+                f"{arch.patch_size}; choose a multiple of {arch.patch_size}"
+            )
+        arch = replace(arch, img_size=img_size)
+    return MaskedAutoencoderViT(**asdict(arch), mask_ratio=mask_ratio, norm_pix_loss=norm_pix_loss)
 
 
 # -- encoder export --------------------------------------------------------------------------------
