@@ -18,28 +18,12 @@ from mvp.envs import TASKS, PixMCEnv
 from mvp.envs.scripted import make_solver
 
 
-def points_of_interest(env: PixMCEnv) -> dict[str, np.ndarray]:
-    """name -> (N, 3) world positions of what the task needs seen."""
-    task, r = env.task, env.readings
-    name = type(task).__name__
-    if name == "Reach":
-        return {"goal": task.goal.copy()}
-    if name == "Cabinet":
-        return {"handle": r.extra["handle"].copy()}
-    out = {"object": task.object_pos(r).copy()}
-    if name == "Move":
-        out["goal"] = task.goal.copy()
-    return out
-
-
 def measure(task: str, envs: int, steps: int, seed: int) -> dict[str, dict[str, float]]:
     """Shares of frames in view: {"reset": {point: share}, "random": ..., "scripted": ...}."""
     out: dict[str, dict[str, float]] = {}
     with PixMCEnv(task, envs, obs=("state",), seed=seed) as env:
         env.reset(seed=seed)
-        out["reset"] = {
-            k: float(env.in_wrist_view(p).mean()) for k, p in points_of_interest(env).items()
-        }
+        out["reset"] = {k: float(v.mean()) for k, v in env.points_in_view().items()}
         rng = np.random.default_rng(seed)
         for mode in ("random", "scripted"):
             env.reset(seed=seed + 1)
@@ -52,8 +36,8 @@ def measure(task: str, envs: int, steps: int, seed: int) -> dict[str, dict[str, 
                     env.step(action)
                 else:
                     env.step(solver.act())
-                for k, p in points_of_interest(env).items():
-                    counts.setdefault(k, []).append(float(env.in_wrist_view(p).mean()))
+                for k, v in env.points_in_view().items():
+                    counts.setdefault(k, []).append(float(v.mean()))
             out[mode] = {k: float(np.mean(v)) for k, v in counts.items()}
     return out
 

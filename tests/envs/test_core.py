@@ -515,3 +515,21 @@ def test_the_robot_in_the_model_is_public(shared_env, task: str) -> None:
     assert env.target_step.shape == (env.action_dim,) and (env.target_step > 0).all()
     env.target_step[:] = 0  # a copy: the env keeps its own
     assert (env.target_step > 0).all()
+
+
+POINTS = {"Reach": ["goal"], "Cabinet": ["handle"], "Pick": ["object"], "Move": ["object", "goal"]}
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_points_in_view_are_the_tasks_points_of_interest(shared_env, task: str) -> None:
+    env = shared_env(task, num_envs=2, obs=("state",))
+    env.reset(seed=3)
+    kind = type(env.task).__name__
+    seen = env.points_in_view()
+    assert list(seen) == POINTS[kind]
+    r = env.readings
+    where = {"goal": getattr(env.task, "goal", None), "handle": r.extra.get("handle")}
+    where["object"] = r.extra.get("object")
+    for name, flags in seen.items():
+        assert flags.dtype == bool and flags.shape == (2,)
+        np.testing.assert_array_equal(flags, env.in_wrist_view(where[name]))

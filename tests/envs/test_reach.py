@@ -213,3 +213,16 @@ def test_in_wrist_view_projects_through_the_camera(make_env) -> None:
         (pos + 0.5 * ahead + 0.5 * (half + 0.01) * up, False),  # just outside it
     ):
         assert env.in_wrist_view(point[None]).tolist() == [seen]
+
+
+def test_points_in_view_after_an_episode_ends_are_the_new_episodes(make_env) -> None:
+    env = make_env("FrankaReach", num_envs=16)
+    env.reset(seed=1)
+    before = env.task.goal.copy()
+    zeros = np.zeros((16, env.action_dim))
+    for _ in range(env.episode_length):
+        _, _, _, _, info = env.step(zeros)
+    assert info["done"].all()  # truncated together, and reset in the same step
+    assert not np.allclose(env.task.goal, before)
+    seen = env.points_in_view()["goal"]
+    np.testing.assert_array_equal(seen, env.in_wrist_view(env.task.goal))

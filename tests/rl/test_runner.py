@@ -16,7 +16,7 @@ from mvp.cli import main
 from mvp.envs import PixMCEnv
 from mvp.rl.build import make_run_env
 from mvp.rl.config import TrainConfig, config_from_dict
-from mvp.rl.evaluate import evaluate, load_policy, wilson_interval
+from mvp.rl.evaluate import evaluate, load_policy, success_by_view, wilson_interval
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.records import RecordError
 from mvp.rl.runner import Runner, train
@@ -342,6 +342,25 @@ def test_eval_writes_result_and_video(tmp_path) -> None:
     assert list(result["criteria"]) == ["once"]  # Reach has none of its own
     # One step at the goal is part of ten: `once` is at least the success rate.
     assert result["criteria"]["once"]["rate"] >= result["success_rate"]
+    # Each env's one counted episode began at the evaluation's reset: the share of them with
+    # the goal in view is what a fresh env of the same seed sees, and the split adds up.
+    view = result["in_view_at_reset"]["goal"]
+    with PixMCEnv("FrankaReach", 4, obs=("state",), seed=12345) as env:
+        env.reset(seed=12345)
+        assert view["share"] == env.points_in_view()["goal"].mean()
+    parts = [view["in_view"], view["out_of_view"]]
+    assert sum(p["episodes"] for p in parts) == 4
+    wins = sum(p["episodes"] * (p["success_rate"] or 0) for p in parts)
+    assert round(wins) == round(4 * result["success_rate"])
+
+
+def test_success_by_view_splits_the_episodes_by_what_they_began_with() -> None:
+    out = success_by_view([1, 1, 0, 0, 1], {"goal": [True, True, True, False, False]})
+    goal = out["goal"]
+    assert goal["share"] == 0.6
+    assert goal["in_view"]["episodes"] == 3 and goal["in_view"]["success_rate"] == 2 / 3
+    assert goal["out_of_view"]["episodes"] == 2 and goal["out_of_view"]["success_rate"] == 0.5
+    assert success_by_view([1], {"goal": [True]})["goal"]["out_of_view"]["success_rate"] is None
 
 
 def test_eval_sample_draws_actions_seeded_and_keeps_eval_json(tmp_path) -> None:

@@ -82,6 +82,13 @@ def print_eval(result: dict) -> None:
     for name, c in result["criteria"].items():
         lo, hi = c["ci95"]
         print(f"  criterion {name}: {c['rate']:.3f} (95% CI {lo:.3f}-{hi:.3f})")
+    for name, v in result.get("in_view_at_reset", {}).items():
+        rates = ", ".join(
+            f"{'-' if v[k]['success_rate'] is None else format(v[k]['success_rate'], '.3f')} "
+            f"over the {v[k]['episodes']} {label}"
+            for k, label in (("in_view", "in view"), ("out_of_view", "out of view"))
+        )
+        print(f"  {name} in view at reset: {v['share']:.3f} of episodes; success {rates}")
     lo, hi = result["success_ci95"]
     options = "".join(f" {o}" for o in result["task_options"])
     if result["test_options"]:

@@ -571,6 +571,14 @@ class PixMCEnv:
             inside = (np.abs(v[:, 0] / depth) <= half) & (np.abs(v[:, 1] / depth) <= half)
         return (depth > 0) & inside
 
+    def points_in_view(self) -> dict[str, np.ndarray]:
+        """name -> (N,) bool: each of the task's points of interest (`Task.points_of_interest`:
+        Reach's goal, Cabinet's handle, the Pick object, the Move object and goal) in each env's
+        wrist image now (`in_wrist_view`). After `step`, an env that ended is at its new reset."""
+        return {
+            k: self.in_wrist_view(p) for k, p in self.task.points_of_interest(self.readings).items()
+        }
+
     def close(self, wait: bool = True) -> None:
         """Stop the worker threads and release the renderers."""
         if getattr(self, "_closed", True):

@@ -215,6 +215,25 @@ def evaluate(
         )
 
 
+def success_by_view(
+    successes: Sequence[float], in_view: dict[str, Sequence[bool]]
+) -> dict[str, dict[str, Any]]:
+    """Per point of interest: the share of episodes that began with it in the wrist image, and
+    the success rate (Wilson interval) of those episodes and of the others. A policy that fails
+    where the goal starts out of view fails at finding it, not at reading it."""
+    out: dict[str, dict[str, Any]] = {}
+    ok = np.asarray(successes, dtype=bool)
+    for name, seen in in_view.items():
+        seen_arr = np.asarray(seen, dtype=bool)
+        entry: dict[str, Any] = {"share": float(seen_arr.mean()) if len(seen_arr) else 0.0}
+        for key, part in (("in_view", seen_arr), ("out_of_view", ~seen_arr)):
+            n, k = int(part.sum()), int(ok[part].sum())
+            rate = k / n if n else None
+            entry[key] = {"episodes": n, "success_rate": rate, "ci95": list(wilson_interval(k, n))}
+        out[name] = entry
+    return out
+
+
 def _stem(sample: bool, options: Sequence[str], name: str) -> str:
     """eval, eval-sampled, eval-<variant>[-sampled]: one file per kind of evaluation."""
     if options and not name:
@@ -241,6 +260,8 @@ def _evaluate(
     setup, env, act, progress = load_actor(run_dir, quota.num_envs, seed, options)
     try:
         obs = env.reset(seed=seed)
+        at_reset = env.points_in_view()  # each env's current episode's, from its reset
+        in_view: dict[str, list[bool]] = {k: [] for k in at_reset}
         successes: list[float] = []
         criteria: dict[str, list[float]] = {k: [] for k in env.criteria_names}
         returns: list[float] = []
@@ -267,6 +288,13 @@ def _evaluate(
             for k, v in info["criteria"].items():
                 criteria[k].extend(v.cpu()[counted].tolist())
             returns.extend(info["episode_return"].cpu()[counted].tolist())
+            mask = counted.numpy()
+            for k, v in at_reset.items():
+                in_view[k].extend(v[mask].tolist())
+            if done.any():  # the envs that ended are at their next episode's reset
+                now, ended = env.points_in_view(), done.numpy()
+                for k, v in at_reset.items():
+                    v[ended] = now[k][ended]
     finally:
         env.close()
     n, k = len(successes), int(sum(successes))
@@ -287,6 +315,7 @@ def _evaluate(
             k: {"rate": sum(v) / n, "ci95": list(wilson_interval(int(sum(v)), n))}
             for k, v in criteria.items()
         },
+        "in_view_at_reset": success_by_view(successes, in_view),
         **progress,
         "seconds": round(time.perf_counter() - start, 2),
     }

@@ -170,6 +170,12 @@ class Task:
         """name -> (N,) bool for each of `criteria_names`; each latches like success."""
         return {}
 
+    def points_of_interest(self, r: Readings) -> dict[str, np.ndarray]:
+        """name -> (N, 3) world positions of what a policy must see to do the task (Reach: the
+        goal; Cabinet: the handle; Pick: the object; Move: the object and the goal), for
+        `PixMCEnv.points_in_view`."""
+        return {}
+
     def terminated(self, r: Readings) -> np.ndarray:
         """(N,) bool: task-specific early ends (the env adds arm contact)."""
         return np.zeros(self.num_envs, dtype=bool)

@@ -233,6 +233,9 @@ class Cabinet(Task):
         dist = finger_distances(self.robot, r, self.handle(r))
         return self._holds(r, dist) * self.opening(r) >= SUCCESS_OPEN
 
+    def points_of_interest(self, r: Readings) -> dict[str, np.ndarray]:
+        return {"handle": self.handle(r).copy()}
+
     def criteria(self, r: Readings) -> dict[str, np.ndarray]:
         return {"opened": self.opening(r) >= SUCCESS_OPEN}
 

@@ -90,6 +90,9 @@ class Move(GoalSphere, Pick):
         start = self.object_start[env_ids] + self.com_offset  # upright at reset
         self.start_distance[env_ids] = np.linalg.norm(goal - start, axis=-1)
 
+    def points_of_interest(self, r: Readings) -> dict[str, np.ndarray]:
+        return {**super().points_of_interest(r), "goal": self.goal.copy()}
+
     def goal_distance(self, r: Readings) -> np.ndarray:
         return np.linalg.norm(self.goal - self.object_pos(r), axis=-1)
 

@@ -337,6 +337,9 @@ class Pick(Task):
         """(N,) distance from the object's centre to the nearest finger point."""
         return _nearest(finger_distances(self.robot, r, self.object_pos(r)))
 
+    def points_of_interest(self, r: Readings) -> dict[str, np.ndarray]:
+        return {"object": self.object_pos(r).copy()}
+
     def criteria(self, r: Readings) -> dict[str, np.ndarray]:
         dist = finger_distances(self.robot, r, self.object_pos(r))
         return {"held": self.success(r) & (_nearest(dist) <= HELD_DIST)}

@@ -80,5 +80,8 @@ class Reach(GoalSphere, Task):
             "goal_bonus": (d <= SUCCESS_DIST).astype(np.float64),
         }
 
+    def points_of_interest(self, r: Readings) -> dict[str, np.ndarray]:
+        return {"goal": self.goal.copy()}
+
     def success(self, r: Readings) -> np.ndarray:
         return self.distance(r) <= SUCCESS_DIST
