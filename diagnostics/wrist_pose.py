@@ -6,7 +6,8 @@ Cabinet handles, sampled from their reset ranges) that project inside the wrist 
 reset's joint noise. Prints the best candidates; the pose chosen from them is the robot's
 `default_q` (docs/tasks.md, "What the cameras see").
 
-    python diagnostics/wrist_pose.py --robot franka [--samples 400]
+    python diagnostics/wrist_pose.py --robot franka [--samples 400] [--regions 'reach goal']
+        [--xs 0.85 0.95 1.05] [--zs 0.9 1.0 1.1]
 """
 
 from __future__ import annotations
@@ -103,7 +104,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", choices=("franka", "kuka"), default="franka")
     ap.add_argument("--samples", type=int, default=400)
+    ap.add_argument("--regions", nargs="+", help="score these regions only, e.g. 'reach goal'")
+    ap.add_argument("--xs", type=float, nargs="+", default=[0.75, 0.8, 0.85, 0.9])
+    ap.add_argument("--zs", type=float, nargs="+", default=[0.8, 0.85, 0.9, 0.95, 1.0])
     args = ap.parse_args()
+    if args.regions:
+        unknown = set(args.regions) - set(REGIONS[args.robot])
+        if unknown:
+            ap.error(f"unknown regions {sorted(unknown)}; choose from {list(REGIONS[args.robot])}")
+        REGIONS[args.robot] = {k: REGIONS[args.robot][k] for k in args.regions}
     task = "FrankaReach" if args.robot == "franka" else "KukaReach"
     with PixMCEnv(task, 1, obs=("state",)) as env:
         k = env.robot.arm_actions
@@ -112,7 +121,7 @@ def main() -> None:
         now = coverage(env, q_now, rng, args.samples)
         print("current default:", " ".join(f"{n} {v:.2f}" for n, v in now.items()))
         results = []
-        xs, zs = (0.75, 0.8, 0.85, 0.9), (0.8, 0.85, 0.9, 0.95, 1.0)
+        xs, zs = args.xs, args.zs
         looks = ((0.5, 0.0, 0.55), (0.5, 0.0, 0.6), (0.55, 0.0, 0.65), (0.45, 0.0, 0.6))
         for x, z, look in itertools.product(xs, zs, looks):
             q = solve(env, q_now, np.array([x, 0.0, z]), np.array(look))
