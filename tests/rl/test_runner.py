@@ -8,6 +8,7 @@ import os
 import pathlib
 import warnings
 
+import numpy as np
 import pytest
 import torch
 import tyro
@@ -352,6 +353,27 @@ def test_eval_writes_result_and_video(tmp_path) -> None:
     assert sum(p["episodes"] for p in parts) == 4
     wins = sum(p["episodes"] * (p["success_rate"] or 0) for p in parts)
     assert round(wins) == round(4 * result["success_rate"])
+
+
+def test_eval_takes_a_later_episodes_view_from_its_own_reset(tmp_path, monkeypatch) -> None:
+    # Two counted episodes per env: the second's flag must come from the env's auto-reset, not
+    # stay the evaluation's first reset's. A stand-in for the projection says envs 0 and 2 see
+    # the goal at the first reset and no env sees it at any later one.
+    train(small(str(tmp_path), iterations=1))
+    calls: list[int] = []
+
+    def fake_points_in_view(self: PixMCEnv) -> dict[str, np.ndarray]:
+        calls.append(1)
+        first = len(calls) == 1
+        return {"goal": np.array([first and i % 2 == 0 for i in range(self.num_envs)])}
+
+    monkeypatch.setattr(PixMCEnv, "points_in_view", fake_points_in_view)
+    result = evaluate(str(tmp_path), episodes=8, num_envs=4, video_episodes=0)
+    assert result["episodes"] == 8 and result["episodes_per_env"] == 2
+    view = result["in_view_at_reset"]["goal"]
+    assert len(calls) >= 2  # looked again after the first episodes ended
+    assert view["in_view"]["episodes"] == 2 and view["out_of_view"]["episodes"] == 6
+    assert view["share"] == 2 / 8
 
 
 def test_success_by_view_splits_the_episodes_by_what_they_began_with() -> None:
