@@ -8,6 +8,7 @@ import torch.nn.functional as F
 from conftest import make_timm_vit, normalise, random_images, reference_features
 
 from mvp.encoders import FrozenEncoder, bf16_native
+from mvp.encoders.frozen import DEFAULT_CHUNK
 
 MEAN, STD = (0.2, 0.4, 0.6), (0.1, 0.2, 0.3)
 
@@ -46,6 +47,18 @@ def test_chunks_give_the_same_features_as_one_batch(pair):
     encoder.chunk_size = 3  # 3 + 3 + 1
     torch.testing.assert_close(encoder(images), whole, rtol=1e-5, atol=1e-5)
     assert encoder(images[:0]).shape == (0, 32)
+
+
+def test_without_a_chunk_size_a_cpu_encoder_runs_in_the_cpu_default(pair, monkeypatch):
+    encoder, _ = pair
+    assert encoder.chunk_size is None and DEFAULT_CHUNK["cpu"] == 128
+    sizes = []
+    features = encoder._features
+    monkeypatch.setattr(encoder, "_features", lambda c: sizes.append(len(c)) or features(c))
+    encoder(random_images(300, 32))
+    assert sizes == [128, 128, 44]
+    with pytest.raises(ValueError, match="chunk_size must be positive"):
+        FrozenEncoder(make_timm_vit(), MEAN, STD, chunk_size=0)
 
 
 def test_nothing_requires_grad_and_it_stays_in_eval_mode(pair):

@@ -50,6 +50,12 @@ def bf16_native(device: torch.device) -> bool:
     return False
 
 
+DEFAULT_CHUNK = {"cpu": 128, "cuda": 256}
+"""Images per forward pass by device type, where the caller names none. On 2 CPU cores
+`cpu_tiny` at 64 px encodes 256 images 1.37x faster in chunks of 128 than in one pass, with
+bitwise the same features (docs/benchmarks.md, "Pixel PPO without native bf16")."""
+
+
 class FrozenEncoder(nn.Module):
     """A frozen ViT that turns uint8 images (N, 3, H, W) into features (N, D).
 
@@ -63,7 +69,7 @@ class FrozenEncoder(nn.Module):
         vit: VisionTransformer,
         mean: Sequence[float],
         std: Sequence[float],
-        chunk_size: int = 256,
+        chunk_size: int | None = None,
         dtype: DType = "auto",
         name: str = "",
         load_report: LoadReport | None = None,
@@ -71,8 +77,8 @@ class FrozenEncoder(nn.Module):
         super().__init__()
         if dtype not in ("auto", "fp32", "bf16"):
             raise ValueError(f"dtype must be 'auto', 'fp32' or 'bf16', not {dtype!r}")
-        if chunk_size < 1:
-            raise ValueError(f"chunk_size must be positive, got {chunk_size}")
+        if chunk_size is not None and chunk_size < 1:
+            raise ValueError(f"chunk_size must be positive (or None), got {chunk_size}")
         self.name = name
         self.chunk_size = chunk_size
         self.dtype_mode = dtype
@@ -144,7 +150,8 @@ class FrozenEncoder(nn.Module):
         # layers, and inference-mode tensors cannot be saved for backward. Unfrozen, gradients
         # flow wherever the caller enables them (the PPO update; not the rollout).
         with torch.set_grad_enabled(self.trainable and torch.is_grad_enabled()):
-            return torch.cat([self._features(c) for c in images.split(self.chunk_size)])
+            chunk = self.chunk_size or DEFAULT_CHUNK.get(self.device.type, 256)
+            return torch.cat([self._features(c) for c in images.split(chunk)])
 
     def _features(self, images: torch.Tensor) -> torch.Tensor:
         x = images.to(self.device, non_blocking=True).float()  # (n, 3, H, W) in [0, 255]
@@ -165,7 +172,7 @@ def load_encoder(
     num_heads: int | None = None,
     seed: int = 0,
     random_weights: bool = False,
-    chunk_size: int = 256,
+    chunk_size: int | None = None,
     dtype: DType = "auto",
     device: str | torch.device = "cpu",
 ) -> FrozenEncoder:
@@ -179,7 +186,7 @@ def load_encoder(
         num_heads: head count of a file loaded by path that does not state it.
         seed: seed of `random` weights.
         random_weights: the architecture of `name_or_path` with random weights from `seed`.
-        chunk_size: images per forward pass.
+        chunk_size: images per forward pass; None: the device's (`DEFAULT_CHUNK`).
         dtype: `auto` (bf16 autocast where native), `fp32` or `bf16`.
         device: where the encoder runs.
     """
