@@ -241,6 +241,36 @@ def test_report_on_the_recorded_runs(tmp_path) -> None:
     assert "| FrankaReach | state |" in (tmp_path / "report.md").read_text()
 
 
+def test_report_splits_success_by_whether_the_goal_began_in_view(tmp_path) -> None:
+    record = json.loads((REPO / "docs/runs/FrankaReach-v1-pixels32-maepixmc32-s0.json").read_text())
+    records = tmp_path / "records"
+    records.mkdir()
+    for seed, (k_in, n_in, k_out, n_out) in enumerate([(61, 180, 0, 20), (90, 150, 10, 50)]):
+        record["config"]["seed"] = seed
+        record["eval"]["in_view_at_reset"] = {
+            "goal": {
+                "share": n_in / (n_in + n_out),
+                "in_view": {"episodes": n_in, "success_rate": k_in / n_in, "ci95": [0, 1]},
+                "out_of_view": {"episodes": n_out, "success_rate": k_out / n_out, "ci95": [0, 1]},
+            }
+        }
+        (records / f"s{seed}.json").write_text(json.dumps(record))
+    data = report(str(records), str(tmp_path / "report"), reps=50)
+    (row,) = data["table"]
+    split = row["by_view"]["goal"]
+    assert split["share"] == pytest.approx((0.9 + 0.75) / 2)
+    assert split["in_view"] == {
+        "episodes": 330,
+        "success_rate": pytest.approx((61 / 180 + 0.6) / 2),
+    }
+    assert split["out_of_view"] == {"episodes": 70, "success_rate": pytest.approx(0.1)}
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "| goal | 0.825 | 0.469 (330) | 0.100 (70) |" in md
+    record["eval"].pop("in_view_at_reset")  # a run evaluated without the split: no split row
+    (records / "s1.json").write_text(json.dumps(record))
+    assert report(str(records), str(tmp_path / "r2"), reps=50)["table"][0]["by_view"] == {}
+
+
 def test_the_projects_study_files_parse() -> None:
     for path in sorted((REPO / "studies").glob("*.toml")):
         try:

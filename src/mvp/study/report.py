@@ -39,6 +39,9 @@ class Result:
     source: str
     curve: list[dict[str, Any]] = field(default_factory=list, repr=False)
     """Per-iteration rows (env_steps, success_rate, ...) for PPO runs; empty for BC."""
+    by_view: dict[str, Any] | None = None
+    """The evaluation's success split by whether each point of interest began in the wrist
+    image (`in_view_at_reset` of `mvp eval`; None where the evaluation has none)."""
 
 
 def _rows(path: str) -> list[dict[str, Any]]:
@@ -80,6 +83,7 @@ def study_results(study_dir: str) -> list[Result]:
                 ci95=ev["success_ci95"] if ev else None,
                 source=folder,
                 curve=_rows(folder) if method == "ppo" else [],
+                by_view=ev.get("in_view_at_reset") if ev else None,
             )
         )
     return out
@@ -111,6 +115,7 @@ def record_results(records_dir: str) -> list[Result]:
                 ci95=ev["success_ci95"] if ev else None,
                 source=path,
                 curve=record_rows(record),
+                by_view=ev.get("in_view_at_reset") if ev else None,
             )
         )
     return out
@@ -213,6 +218,7 @@ def report(source: str, out: str, version: int | None = None, reps: int = 2000) 
                 "mean": float(np.mean(rates)),
                 "ci95": bootstrap_interval(rates),
                 "mean_by_learning_rate": {f"{k:g}": v for k, v in sorted(means.items())},
+                "by_view": _by_view(runs),
             }
         )
     aggregates = _aggregates(best, reps)
@@ -230,6 +236,27 @@ def report(source: str, out: str, version: int | None = None, reps: int = 2000) 
     write_text_atomic(os.path.join(out, "report.json"), json.dumps(data, indent=2) + "\n")
     write_text_atomic(os.path.join(out, "report.md"), markdown(data))
     return data
+
+
+def _by_view(runs: list[Result]) -> dict[str, dict[str, Any]]:
+    """Per point of interest every run's evaluation splits by: the mean over the runs of the
+    share of episodes that began with it in view, and of the success of those episodes and of
+    the others (over the runs that had such episodes), with the episode counts summed."""
+    if not runs or any(not r.by_view for r in runs):
+        return {}
+    points = set.intersection(*(set(r.by_view) for r in runs))  # type: ignore[arg-type]
+    out: dict[str, dict[str, Any]] = {}
+    for point in sorted(points):
+        splits = [r.by_view[point] for r in runs]  # type: ignore[index]
+        entry: dict[str, Any] = {"share": float(np.mean([s["share"] for s in splits]))}
+        for key in ("in_view", "out_of_view"):
+            rates = [s[key]["success_rate"] for s in splits if s[key]["success_rate"] is not None]
+            entry[key] = {
+                "episodes": int(sum(s[key]["episodes"] for s in splits)),
+                "success_rate": float(np.mean(rates)) if rates else None,
+            }
+        out[point] = entry
+    return out
 
 
 def _setting(encoder: str, demos: int | None) -> str:
@@ -362,6 +389,28 @@ def markdown(data: dict[str, Any]) -> str:
             + ", ".join(f"{v:.3f}" for v in row["success"])
             + f" | {row['mean']:.3f} ({lo:.2f}–{hi:.2f}) | {by_lr} |"
         )
+    split = [(row, p, v) for row in data["table"] for p, v in row.get("by_view", {}).items()]
+    if split:
+        lines += [
+            "",
+            "Success split by whether the point began in the wrist image (`mvp eval`; means over"
+            " the seeds, episodes summed): a policy that fails where it began out of view fails"
+            " at finding it, not at reading it.",
+            "",
+            "| task | encoder | point | share in view | success in view (episodes) "
+            "| success out of view (episodes) |",
+            "|---|---|---|---|---|---|",
+        ]
+
+        def cell(part: dict[str, Any]) -> str:
+            rate = part["success_rate"]
+            return f"{'–' if rate is None else f'{rate:.3f}'} ({part['episodes']})"
+
+        for row, point, v in split:
+            lines.append(
+                f"| {row['task']} | {row['encoder']} | {point} | {v['share']:.3f} | "
+                f"{cell(v['in_view'])} | {cell(v['out_of_view'])} |"
+            )
     if data["aggregates"]:
         lines += [
             "",
