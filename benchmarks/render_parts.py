@@ -21,9 +21,11 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=400)
     args = p.parse_args()
 
-    import mvp.envs.render  # noqa: F401  (picks the headless backend before mujoco is imported)
-    import mujoco
     from mvp.envs import PixMCEnv
+    from mvp.envs.render import configure_backend
+
+    configure_backend()  # MUJOCO_GL before mujoco is first imported (as mvp.envs does)
+    import mujoco
 
     size, n = args.size, args.frames
     with PixMCEnv(args.task, 1, obs=("state",)) as env:
@@ -44,7 +46,7 @@ def main() -> None:
         mujoco.mjr_readPixels(frame, None, one._rect, one._mjr_context)
         t4 = time.perf_counter()
         if i >= 20:
-            for key, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            for key, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
                 parts[key] += dt
     print(" | ".join(f"{k} {v / n * 1e3:.3f} ms" for k, v in parts.items()), "per frame")
 
