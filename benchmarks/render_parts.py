@@ -21,11 +21,11 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=400)
     args = p.parse_args()
 
-    from mvp.envs import PixMCEnv
-    from mvp.envs.render import configure_backend
-
-    configure_backend()  # MUJOCO_GL before mujoco is first imported (as mvp.envs does)
+    # isort: off
+    from mvp.envs import PixMCEnv  # picks the headless OpenGL backend before mujoco loads
     import mujoco
+
+    # isort: on
 
     size, n = args.size, args.frames
     with PixMCEnv(args.task, 1, obs=("state",)) as env:
@@ -61,8 +61,16 @@ def main() -> None:
             mujoco.mjr_render(rect, tiled._scene, tiled._mjr_context)
         mujoco.mjr_readPixels(buffer, None, tiled._rect, tiled._mjr_context)
     per = (time.perf_counter() - start) / (reps * 16)
-    same = np.array_equal(buffer[:size, :size], frame)
-    print(f"16 viewports, one read: {per * 1e3:.3f} ms per frame; same pixels: {same}")
+    tiles = [
+        buffer[size * (k // 4) : size * (k // 4 + 1), size * (k % 4) : size * (k % 4 + 1)]
+        for k in range(16)
+    ]
+    same = sum(np.array_equal(t, frame) for t in tiles)
+    worst = max(int(np.abs(t.astype(int) - frame).max()) for t in tiles)
+    print(
+        f"16 viewports, one read: {per * 1e3:.3f} ms per frame; {same} of 16 tiles the same "
+        f"pixels as one frame (largest difference {worst} of 255)"
+    )
     one.close()
     tiled.close()
 

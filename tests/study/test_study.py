@@ -266,6 +266,14 @@ def test_report_splits_success_by_whether_the_goal_began_in_view(tmp_path) -> No
     assert split["out_of_view"] == {"episodes": 70, "success_rate": pytest.approx(0.1)}
     md = (tmp_path / "report" / "report.md").read_text()
     assert "| goal | 0.825 | 0.469 (330) | 0.100 (70) |" in md
+    for seed in (0, 1):  # every goal in view: no out-of-view success to average
+        record["config"]["seed"] = seed
+        goal = record["eval"]["in_view_at_reset"]["goal"]
+        goal["share"], goal["in_view"]["episodes"] = 1.0, 200
+        goal["out_of_view"] = {"episodes": 0, "success_rate": None, "ci95": [0, 1]}
+        (records / f"s{seed}.json").write_text(json.dumps(record))
+    report(str(records), str(tmp_path / "r1"), reps=50)
+    assert "| goal | 1.000 | 0.600 (400) | – (0) |" in (tmp_path / "r1" / "report.md").read_text()
     record["eval"].pop("in_view_at_reset")  # a run evaluated without the split: no split row
     (records / "s1.json").write_text(json.dumps(record))
     assert report(str(records), str(tmp_path / "r2"), reps=50)["table"][0]["by_view"] == {}

@@ -150,7 +150,9 @@ class FrozenEncoder(nn.Module):
         # layers, and inference-mode tensors cannot be saved for backward. Unfrozen, gradients
         # flow wherever the caller enables them (the PPO update; not the rollout).
         with torch.set_grad_enabled(self.trainable and torch.is_grad_enabled()):
-            chunk = self.chunk_size or DEFAULT_CHUNK.get(self.device.type, 256)
+            chunk = self.chunk_size
+            if chunk is None:
+                chunk = DEFAULT_CHUNK.get(self.device.type, 256)
             return torch.cat([self._features(c) for c in images.split(chunk)])
 
     def _features(self, images: torch.Tensor) -> torch.Tensor:

@@ -408,7 +408,8 @@ def markdown(data: dict[str, Any]) -> str:
 
         for row, point, v in split:
             lines.append(
-                f"| {row['task']} | {row['encoder']} | {point} | {v['share']:.3f} | "
+                f"| {row['task']} | {_setting(row['encoder'], row['demos'])} | {point} | "
+                f"{v['share']:.3f} | "
                 f"{cell(v['in_view'])} | {cell(v['out_of_view'])} |"
             )
     if data["aggregates"]:
