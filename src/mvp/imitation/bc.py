@@ -191,11 +191,6 @@ def encoder_key(encoder: Any, image_size: int) -> str:
     return f"{encoder.fingerprint()[:16]}-{dtype}-{image_size}px"
 
 
-FEATURE_BATCH = 128
-"""Frames per encoder call when caching features (on 2 CPU cores cpu_tiny encodes about 1.4x
-faster in batches of 64-128 than of 512)."""
-
-
 @torch.no_grad()
 def cached_features(demos: DemoSet, encoder: Any) -> list[np.ndarray]:
     """(T, D) float32 frozen features of every episode, from the cache or computed (and cached)."""
@@ -212,12 +207,9 @@ def cached_features(demos: DemoSet, encoder: Any) -> list[np.ndarray]:
             flat = np.load(path)
         else:  # the shard's frames, read from its file only now that they are needed
             frames = np.concatenate(shard_frames(shard["path"]))  # (T, H, W, 3)
-            out = []
-            for i in range(0, len(frames), FEATURE_BATCH):
-                x = torch.from_numpy(frames[i : i + FEATURE_BATCH]).permute(0, 3, 1, 2)
-                x = x.contiguous()
-                out.append(encoder(x).float().numpy())
-            flat = np.concatenate(out)
+            # the encoder runs them in its device's chunks (mvp.encoders.frozen.DEFAULT_CHUNK)
+            x = torch.from_numpy(frames).permute(0, 3, 1, 2).contiguous()
+            flat = encoder(x).float().numpy()
             write_atomic(path, lambda f, flat=flat: np.save(f, flat))
         if len(flat) != sum(lengths):
             raise DemoError(f"{path} does not match its shard ({len(flat)} frames); delete it")
