@@ -14,6 +14,7 @@ import torch
 import tyro
 
 from mvp.cli import main
+from mvp.encoders.frozen import bf16_native
 from mvp.envs import PixMCEnv
 from mvp.rl.build import make_run_env
 from mvp.rl.config import TrainConfig, config_from_dict
@@ -506,6 +507,19 @@ def test_two_iteration_pixel_run_with_frozen_encoder(tmp_path) -> None:
         runner.close()
     result = evaluate(str(tmp_path), episodes=2, num_envs=2, video_episodes=0)
     assert result["episodes"] >= 2
+
+
+def test_a_pixel_runs_summary_names_its_encoders_weights_and_precision(tmp_path) -> None:
+    cfg = small(
+        str(tmp_path), obs="pixels", encoder="vit_tiny_patch16.random", image_size=32, num_envs=4
+    )
+    summary = train(dataclasses.replace(cfg, iterations=1))
+    saved = load_checkpoint(tmp_path / "checkpoint.pt", "ppo")["encoder"]
+    assert summary["encoder"] == saved and saved["name"] == "vit_tiny_patch16.random"
+    native = bf16_native(torch.device("cpu"))  # dtype auto: bf16 only where the CPU has it
+    assert summary["encoder_precision"] == ("bf16" if native else "fp32")
+    state = train(small(str(tmp_path / "state"), iterations=1))
+    assert state["encoder"] is None and state["encoder_precision"] is None
 
 
 def test_unfrozen_encoder_trains_end_to_end_and_reloads(tmp_path) -> None:

@@ -473,6 +473,13 @@ class Runner:
             # The process's OpenGL renderer, which drew this run's frames; state runs draw none.
             "gl_renderer": self.env.gl_renderer if cfg.obs == "pixels" else None,
             "init_from": self.init_source,
+            # The weights the features came from (name, source, SHA-256) and the precision they
+            # were computed in (`--encoder-dtype auto` is bf16 only where the CPU or GPU has it):
+            # runs of one study on other machines can differ here.
+            "encoder": self.encoder_identity,
+            "encoder_precision": (
+                None if self.encoder is None else "bf16" if self.encoder.uses_bf16 else "fp32"
+            ),
         }
         if main:
             write_json(cfg.run_dir, SUMMARY, summary)
