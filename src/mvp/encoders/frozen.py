@@ -130,6 +130,11 @@ class FrozenEncoder(nn.Module):
             return bf16_native(self.device)
         return self.dtype_mode == "bf16"
 
+    @property
+    def precision(self) -> str:
+        """What the features are computed in: "bf16" or "fp32" (`auto` resolved)."""
+        return "bf16" if self.uses_bf16 else "fp32"
+
     def train(self, mode: bool = True) -> FrozenEncoder:
         # Frozen means eval mode always: a parent's .train() must not switch on dropout etc.
         return super().train(False)

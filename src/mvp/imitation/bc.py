@@ -187,8 +187,7 @@ def encoder_key(encoder: Any, image_size: int) -> str:
     """The feature cache's folder name for an encoder (see the module docstring): its weights'
     hash and the precision it computes in (`auto` resolved, so that a cache made under bf16 is
     not read by an fp32 run on other hardware)."""
-    dtype = "bf16" if encoder.uses_bf16 else "fp32"
-    return f"{encoder.fingerprint()[:16]}-{dtype}-{image_size}px"
+    return f"{encoder.fingerprint()[:16]}-{encoder.precision}-{image_size}px"
 
 
 @torch.no_grad()

@@ -477,9 +477,7 @@ class Runner:
             # were computed in (`--encoder-dtype auto` is bf16 only where the CPU or GPU has it):
             # runs of one study on other machines can differ here.
             "encoder": self.encoder_identity,
-            "encoder_precision": (
-                None if self.encoder is None else "bf16" if self.encoder.uses_bf16 else "fp32"
-            ),
+            "encoder_precision": None if self.encoder is None else self.encoder.precision,
         }
         if main:
             write_json(cfg.run_dir, SUMMARY, summary)
