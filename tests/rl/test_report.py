@@ -102,7 +102,7 @@ def test_table_names_every_override_and_records_outlive_their_run_folders(tmp_pa
 
 def test_study_report_ranks_encoders_of_recorded_pixel_runs_over_seeds(tmp_path) -> None:
     from mvp.rl.records import write_record
-    from mvp.study.report import bootstrap_interval, report
+    from mvp.study.report import bootstrap_interval, markdown, report
 
     runs, records = tmp_path / "runs", tmp_path / "records"
     records.mkdir()
@@ -134,6 +134,14 @@ def test_study_report_ranks_encoders_of_recorded_pixel_runs_over_seeds(tmp_path)
     assert (tmp_path / "out" / "curves.png").read_bytes()[:4] == b"\x89PNG"
     lo, hi = bootstrap_interval([0.7, 0.8, 0.9])
     assert 0.7 - 1e-9 <= lo < 0.8 < hi <= 0.9 + 1e-9
+    assert (
+        f"| 0.800 ({mae['ci95'][0]:.2f}–{mae['ci95'][1]:.2f}) |"
+        in (tmp_path / "out" / "report.md").read_text()
+    )
+    # One seed: the bootstrap gives back the value itself, not an interval.
+    one = dict(mae, seeds=[0], success=[0.7], mean=0.7, ci95=bootstrap_interval([0.7]))
+    text = markdown(data | {"table": [one], "aggregates": []})
+    assert "| 0.700 (one seed: no interval) |" in text and "(0.70–0.70)" not in text
 
 
 def test_run_and_record_names_the_report_reads() -> None:

@@ -369,6 +369,13 @@ def _profiles(best: dict[tuple, list[Result]], path: str, reps: int) -> str | No
     return path
 
 
+def _interval(ci95: list[float], seeds: int) -> str:
+    """A bootstrap interval's cell; one seed has none (resampling one value gives it back)."""
+    if seeds < 2:
+        return "(one seed: no interval)"
+    return f"({ci95[0]:.2f}–{ci95[1]:.2f})"
+
+
 def markdown(data: dict[str, Any]) -> str:
     lines = [
         f"# Study report: {data['source']} (task version {data['version']})",
@@ -381,13 +388,12 @@ def markdown(data: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in data["table"]:
-        lo, hi = row["ci95"]
         by_lr = ", ".join(f"{k}: {v:.3f}" for k, v in row["mean_by_learning_rate"].items())
         lines.append(
             f"| {row['task']} | {row['encoder']} | {row['demos'] or '–'} | "
             f"{row['best_learning_rate']:g} | {len(row['seeds'])} | "
             + ", ".join(f"{v:.3f}" for v in row["success"])
-            + f" | {row['mean']:.3f} ({lo:.2f}–{hi:.2f}) | {by_lr} |"
+            + f" | {row['mean']:.3f} {_interval(row['ci95'], len(row['seeds']))} | {by_lr} |"
         )
     split = [(row, p, v) for row in data["table"] for p, v in row.get("by_view", {}).items()]
     if split:
@@ -423,7 +429,7 @@ def markdown(data: dict[str, Any]) -> str:
         ]
         for a in data["aggregates"]:
             cells = [
-                f"{a[k]['value']:.3f} ({a[k]['ci95'][0]:.2f}–{a[k]['ci95'][1]:.2f})"
+                f"{a[k]['value']:.3f} {_interval(a[k]['ci95'], a['runs'])}"
                 for k in ("iqm", "mean", "optimality_gap")
             ]
             lines.append(
