@@ -422,3 +422,37 @@ def test_only_runs_the_selected_runs_and_their_records_report_together(tmp_path)
     assert [os.path.basename(p) for p in paths] == [f"{s1}.json"]
     data = report(str(tmp_path / "records"), str(tmp_path / "report"), reps=50)
     assert [r["seed"] for r in data["runs"]] == [1]
+
+
+def test_records_carry_a_study_across_machines(tmp_path) -> None:
+    """--records: a run finished on one machine writes its record; on another machine (its
+    run folder gone) the record stands for it; a record of another run under its name, or a
+    BC study, is refused."""
+    study = parse_study(
+        tiny(obs="state", encoders={}, tasks=["FrankaReach"], seeds=[0, 1], iterations=1)
+    )
+    s0, s1 = (r.name for r in study.runs())
+    records = tmp_path / "records"
+    states = run_study(study, str(tmp_path / "here"), only=["*-s1"], records=str(records))
+    assert states == {s0: "pending", s1: "finished"}
+    record = json.loads((records / f"{s1}.json").read_text())
+    assert record["config"]["seed"] == 1 and record["eval"]["episodes"] == 1
+    (records / f"{s0}.partial.json").write_text("{}")  # a partial record is not a finished one
+    states = run_study(study, str(tmp_path / "there"), only=["*-s1"], records=str(records))
+    assert states == {s0: "pending", s1: "recorded"}
+    assert not (tmp_path / "there" / "runs" / s1).exists()  # not run again
+    record["config"]["seed"] = 7
+    (records / f"{s1}.json").write_text(json.dumps(record))
+    with pytest.raises(StudyError, match=f"{s1}.json is the record of another run .*seed 7, the"):
+        run_study(study, str(tmp_path / "there"), only=["*-s1"], records=str(records))
+    bc = parse_study(
+        tiny(
+            method="bc",
+            tasks=["FrankaReach"],
+            iterations=0,
+            args=[],
+            bc={"demos": [2], "collect": 3, "val_episodes": 1},
+        )
+    )
+    with pytest.raises(StudyError, match="--records is for PPO studies"):
+        run_study(bc, str(tmp_path / "bc"), records=str(records))

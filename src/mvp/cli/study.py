@@ -41,6 +41,10 @@ class StudyRunConfig:
     """Run only the runs whose names match one of these shell patterns (quoted), e.g.
     `'KukaCabinet-*-s1' 'FrankaPick-*'`; the others are left as they are (their names:
     `mvp study status`, or the error a pattern that matches none gives)."""
+    records: str = ""
+    """A folder of run records (PPO studies): a run whose record <run name>.json is there is
+    done, even where its run folder is gone, and each run finished here writes its record
+    there: a study carried across machines, e.g. `--records docs/runs`."""
 
 
 def main_run(cfg: StudyRunConfig) -> None:
@@ -66,7 +70,9 @@ def main_run(cfg: StudyRunConfig) -> None:
         )
         study = dataclasses.replace(study, executor=executor)
     out = cfg.out or _default_dir(cfg.study)
-    states = run_study(study, out, cfg.parallel or None, cfg.executor or None, cfg.only)
+    states = run_study(
+        study, out, cfg.parallel or None, cfg.executor or None, cfg.only, cfg.records or None
+    )
     counts: dict[str, int] = {}
     for s in states.values():
         counts[s] = counts.get(s, 0) + 1

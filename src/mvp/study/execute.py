@@ -18,7 +18,9 @@ process crashed (SIGSEGV, SIGBUS, SIGABRT, SIGILL, SIGFPE: e.g. a fault in the O
 is a failed attempt, recorded with the signal's name and retried at once. Run one at a time,
 a BC study's runs share processes (RUNS_PER_PROCESS); a failure in such a process is the
 attempt of the run it left unfinished. A study folder holds one definition: running another
-study file into it is refused.
+study file into it is refused. With a records folder (`--records`, PPO studies) a run whose
+record is there counts as done where its folder is gone, and each run finished writes its
+record there: a study carried across machines by its records (`recorded`).
 """
 
 from __future__ import annotations
@@ -328,31 +330,105 @@ def select_runs(runs: Sequence[Run], only: Sequence[str]) -> list[Run]:
     return [r for r in runs if any(fnmatch.fnmatchcase(r.name, p) for p in only)]
 
 
+def recorded(records_dir: str, run: Run) -> bool:
+    """Whether `records_dir` holds the finished record of `run` (<run name>.json, as
+    `write_study_records` names it; a `.partial.json` is not finished). A record of that name
+    made by another definition of the run (task, seed, iterations, encoder) is refused: it
+    would stand in for a run that was never made."""
+    from mvp.rl.records import load_record
+
+    path = os.path.join(records_dir, f"{run.name}.json")
+    if not os.path.exists(path):
+        return False
+    record = load_record(path)
+    cfg, want = record.get("config", {}), _settings(run.train_argv(""))
+    wrong = {k: (cfg.get(k), v) for k, v in want.items() if cfg.get(k) != v}
+    if wrong:
+        raise StudyError(
+            f"{path} is the record of another run than this study's {run.name} ("
+            + ", ".join(f"{k} {got!r}, the study's {v!r}" for k, (got, v) in wrong.items())
+            + "): move it out of the records folder, or give another --records folder"
+        )
+    return bool(record.get("eval"))  # not evaluated: not finished, so the study runs it
+
+
+_SETTINGS = {
+    "--task": ("task", str),
+    "--task-version": ("task_version", int),
+    "--obs": ("obs", str),
+    "--seed": ("seed", int),
+    "--iterations": ("iterations", int),
+    "--image-size": ("image_size", int),
+    "--num-envs": ("num_envs", int),
+    "--encoder": ("encoder", str),
+    "--learning-rate": ("learning_rate", float),
+}
+"""The `mvp train` options a run's record must agree with (config key, type)."""
+
+
+def _settings(argv: Sequence[str]) -> dict[str, Any]:
+    """The config values `argv` (a run's `mvp train` arguments) sets, the last value winning."""
+    out: dict[str, Any] = {}
+    for flag, value in zip(argv, argv[1:], strict=False):
+        if flag in _SETTINGS:
+            key, kind = _SETTINGS[flag]
+            out[key] = kind(value)
+    if "encoder" in out:
+        out["encoder_random"] = "--encoder-random" in argv
+    return out
+
+
 def run_study(
     study: Study,
     study_dir: str,
     parallel: int | None = None,
     executor: str | None = None,
     only: Sequence[str] = (),
+    records: str | None = None,
 ) -> dict[str, str]:
     """Run every run that is not finished or failed (of those `only` selects: select_runs);
-    returns run name -> state for every run of the study."""
+    returns run name -> state for every run of the study.
+
+    `records`: a folder of run records (PPO studies). A run whose finished record is there
+    (`recorded`) counts as done, state "recorded", even where its folder is gone, and each
+    run that finishes here has its record written there at once: a study carried across
+    machines whose run folders do not survive, the records kept (e.g. in a repository)."""
+    if records and study.method != "ppo":
+        raise StudyError(
+            f"--records is for PPO studies; study {study.name!r} is a {study.method} study "
+            "(its report.json holds its runs)"
+        )
     runs = prepare(study, study_dir)
     kind = executor or study.executor.kind
-    todo = [
-        r for r in select_runs(runs, only) if state(study_dir, r.name) not in ("finished", "failed")
-    ]
+
+    def now(r: Run) -> str:
+        current = state(study_dir, r.name)
+        if records and current != "finished" and recorded(records, r):
+            return "recorded"
+        return current
+
+    todo = [r for r in select_runs(runs, only) if now(r) not in ("finished", "failed", "recorded")]
     if kind == "slurm":
         submit_slurm(study, study_dir, todo)
-        return {r.name: state(study_dir, r.name) for r in runs}
+        return {r.name: now(r) for r in runs}
     workers = parallel or study.executor.parallel
     if study.method == "bc" and workers == 1:
         _run_grouped(study_dir, todo)
-        return {r.name: state(study_dir, r.name) for r in runs}
+        return {r.name: now(r) for r in runs}
+
+    def one(r: Run) -> str:
+        result = _loop(study_dir, r)
+        if records and result == "finished":
+            from mvp.rl.records import write_record
+
+            os.makedirs(records, exist_ok=True)
+            write_record(run_dir(study_dir, r), os.path.join(records, f"{r.name}.json"))
+        return result
+
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        for run, result in zip(todo, pool.map(lambda r: _loop(study_dir, r), todo), strict=True):
+        for run, result in zip(todo, pool.map(one, todo), strict=True):
             print(f"{run.name}: {result}", flush=True)
-    return {r.name: state(study_dir, r.name) for r in runs}
+    return {r.name: now(r) for r in runs}
 
 
 def _run_grouped(study_dir: str, todo: Sequence[Run]) -> None:
