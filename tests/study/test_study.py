@@ -456,3 +456,38 @@ def test_records_carry_a_study_across_machines(tmp_path) -> None:
     )
     with pytest.raises(StudyError, match="--records is for PPO studies"):
         run_study(bc, str(tmp_path / "bc"), records=str(records))
+
+
+def test_a_pixel_runs_record_stands_for_it_only_with_the_studys_settings(tmp_path) -> None:
+    import dataclasses
+
+    import tyro
+
+    from mvp.rl.config import TrainConfig
+    from mvp.rl.records import RECORD_FORMAT
+    from mvp.study.execute import recorded
+
+    study = parse_study(tiny(learning_rates=[5e-4], task_options=[]))
+    run = next(r for r in study.runs() if r.encoder and r.encoder.random)
+    made = tyro.cli(TrainConfig, args=run.train_argv("/elsewhere/" + run.name)[1:])
+
+    def record(cfg: TrainConfig, evaluated: bool = True) -> bool:
+        data = {
+            "format": RECORD_FORMAT,
+            "config": dataclasses.asdict(cfg),
+            "eval": {"success_rate": 0.5} if evaluated else None,
+            "metrics": {"iteration": [1], "success_rate": [0.0]},
+        }
+        (tmp_path / f"{run.name}.json").write_text(json.dumps(data))
+        return recorded(str(tmp_path), run)
+
+    assert record(dataclasses.replace(made, device="cuda", rollout_threads=0))
+    assert not record(made, evaluated=False)
+    for change, message in (
+        ({"encoder_random": False}, "encoder_random False, the study's True"),
+        ({"learning_rate": 1e-3}, "learning_rate 0.001, the study's 0.0005"),
+        ({"image_size": 32}, "image_size 32, the study's 16"),
+        ({"ppo": dataclasses.replace(made.ppo, clip_coef=0.2)}, "ppo.clip_coef 0.2"),
+    ):
+        with pytest.raises(StudyError, match=message):
+            record(dataclasses.replace(made, **change))

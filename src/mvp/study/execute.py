@@ -331,51 +331,58 @@ def select_runs(runs: Sequence[Run], only: Sequence[str]) -> list[Run]:
 
 
 def recorded(records_dir: str, run: Run) -> bool:
-    """Whether `records_dir` holds the finished record of `run` (<run name>.json, as
-    `write_study_records` names it; a `.partial.json` is not finished). A record of that name
-    made by another definition of the run (task, seed, iterations, encoder) is refused: it
-    would stand in for a run that was never made."""
+    """Whether `records_dir` holds the finished (evaluated) record of PPO `run`,
+    <run name>.json as `write_study_records` names it (a `.partial.json` is not finished). A
+    record of that name whose config is not the one the study's command gives the run (any
+    setting but where it ran and how it logged, _UNCHECKED; an encoder file by its name, the
+    folder being the machine's) is refused: it would stand in for a run that was never made."""
+    import tyro
+
+    from mvp.rl.config import TrainConfig, config_from_dict
     from mvp.rl.records import load_record
 
     path = os.path.join(records_dir, f"{run.name}.json")
     if not os.path.exists(path):
         return False
     record = load_record(path)
-    cfg, want = record.get("config", {}), _settings(run.train_argv(""))
-    wrong = {k: (cfg.get(k), v) for k, v in want.items() if cfg.get(k) != v}
+    argv = run.train_argv(os.path.join(records_dir, run.name))
+    want = _comparable(tyro.cli(TrainConfig, args=argv[1:]))
+    got = _comparable(config_from_dict(record.get("config", {}), path))
+    wrong = {k: (got.get(k), v) for k, v in want.items() if got.get(k) != v}
     if wrong:
         raise StudyError(
             f"{path} is the record of another run than this study's {run.name} ("
-            + ", ".join(f"{k} {got!r}, the study's {v!r}" for k, (got, v) in wrong.items())
+            + ", ".join(f"{k} {g!r}, the study's {v!r}" for k, (g, v) in wrong.items())
             + "): move it out of the records folder, or give another --records folder"
         )
     return bool(record.get("eval"))  # not evaluated: not finished, so the study runs it
 
 
-_SETTINGS = {
-    "--task": ("task", str),
-    "--task-version": ("task_version", int),
-    "--obs": ("obs", str),
-    "--seed": ("seed", int),
-    "--iterations": ("iterations", int),
-    "--image-size": ("image_size", int),
-    "--num-envs": ("num_envs", int),
-    "--encoder": ("encoder", str),
-    "--learning-rate": ("learning_rate", float),
-}
-"""The `mvp train` options a run's record must agree with (config key, type)."""
+_UNCHECKED = (
+    "run_dir",
+    "resume",
+    "device",
+    "checkpoint_every",
+    "tensorboard",
+    "progress",
+    "rollout_threads",
+)
+"""Run settings a record need not share with the study's command: where and on what it ran,
+how it logged (none changes what was learned)."""
 
 
-def _settings(argv: Sequence[str]) -> dict[str, Any]:
-    """The config values `argv` (a run's `mvp train` arguments) sets, the last value winning."""
-    out: dict[str, Any] = {}
-    for flag, value in zip(argv, argv[1:], strict=False):
-        if flag in _SETTINGS:
-            key, kind = _SETTINGS[flag]
-            out[key] = kind(value)
-    if "encoder" in out:
-        out["encoder_random"] = "--encoder-random" in argv
-    return out
+def _comparable(cfg: Any) -> dict[str, Any]:
+    """A TrainConfig as flat settings (ppo.* flattened), encoder files by their file names."""
+    from dataclasses import asdict
+
+    flat = {k: v for k, v in asdict(cfg).items() if k not in _UNCHECKED and k != "ppo"}
+    for k, v in asdict(cfg.ppo).items():
+        flat[f"ppo.{k}"] = list(v) if isinstance(v, tuple) else v
+    flat["task_options"] = list(flat["task_options"])
+    for name in ("encoder", "encoder_path", "init_from"):
+        if os.sep in flat[name]:
+            flat[name] = os.path.basename(flat[name])
+    return flat
 
 
 def run_study(
@@ -407,7 +414,13 @@ def run_study(
             return "recorded"
         return current
 
-    todo = [r for r in select_runs(runs, only) if now(r) not in ("finished", "failed", "recorded")]
+    before = {r.name: now(r) for r in runs}  # every record checked before anything runs
+    selected = select_runs(runs, only)
+    todo = [r for r in selected if before[r.name] not in ("finished", "failed", "recorded")]
+    if records:  # finished here before, without --records
+        for r in selected:
+            if before[r.name] == "finished" and not os.path.exists(_record_path(records, r)):
+                _write_record(study_dir, r, records)
     if kind == "slurm":
         submit_slurm(study, study_dir, todo)
         return {r.name: now(r) for r in runs}
@@ -419,16 +432,24 @@ def run_study(
     def one(r: Run) -> str:
         result = _loop(study_dir, r)
         if records and result == "finished":
-            from mvp.rl.records import write_record
-
-            os.makedirs(records, exist_ok=True)
-            write_record(run_dir(study_dir, r), os.path.join(records, f"{r.name}.json"))
+            _write_record(study_dir, r, records)
         return result
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
         for run, result in zip(todo, pool.map(one, todo), strict=True):
             print(f"{run.name}: {result}", flush=True)
     return {r.name: now(r) for r in runs}
+
+
+def _record_path(records: str, run: Run) -> str:
+    return os.path.join(records, f"{run.name}.json")
+
+
+def _write_record(study_dir: str, run: Run, records: str) -> None:
+    from mvp.rl.records import write_record
+
+    os.makedirs(records, exist_ok=True)
+    write_record(run_dir(study_dir, run), _record_path(records, run))
 
 
 def _run_grouped(study_dir: str, todo: Sequence[Run]) -> None:
