@@ -433,8 +433,11 @@ def test_records_carry_a_study_across_machines(tmp_path) -> None:
     )
     s0, s1 = (r.name for r in study.runs())
     records = tmp_path / "records"
+    run_study(study, str(tmp_path / "here"), only=["*-s0"])  # before --records
     states = run_study(study, str(tmp_path / "here"), only=["*-s1"], records=str(records))
-    assert states == {s0: "pending", s1: "finished"}
+    assert states == {s0: "finished", s1: "finished"}
+    assert sorted(p.name for p in records.iterdir()) == [f"{s0}.json", f"{s1}.json"]
+    (records / f"{s0}.json").unlink()
     record = json.loads((records / f"{s1}.json").read_text())
     assert record["config"]["seed"] == 1 and record["eval"]["episodes"] == 1
     (records / f"{s0}.partial.json").write_text("{}")  # a partial record is not a finished one

@@ -418,7 +418,7 @@ def run_study(
     selected = select_runs(runs, only)
     todo = [r for r in selected if before[r.name] not in ("finished", "failed", "recorded")]
     if records:  # finished here before, without --records
-        for r in selected:
+        for r in runs:
             if before[r.name] == "finished" and not os.path.exists(_record_path(records, r)):
                 _write_record(study_dir, r, records)
     if kind == "slurm":
