@@ -444,6 +444,8 @@ def test_records_carry_a_study_across_machines(tmp_path) -> None:
     states = run_study(study, str(tmp_path / "there"), only=["*-s1"], records=str(records))
     assert states == {s0: "pending", s1: "recorded"}
     assert not (tmp_path / "there" / "runs" / s1).exists()  # not run again
+    shown = {r["run"]: r["state"] for r in status(str(tmp_path / "there"), records=str(records))}
+    assert shown == {s0: "pending", s1: "recorded"}
     record["config"]["seed"] = 7
     (records / f"{s1}.json").write_text(json.dumps(record))
     with pytest.raises(StudyError, match=f"{s1}.json is the record of another run .*seed 7, the"):
@@ -482,7 +484,7 @@ def test_a_pixel_runs_record_stands_for_it_only_with_the_studys_settings(tmp_pat
             "metrics": {"iteration": [1], "success_rate": [0.0]},
         }
         (tmp_path / f"{run.name}.json").write_text(json.dumps(data))
-        return recorded(str(tmp_path), run)
+        return recorded(str(tmp_path), run.name, run.train_argv(""))
 
     assert record(dataclasses.replace(made, device="cuda", rollout_threads=0))
     assert not record(made, evaluated=False)

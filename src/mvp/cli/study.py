@@ -85,12 +85,15 @@ class StudyStatusConfig:
 
     study_dir: Positional[str]
     """Study folder (`mvp study run --out`)."""
+    records: str = ""
+    """A folder of run records (`mvp study run --records`): runs recorded there, not finished
+    here, show as `recorded`."""
 
 
 def main_status(cfg: StudyStatusConfig) -> None:
     from mvp.study.execute import status
 
-    rows = status(cfg.study_dir)
+    rows = status(cfg.study_dir, cfg.records or None)
     print("| run | state | iterations / steps | train success | failures |")
     print("|---|---|---|---|---|")
     for r in rows:

@@ -330,8 +330,9 @@ def select_runs(runs: Sequence[Run], only: Sequence[str]) -> list[Run]:
     return [r for r in runs if any(fnmatch.fnmatchcase(r.name, p) for p in only)]
 
 
-def recorded(records_dir: str, run: Run) -> bool:
-    """Whether `records_dir` holds the finished (evaluated) record of PPO `run`,
+def recorded(records_dir: str, name: str, train_argv: Sequence[str]) -> bool:
+    """Whether `records_dir` holds the finished (evaluated) record of the PPO run `name`
+    (started by `mvp` + `train_argv`),
     <run name>.json as `write_study_records` names it (a `.partial.json` is not finished). A
     record of that name whose config is not the one the study's command gives the run (any
     setting but where it ran and how it logged, _UNCHECKED; an encoder file by its name, the
@@ -341,17 +342,16 @@ def recorded(records_dir: str, run: Run) -> bool:
     from mvp.rl.config import TrainConfig, config_from_dict
     from mvp.rl.records import load_record
 
-    path = os.path.join(records_dir, f"{run.name}.json")
+    path = os.path.join(records_dir, f"{name}.json")
     if not os.path.exists(path):
         return False
     record = load_record(path)
-    argv = run.train_argv(os.path.join(records_dir, run.name))
-    want = _comparable(tyro.cli(TrainConfig, args=argv[1:]))
+    want = _comparable(tyro.cli(TrainConfig, args=list(train_argv[1:])))
     got = _comparable(config_from_dict(record.get("config", {}), path))
     wrong = {k: (got.get(k), v) for k, v in want.items() if got.get(k) != v}
     if wrong:
         raise StudyError(
-            f"{path} is the record of another run than this study's {run.name} ("
+            f"{path} is the record of another run than this study's {name} ("
             + ", ".join(f"{k} {g!r}, the study's {v!r}" for k, (g, v) in wrong.items())
             + "): move it out of the records folder, or give another --records folder"
         )
@@ -410,7 +410,7 @@ def run_study(
 
     def now(r: Run) -> str:
         current = state(study_dir, r.name)
-        if records and current != "finished" and recorded(records, r):
+        if records and current != "finished" and recorded(records, r.name, r.train_argv("")):
             return "recorded"
         return current
 
@@ -542,12 +542,19 @@ def submit_slurm(
 
 
 # -- status ------------------------------------------------------------------------------------
-def status(study_dir: str) -> list[dict[str, Any]]:
-    """Per run: name, state, iterations or steps logged, last logged success."""
+def status(study_dir: str, records: str | None = None) -> list[dict[str, Any]]:
+    """Per run: name, state, iterations or steps logged, last logged success; `records`: a
+    folder of run records, whose runs not finished here are `recorded` (run_study)."""
     manifest = load_manifest(study_dir)
+    method = manifest["definition"]["method"]
+    if records and method != "ppo":
+        raise StudyError(f"--records is for PPO studies; {study_dir} holds a {method} study")
     rows = []
     for r in manifest["runs"]:
         name = r["name"]
+        current = state(study_dir, name)
+        if records and current != "finished" and recorded(records, name, r["train"]):
+            current = "recorded"
         folder = os.path.join(study_dir, "runs", name)
         progress, success = 0, None
         metrics = os.path.join(folder, "metrics.jsonl")
@@ -562,7 +569,7 @@ def status(study_dir: str) -> list[dict[str, Any]]:
         rows.append(
             {
                 "run": name,
-                "state": state(study_dir, name),
+                "state": current,
                 "progress": progress,
                 "train_success": success,
                 "failures": len(attempts(study_dir, name)),
