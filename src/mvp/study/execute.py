@@ -332,8 +332,7 @@ def select_runs(runs: Sequence[Run], only: Sequence[str]) -> list[Run]:
 
 def recorded(records_dir: str, name: str, train_argv: Sequence[str]) -> bool:
     """Whether `records_dir` holds the finished (evaluated) record of the PPO run `name`
-    (started by `mvp` + `train_argv`),
-    <run name>.json as `write_study_records` names it (a `.partial.json` is not finished). A
+    (started by `mvp` + `train_argv`), record_path's name (a `.partial.json` is not finished). A
     record of that name whose config is not the one the study's command gives the run (any
     setting but where it ran and how it logged, _UNCHECKED; an encoder file by its name, the
     folder being the machine's) is refused: it would stand in for a run that was never made."""
@@ -342,7 +341,7 @@ def recorded(records_dir: str, name: str, train_argv: Sequence[str]) -> bool:
     from mvp.rl.config import TrainConfig, config_from_dict
     from mvp.rl.records import load_record
 
-    path = os.path.join(records_dir, f"{name}.json")
+    path = record_path(records_dir, name)
     if not os.path.exists(path):
         return False
     record = load_record(path)
@@ -376,9 +375,7 @@ def _comparable(cfg: Any) -> dict[str, Any]:
     from dataclasses import asdict
 
     flat = {k: v for k, v in asdict(cfg).items() if k not in _UNCHECKED and k != "ppo"}
-    for k, v in asdict(cfg.ppo).items():
-        flat[f"ppo.{k}"] = list(v) if isinstance(v, tuple) else v
-    flat["task_options"] = list(flat["task_options"])
+    flat |= {f"ppo.{k}": v for k, v in asdict(cfg.ppo).items()}
     for name in ("encoder", "encoder_path", "init_from"):
         if os.sep in flat[name]:
             flat[name] = os.path.basename(flat[name])
@@ -400,11 +397,8 @@ def run_study(
     (`recorded`) counts as done, state "recorded", even where its folder is gone, and each
     run that finishes here has its record written there at once: a study carried across
     machines whose run folders do not survive, the records kept (e.g. in a repository)."""
-    if records and study.method != "ppo":
-        raise StudyError(
-            f"--records is for PPO studies; study {study.name!r} is a {study.method} study "
-            "(its report.json holds its runs)"
-        )
+    if records:
+        _records_for_ppo(study.method, f"study {study.name!r}")
     runs = prepare(study, study_dir)
     kind = executor or study.executor.kind
 
@@ -419,7 +413,7 @@ def run_study(
     todo = [r for r in selected if before[r.name] not in ("finished", "failed", "recorded")]
     if records:  # finished here before, without --records
         for r in runs:
-            if before[r.name] == "finished" and not os.path.exists(_record_path(records, r)):
+            if before[r.name] == "finished" and not os.path.exists(record_path(records, r.name)):
                 _write_record(study_dir, r, records)
     if kind == "slurm":
         submit_slurm(study, study_dir, todo)
@@ -441,15 +435,24 @@ def run_study(
     return {r.name: now(r) for r in runs}
 
 
-def _record_path(records: str, run: Run) -> str:
-    return os.path.join(records, f"{run.name}.json")
+def record_path(records: str, name: str) -> str:
+    """Where a study's run `name` has its record in a records folder."""
+    return os.path.join(records, f"{name}.json")
 
 
 def _write_record(study_dir: str, run: Run, records: str) -> None:
     from mvp.rl.records import write_record
 
     os.makedirs(records, exist_ok=True)
-    write_record(run_dir(study_dir, run), _record_path(records, run))
+    write_record(run_dir(study_dir, run), record_path(records, run.name))
+
+
+def _records_for_ppo(method: str, what: str) -> None:
+    if method != "ppo":
+        raise StudyError(
+            f"--records is for PPO studies; {what} is a {method} study (its report.json holds "
+            "its runs)"
+        )
 
 
 def _run_grouped(study_dir: str, todo: Sequence[Run]) -> None:
@@ -546,9 +549,8 @@ def status(study_dir: str, records: str | None = None) -> list[dict[str, Any]]:
     """Per run: name, state, iterations or steps logged, last logged success; `records`: a
     folder of run records, whose runs not finished here are `recorded` (run_study)."""
     manifest = load_manifest(study_dir)
-    method = manifest["definition"]["method"]
-    if records and method != "ppo":
-        raise StudyError(f"--records is for PPO studies; {study_dir} holds a {method} study")
+    if records:
+        _records_for_ppo(manifest["definition"]["method"], study_dir)
     rows = []
     for r in manifest["runs"]:
         name = r["name"]

@@ -127,7 +127,7 @@ def write_study_records(study_dir: str, records_dir: str) -> list[str]:
     folders, so the parts of a study run on several machines (`mvp study run --only`) can be
     reported together from one records folder."""
     from mvp.rl.records import write_record
-    from mvp.study.execute import finished, load_manifest
+    from mvp.study.execute import finished, load_manifest, record_path
 
     manifest = load_manifest(study_dir)
     if manifest["definition"]["method"] != "ppo":
@@ -140,7 +140,7 @@ def write_study_records(study_dir: str, records_dir: str) -> list[str]:
     for r in manifest["runs"]:
         folder = os.path.join(study_dir, "runs", r["name"])
         if finished(folder):
-            paths.append(os.path.join(records_dir, f"{r['name']}.json"))
+            paths.append(record_path(records_dir, r["name"]))
             write_record(folder, paths[-1])
     return paths
 
