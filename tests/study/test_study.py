@@ -408,20 +408,33 @@ def test_slurm_settings_from_the_command_line_override_the_study_file(tmp_path, 
 
 
 def test_only_runs_the_selected_runs_and_their_records_report_together(tmp_path) -> None:
+    import shutil
+
     from mvp.study.report import write_study_records
 
-    study = parse_study(
-        tiny(obs="state", encoders={}, tasks=["FrankaReach"], seeds=[0, 1], iterations=1)
-    )
+    definition = tiny(obs="state", encoders={}, tasks=["FrankaReach"], seeds=[0, 1], iterations=1)
+    study = parse_study(definition)
     s0, s1 = (r.name for r in study.runs())
     with pytest.raises(StudyError, match=f"--only Kuka\\* matches none of the study's runs: {s0}"):
         run_study(study, str(tmp_path / "study"), only=["Kuka*"])
     states = run_study(study, str(tmp_path / "study"), only=["*-s1"])
     assert states == {s0: "pending", s1: "finished"}
-    paths = write_study_records(str(tmp_path / "study"), str(tmp_path / "records"))
+    records = tmp_path / "records"
+    paths = write_study_records(str(tmp_path / "study"), str(records))
     assert [os.path.basename(p) for p in paths] == [f"{s1}.json"]
-    data = report(str(tmp_path / "records"), str(tmp_path / "report"), reps=50)
+    data = report(str(records), str(tmp_path / "report"), reps=50)
     assert [r["seed"] for r in data["runs"]] == [1]
+    # another study's run in the same records folder: in the folder's report, not the study's
+    shutil.copy(REPO / "docs" / "runs" / "FrankaReach-v1-state-s0.json", records / "other.json")
+    assert len(report(str(records), str(tmp_path / "r1"), reps=50)["runs"]) == 2
+    study_file = write(tmp_path / "tiny.toml", definition)
+    for source in (study_file, str(tmp_path / "study")):
+        data = report(source, str(tmp_path / "r2"), reps=50, records=str(records))
+        assert [(r["seed"], r["source"]) for r in data["runs"]] == [
+            (1, str(records / f"{s1}.json"))
+        ]
+    with pytest.raises(StudyError, match=r"is a study file: .*\(--records DIR\)"):
+        report(study_file, str(tmp_path / "r3"), reps=50)
 
 
 def test_records_carry_a_study_across_machines(tmp_path) -> None:

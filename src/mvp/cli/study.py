@@ -111,7 +111,7 @@ class StudyReportConfig:
     aggregates; from a study folder or a folder of run records (e.g. docs/runs)."""
 
     source: Positional[str]
-    """Study folder, or a folder of run records."""
+    """Study folder, or a folder of run records; with --records, a study folder or file."""
     out: str = ""
     """Where report.md, report.json and the figures go; default SOURCE/report."""
     version: int = -1
@@ -119,18 +119,27 @@ class StudyReportConfig:
     reps: int = 2000
     """Bootstrap resamples."""
     records: str = ""
-    """Also write each finished run's record into this folder (a study folder's PPO runs):
-    `mvp study report FOLDER` then reports the parts of a study run on several machines."""
+    """The folder of the study's run records (PPO studies, as `mvp study run --records`): a
+    study folder's finished runs write theirs there first; the report is then the study's runs
+    recorded there, made on this machine or another, and no other run of that folder. SOURCE
+    may then be the study file itself."""
+
+
+def _report_dir(source: str) -> str:
+    if os.path.isfile(source):  # a study file: beside its study folder's default
+        return os.path.join(_default_dir(source), "report")
+    return os.path.join(source, "report")
 
 
 def main_report(cfg: StudyReportConfig) -> None:
     from mvp.study.report import report, write_study_records
 
-    if cfg.records:
+    if cfg.records and os.path.isdir(cfg.source):
         paths = write_study_records(cfg.source, cfg.records)
         print(f"wrote {len(paths)} run records into {cfg.records}")
-    out = cfg.out or os.path.join(cfg.source, "report")
-    data = report(cfg.source, out, None if cfg.version == -1 else cfg.version, cfg.reps)
+    out = cfg.out or _report_dir(cfg.source)
+    version = None if cfg.version == -1 else cfg.version
+    data = report(cfg.source, out, version, cfg.reps, records=cfg.records or None)
     with open(os.path.join(out, "report.md")) as f:
         print(f.read(), end="")
     print(f"wrote {out}/report.md, report.json" + "".join(f", {p}" for p in data["figures"]))

@@ -5,8 +5,9 @@ layout, one line per encoder; and aggregate scores over tasks with rliable (IQM,
 optimality gap, with stratified-bootstrap 95 % intervals, and performance profiles).
 
 Sources: a study folder (`mvp study run`), or a folder of run records (`mvp.rl.records`, e.g.
-docs/runs), grouped by what their configs say (task, encoder, learning rate, seed). One task
-version per report: a table or figure never mixes versions.
+docs/runs), grouped by what their configs say (task, encoder, learning rate, seed); or a study
+(its file or folder) with the folder of its runs' records, where only that study's runs count.
+One task version per report: a table or figure never mixes versions.
 
 Writes OUT/report.md (the tables), OUT/report.json, OUT/curves.png and OUT/profiles.png.
 """
@@ -91,33 +92,65 @@ def study_results(study_dir: str) -> list[Result]:
 
 def record_results(records_dir: str) -> list[Result]:
     """The PPO run records of a folder, labelled by their configs."""
+    paths = sorted(glob.glob(os.path.join(records_dir, "*.json")))
+    return [r for r in map(_record_result, paths) if r is not None]
+
+
+def _record_result(path: str) -> Result | None:
+    """A PPO run record as a Result (None: the file is not one)."""
     from mvp.rl.config import config_from_dict
     from mvp.rl.records import RecordError, load_record, record_rows
     from mvp.runs.checkpoint import CheckpointError
 
-    out = []
-    for path in sorted(glob.glob(os.path.join(records_dir, "*.json"))):
-        try:
-            record = load_record(path)
-            cfg = config_from_dict(record["config"])
-        except (RecordError, CheckpointError, TypeError, KeyError):
-            continue  # not a PPO run record
-        ev = record.get("eval")
-        out.append(
-            Result(
-                task=cfg.task,
-                version=cfg.task_version,
-                encoder=_encoder_label(cfg),
-                demos=None,
-                learning_rate=cfg.lr,
-                seed=cfg.seed,
-                success=ev["success_rate"] if ev else None,
-                ci95=ev["success_ci95"] if ev else None,
-                source=path,
-                curve=record_rows(record),
-                by_view=ev.get("in_view_at_reset") if ev else None,
-            )
+    try:
+        record = load_record(path)
+        cfg = config_from_dict(record["config"])
+    except (RecordError, CheckpointError, TypeError, KeyError):
+        return None
+    ev = record.get("eval")
+    return Result(
+        task=cfg.task,
+        version=cfg.task_version,
+        encoder=_encoder_label(cfg),
+        demos=None,
+        learning_rate=cfg.lr,
+        seed=cfg.seed,
+        success=ev["success_rate"] if ev else None,
+        ci95=ev["success_ci95"] if ev else None,
+        source=path,
+        curve=record_rows(record),
+        by_view=ev.get("in_view_at_reset") if ev else None,
+    )
+
+
+def study_record_results(study: str, records_dir: str) -> list[Result]:
+    """The runs of a PPO study, its file or its folder, that `records_dir` holds the finished
+    records of (<run name>.json, checked against the run's command as `mvp study run
+    --records` checks them): the whole study's report where its runs were made on several
+    machines, and no other run of the folder in it."""
+    from mvp.study.execute import load_manifest, record_path, recorded
+    from mvp.study.spec import load_study
+
+    if os.path.isfile(os.path.join(study, "manifest.json")):
+        manifest = load_manifest(study)
+        method = manifest["definition"]["method"]
+        runs = [(r["name"], r["train"]) for r in manifest["runs"]]
+    elif os.path.isfile(study):
+        spec = load_study(study)
+        method = spec.method
+        runs = [(r.name, r.train_argv("")) for r in spec.runs()]
+    else:
+        raise StudyError(f"no study file or study folder at {study}")
+    if method != "ppo":
+        raise StudyError(
+            f"{study} is a {method} study: its runs have no records (its report.json holds them)"
         )
+    out = []
+    for name, train in runs:
+        if recorded(records_dir, name, train):
+            result = _record_result(record_path(records_dir, name))
+            if result is not None:
+                out.append(result)
     return out
 
 
@@ -176,11 +209,25 @@ def bootstrap_interval(values: list[float], resamples: int = 10000, seed: int = 
     return [float(lo), float(hi)]
 
 
-def report(source: str, out: str, version: int | None = None, reps: int = 2000) -> dict:
-    """Write the report of `source` (a study folder or a folder of records) into `out`."""
+def report(
+    source: str,
+    out: str,
+    version: int | None = None,
+    reps: int = 2000,
+    records: str | None = None,
+) -> dict:
+    """Write the report of `source` (a study folder or a folder of records) into `out`; with
+    `records`, of the study `source` (its folder or its file) from its runs' records there."""
     from mvp.envs.tasks import VERSION
 
-    if os.path.isfile(os.path.join(source, "manifest.json")):
+    if records:
+        results = study_record_results(source, records)
+    elif os.path.isfile(source):
+        raise StudyError(
+            f"{source} is a study file: its report is made from its runs' records, so name "
+            "the folder that holds them (--records DIR), or report its study folder"
+        )
+    elif os.path.isfile(os.path.join(source, "manifest.json")):
         results = study_results(source)
     elif os.path.isdir(source):
         results = record_results(source)
