@@ -435,6 +435,12 @@ def test_only_runs_the_selected_runs_and_their_records_report_together(tmp_path)
         ]
     with pytest.raises(StudyError, match=r"is a study file: .*\(--records DIR\)"):
         report(study_file, str(tmp_path / "r3"), reps=50)
+    from mvp.cli.study import StudyReportConfig, main_report
+
+    main_report(
+        StudyReportConfig(study_file, out=str(tmp_path / "r4"), reps=50, records=str(records))
+    )
+    assert json.loads((tmp_path / "r4" / "report.json").read_text())["table"][0]["seeds"] == [1]
 
 
 def test_records_carry_a_study_across_machines(tmp_path) -> None:
