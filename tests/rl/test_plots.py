@@ -66,7 +66,7 @@ def test_the_legend_names_each_run_once_and_each_criterion_style_once(tmp_path) 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mvp.rl.plots import _draw
+    from mvp.rl.plots import _colours, _draw
 
     runs = []
     for name in ("a", "b"):
@@ -79,7 +79,7 @@ def test_the_legend_names_each_run_once_and_each_criterion_style_once(tmp_path) 
         (path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
         runs.append((name, str(path)))
     fig, ax = plt.subplots()
-    labels = _draw(ax, runs, "success_rate", "t")
+    labels = _draw(ax, runs, "success_rate", "t", _colours(["a", "b"]))
     assert labels == ["a", "a: held", "a: once", "b", "b: held", "b: once"]
     legend = ax.get_legend()
     assert [t.get_text() for t in legend.get_texts()] == ["a", "b", "held", "once"]
@@ -97,7 +97,7 @@ def test_more_than_ten_runs_get_twenty_distinct_colours(tmp_path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mvp.rl.plots import _draw
+    from mvp.rl.plots import _colours, _draw
 
     runs = []
     for i in range(12):
@@ -106,9 +106,29 @@ def test_more_than_ten_runs_get_twenty_distinct_colours(tmp_path) -> None:
         (path / "metrics.jsonl").write_text(json.dumps({"env_steps": 1, "success_rate": 0.5}))
         runs.append((f"r{i}", str(path)))
     fig, ax = plt.subplots()
-    _draw(ax, runs, "success_rate", "t")
+    _draw(ax, runs, "success_rate", "t", _colours([label for label, _ in runs]))
     assert len({line.get_color() for line in ax.get_lines()}) == 12
     plt.close(fig)
+
+
+def test_a_label_has_one_colour_in_every_panel(tmp_path, monkeypatch) -> None:
+    """A study's figure: an encoder missing from one task's panel does not shift the colours
+    of the others there."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [{"env_steps": i, "success_rate": 0.1} for i in range(3)]
+    figures = []
+    monkeypatch.setattr(plt, "close", figures.append)
+    panels = [("FrankaReach", [("mae", rows), ("random", rows)]), ("KukaReach", [("random", rows)])]
+    plot_panels(panels, str(tmp_path / "fig.png"))
+    franka, kuka = figures[0].axes
+    colour = {line.get_label(): line.get_color() for line in franka.get_lines()}
+    assert colour["mae"] != colour["random"] == kuka.get_lines()[0].get_color()
+    monkeypatch.undo()
+    plt.close(figures[0])
 
 
 def test_a_figure_never_mixes_task_versions(tmp_path) -> None:

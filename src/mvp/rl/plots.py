@@ -21,8 +21,22 @@ Run = str | os.PathLike | Sequence[dict]
 _CRITERION_STYLES = ("--", ":", "-.")
 
 
-def _draw(ax, runs: Sequence[tuple[str, Run]], key: str, title: str) -> list[str]:
+def _colours(labels: Sequence[str]) -> dict[str, tuple]:
+    """One colour per label, the same in every panel: the default cycle's 10 colours, and past
+    10 labels tab20's 20, which keep them apart (its dark shades first, then its light ones)."""
     import matplotlib
+
+    unique = list(dict.fromkeys(labels))
+    if len(unique) > 10:
+        tab20 = matplotlib.colormaps["tab20"]
+        return {label: tab20(2 * (i % 20) % 20 + (i % 20) // 10) for i, label in enumerate(unique)}
+    tab10 = matplotlib.colormaps["tab10"]
+    return {label: tab10(i) for i, label in enumerate(unique)}
+
+
+def _draw(
+    ax, runs: Sequence[tuple[str, Run]], key: str, title: str, colours: dict[str, tuple]
+) -> list[str]:
     from matplotlib.lines import Line2D
 
     groups: dict[str, list[list[dict]]] = collections.defaultdict(list)
@@ -45,16 +59,12 @@ def _draw(ax, runs: Sequence[tuple[str, Run]], key: str, title: str) -> list[str
                     criterion, _CRITERION_STYLES[len(styles) % len(_CRITERION_STYLES)]
                 )
                 keys.append((k, f"{name}: {criterion}", style))
-        # Past the default cycle's 10 colours, tab20's 20 keep the runs apart (its dark shades
-        # first, then its light ones).
-        i = len(handles) % 20
-        colour = matplotlib.colormaps["tab20"](2 * i % 20 + i // 10) if len(groups) > 10 else None
+        colour = colours[label]
         for k, text, style in keys:
             values = np.array([[r[k] for r in rows[:n]] for rows in group])
             (line,) = ax.plot(steps, values.mean(0), style, color=colour, label=text)
             if k == key:  # the run's own curve
                 handles.append(line)
-            colour = line.get_color()
             if len(group) > 1:
                 ax.fill_between(steps, values.min(0), values.max(0), color=colour, alpha=0.2)
             labels.append(text)
@@ -82,7 +92,8 @@ def plot_panels(
 ) -> list[list[str]]:
     """One panel per (title, runs), side by side (`ncols`: in rows of that many, e.g. the
     paper's 2 x 4 grid of tasks); in each, runs sharing a label are drawn as their mean and
-    min-max band over env steps. Returns each panel's curve labels."""
+    min-max band over env steps, a label in one colour across the panels. Returns each panel's
+    curve labels."""
     versions: dict[int, str] = {}
     for _, runs in panels:
         for _, run in runs:
@@ -104,7 +115,11 @@ def plot_panels(
     axes = list(grid.flat)
     for ax in axes[len(panels) :]:
         ax.set_visible(False)
-    labels = [_draw(ax, runs, key, title) for ax, (title, runs) in zip(axes, panels, strict=False)]
+    colours = _colours([label for _, runs in panels for label, _ in runs])
+    labels = [
+        _draw(ax, runs, key, title, colours)
+        for ax, (title, runs) in zip(axes, panels, strict=False)
+    ]
     if any(len(ax.get_legend().legend_handles) > 6 for ax in axes[: len(panels)]):
         fig.set_size_inches(fig.get_figwidth() + 3.0, fig.get_figheight())
     fig.tight_layout()
