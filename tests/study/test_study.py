@@ -469,17 +469,19 @@ def test_records_carry_a_study_across_machines(tmp_path) -> None:
     (records / f"{s1}.json").write_text(json.dumps(record))
     with pytest.raises(StudyError, match=f"{s1}.json is the record of another run .*seed 7, the"):
         run_study(study, str(tmp_path / "there"), only=["*-s1"], records=str(records))
-    bc = parse_study(
-        tiny(
-            method="bc",
-            tasks=["FrankaReach"],
-            iterations=0,
-            args=[],
-            bc={"demos": [2], "collect": 3, "val_episodes": 1},
-        )
+    bc_definition = tiny(
+        method="bc",
+        tasks=["FrankaReach"],
+        iterations=0,
+        args=[],
+        bc={"demos": [2], "collect": 3, "val_episodes": 1},
     )
+    bc = parse_study(bc_definition)
     with pytest.raises(StudyError, match="--records is for PPO studies"):
         run_study(bc, str(tmp_path / "bc"), records=str(records))
+    bc_file = write(tmp_path / "bc.toml", bc_definition)
+    with pytest.raises(StudyError, match="--records is for PPO studies; .*bc.toml is a bc study"):
+        report(bc_file, str(tmp_path / "bc-report"), records=str(records))
 
 
 def test_a_pixel_runs_record_stands_for_it_only_with_the_studys_settings(tmp_path) -> None:

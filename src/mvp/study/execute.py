@@ -398,7 +398,7 @@ def run_study(
     run that finishes here has its record written there at once: a study carried across
     machines whose run folders do not survive, the records kept (e.g. in a repository)."""
     if records:
-        _records_for_ppo(study.method, f"study {study.name!r}")
+        records_for_ppo(study.method, f"study {study.name!r}")
     runs = prepare(study, study_dir)
     kind = executor or study.executor.kind
 
@@ -447,7 +447,8 @@ def _write_record(study_dir: str, run: Run, records: str) -> None:
     write_record(run_dir(study_dir, run), record_path(records, run.name))
 
 
-def _records_for_ppo(method: str, what: str) -> None:
+def records_for_ppo(method: str, what: str) -> None:
+    """Refuses --records for a study (`what`) that is not a PPO one."""
     if method != "ppo":
         raise StudyError(
             f"--records is for PPO studies; {what} is a {method} study (its report.json holds "
@@ -550,7 +551,7 @@ def status(study_dir: str, records: str | None = None) -> list[dict[str, Any]]:
     folder of run records, whose runs not finished here are `recorded` (run_study)."""
     manifest = load_manifest(study_dir)
     if records:
-        _records_for_ppo(manifest["definition"]["method"], study_dir)
+        records_for_ppo(manifest["definition"]["method"], study_dir)
     rows = []
     for r in manifest["runs"]:
         name = r["name"]

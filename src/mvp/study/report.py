@@ -128,23 +128,19 @@ def study_record_results(study: str, records_dir: str) -> list[Result]:
     records of (<run name>.json, checked against the run's command as `mvp study run
     --records` checks them): the whole study's report where its runs were made on several
     machines, and no other run of the folder in it."""
-    from mvp.study.execute import load_manifest, record_path, recorded
+    from mvp.study.execute import load_manifest, record_path, recorded, records_for_ppo
     from mvp.study.spec import load_study
 
     if os.path.isfile(os.path.join(study, "manifest.json")):
         manifest = load_manifest(study)
-        method = manifest["definition"]["method"]
+        records_for_ppo(manifest["definition"]["method"], study)
         runs = [(r["name"], r["train"]) for r in manifest["runs"]]
     elif os.path.isfile(study):
         spec = load_study(study)
-        method = spec.method
+        records_for_ppo(spec.method, study)
         runs = [(r.name, r.train_argv("")) for r in spec.runs()]
     else:
         raise StudyError(f"no study file or study folder at {study}")
-    if method != "ppo":
-        raise StudyError(
-            f"{study} is a {method} study: its runs have no records (its report.json holds them)"
-        )
     out = []
     for name, train in runs:
         if recorded(records_dir, name, train):
