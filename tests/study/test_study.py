@@ -517,3 +517,34 @@ def test_a_pixel_runs_record_stands_for_it_only_with_the_studys_settings(tmp_pat
     ):
         with pytest.raises(StudyError, match=message):
             record(dataclasses.replace(made, **change))
+
+
+def test_a_studys_report_from_records_labels_runs_as_the_study_does(tmp_path) -> None:
+    """Reported from its runs' records, a study's encoders keep the study's labels (`mae`,
+    `random`), as in the report of its folder, not the encoder names in the records."""
+    import dataclasses
+
+    import tyro
+
+    from mvp.rl.config import TrainConfig
+    from mvp.rl.records import RECORD_FORMAT
+
+    definition = tiny(tasks=["FrankaReach"], seeds=[0])
+    records = tmp_path / "records"
+    records.mkdir()
+    for run in parse_study(definition).runs():
+        cfg = tyro.cli(TrainConfig, args=run.train_argv("/elsewhere/" + run.name)[1:])
+        data = {
+            "format": RECORD_FORMAT,
+            "config": dataclasses.asdict(cfg),
+            "eval": {"success_rate": 0.5, "success_ci95": [0.4, 0.6]},
+            "metrics": {"iteration": [1], "env_steps": [64], "success_rate": [0.0]},
+        }
+        (records / f"{run.name}.json").write_text(json.dumps(data))
+    assert {r["encoder"] for r in report(str(records), str(tmp_path / "r0"), reps=50)["runs"]} == {
+        ENCODER,
+        f"{ENCODER} (random)",
+    }
+    study_file = write(tmp_path / "tiny.toml", definition)
+    data = report(study_file, str(tmp_path / "r1"), reps=50, records=str(records))
+    assert sorted(r["encoder"] for r in data["runs"]) == ["mae", "random"]

@@ -17,7 +17,7 @@ from __future__ import annotations
 import glob
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -134,19 +134,20 @@ def study_record_results(study: str, records_dir: str) -> list[Result]:
     if os.path.isfile(os.path.join(study, "manifest.json")):
         manifest = load_manifest(study)
         records_for_ppo(manifest["definition"]["method"], study)
-        runs = [(r["name"], r["train"]) for r in manifest["runs"]]
+        runs = [(r["name"], r["train"], r["encoder"]) for r in manifest["runs"]]
     elif os.path.isfile(study):
         spec = load_study(study)
         records_for_ppo(spec.method, study)
-        runs = [(r.name, r.train_argv("")) for r in spec.runs()]
+        runs = [(r.name, r.train_argv(""), r.encoder_label) for r in spec.runs()]
     else:
         raise StudyError(f"no study file or study folder at {study}")
     out = []
-    for name, train in runs:
+    for name, train, label in runs:
         if recorded(records_dir, name, train):
             result = _record_result(record_path(records_dir, name))
             if result is not None:
-                out.append(result)
+                # the study's own label, as in the report of its folder (study_results)
+                out.append(replace(result, encoder=label))
     return out
 
 
