@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Any
 
 import pytest
 
@@ -484,27 +485,42 @@ def test_records_carry_a_study_across_machines(tmp_path) -> None:
         report(bc_file, str(tmp_path / "bc-report"), records=str(records))
 
 
-def test_a_pixel_runs_record_stands_for_it_only_with_the_studys_settings(tmp_path) -> None:
-    import dataclasses
-
+def run_config(run: Any) -> Any:
+    """The TrainConfig a study's run trains with (made elsewhere: a folder of another machine)."""
     import tyro
 
     from mvp.rl.config import TrainConfig
+
+    return tyro.cli(TrainConfig, args=run.train_argv("/elsewhere/" + run.name)[1:])
+
+
+def write_run_record(folder: pathlib.Path, run: Any, cfg: Any, evaluated: bool = True) -> None:
+    """A one-iteration record of `run` made with `cfg`, as <run name>.json in `folder`, without
+    training it."""
+    import dataclasses
+
     from mvp.rl.records import RECORD_FORMAT
+
+    data = {
+        "format": RECORD_FORMAT,
+        "config": dataclasses.asdict(cfg),
+        "eval": {"success_rate": 0.5, "success_ci95": [0.4, 0.6]} if evaluated else None,
+        "metrics": {"iteration": [1], "env_steps": [64], "success_rate": [0.0]},
+    }
+    (folder / f"{run.name}.json").write_text(json.dumps(data))
+
+
+def test_a_pixel_runs_record_stands_for_it_only_with_the_studys_settings(tmp_path) -> None:
+    import dataclasses
+
     from mvp.study.execute import recorded
 
     study = parse_study(tiny(learning_rates=[5e-4], task_options=[]))
     run = next(r for r in study.runs() if r.encoder and r.encoder.random)
-    made = tyro.cli(TrainConfig, args=run.train_argv("/elsewhere/" + run.name)[1:])
+    made = run_config(run)
 
-    def record(cfg: TrainConfig, evaluated: bool = True) -> bool:
-        data = {
-            "format": RECORD_FORMAT,
-            "config": dataclasses.asdict(cfg),
-            "eval": {"success_rate": 0.5} if evaluated else None,
-            "metrics": {"iteration": [1], "success_rate": [0.0]},
-        }
-        (tmp_path / f"{run.name}.json").write_text(json.dumps(data))
+    def record(cfg: Any, evaluated: bool = True) -> bool:
+        write_run_record(tmp_path, run, cfg, evaluated)
         return recorded(str(tmp_path), run.name, run.train_argv(""))
 
     assert record(dataclasses.replace(made, device="cuda", rollout_threads=0))
@@ -522,25 +538,11 @@ def test_a_pixel_runs_record_stands_for_it_only_with_the_studys_settings(tmp_pat
 def test_a_studys_report_from_records_labels_runs_as_the_study_does(tmp_path) -> None:
     """Reported from its runs' records, a study's encoders keep the study's labels (`mae`,
     `random`), as in the report of its folder, not the encoder names in the records."""
-    import dataclasses
-
-    import tyro
-
-    from mvp.rl.config import TrainConfig
-    from mvp.rl.records import RECORD_FORMAT
-
     definition = tiny(tasks=["FrankaReach"], seeds=[0])
     records = tmp_path / "records"
     records.mkdir()
     for run in parse_study(definition).runs():
-        cfg = tyro.cli(TrainConfig, args=run.train_argv("/elsewhere/" + run.name)[1:])
-        data = {
-            "format": RECORD_FORMAT,
-            "config": dataclasses.asdict(cfg),
-            "eval": {"success_rate": 0.5, "success_ci95": [0.4, 0.6]},
-            "metrics": {"iteration": [1], "env_steps": [64], "success_rate": [0.0]},
-        }
-        (records / f"{run.name}.json").write_text(json.dumps(data))
+        write_run_record(records, run, run_config(run))
     assert {r["encoder"] for r in report(str(records), str(tmp_path / "r0"), reps=50)["runs"]} == {
         ENCODER,
         f"{ENCODER} (random)",
