@@ -135,13 +135,16 @@ def test_study_report_ranks_encoders_of_recorded_pixel_runs_over_seeds(tmp_path)
     lo, hi = bootstrap_interval([0.7, 0.8, 0.9])
     assert 0.7 - 1e-9 <= lo < 0.8 < hi <= 0.9 + 1e-9
     assert (
-        f"| 0.800 ({mae['ci95'][0]:.2f}–{mae['ci95'][1]:.2f}) |"
+        f"| 0.800 ({mae['ci95'][0]:.3f}–{mae['ci95'][1]:.3f}) |"
         in (tmp_path / "out" / "report.md").read_text()
     )
     # One seed: the bootstrap gives back the value itself, not an interval.
     one = dict(mae, seeds=[0], success=[0.7], mean=0.7, ci95=bootstrap_interval([0.7]))
     text = markdown(data | {"table": [one], "aggregates": []})
-    assert "| 0.700 (one seed: no interval) |" in text and "(0.70–0.70)" not in text
+    assert "| 0.700 (one seed: no interval) |" in text and "(0.700–0.700)" not in text
+    # Two seeds of one value: the interval is that value, not one rounded away from the mean.
+    two = dict(mae, seeds=[0, 1], success=[0.065, 0.065], mean=0.065, ci95=[0.065, 0.065])
+    assert "| 0.065 (0.065–0.065) |" in markdown(data | {"table": [two], "aggregates": []})
 
 
 def test_run_and_record_names_the_report_reads() -> None:

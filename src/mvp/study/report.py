@@ -414,10 +414,12 @@ def _profiles(best: dict[tuple, list[Result]], path: str, reps: int) -> str | No
 
 
 def _interval(ci95: list[float], seeds: int) -> str:
-    """A bootstrap interval's cell; one seed has none (resampling one value gives it back)."""
+    """A bootstrap interval's cell, to the mean's 3 decimals (at 2, seeds of one value, 0.065
+    and 0.065, read as 0.065 (0.07-0.07)); one seed has none (resampling one value gives it
+    back)."""
     if seeds < 2:
         return "(one seed: no interval)"
-    return f"({ci95[0]:.2f}–{ci95[1]:.2f})"
+    return f"({ci95[0]:.3f}–{ci95[1]:.3f})"
 
 
 def markdown(data: dict[str, Any]) -> str:
