@@ -332,10 +332,19 @@ def select_runs(runs: Sequence[Run], only: Sequence[str]) -> list[Run]:
 
 def recorded(records_dir: str, name: str, train_argv: Sequence[str]) -> bool:
     """Whether `records_dir` holds the finished (evaluated) record of the PPO run `name`
-    (started by `mvp` + `train_argv`), record_path's name (a `.partial.json` is not finished). A
-    record of that name whose config is not the one the study's command gives the run (any
-    setting but where it ran and how it logged, _UNCHECKED; an encoder file by its name, the
-    folder being the machine's) is refused: it would stand in for a run that was never made."""
+    (started by `mvp` + `train_argv`); finished_record's checks."""
+    return finished_record(records_dir, name, train_argv) is not None
+
+
+def finished_record(
+    records_dir: str, name: str, train_argv: Sequence[str]
+) -> dict[str, Any] | None:
+    """The finished (evaluated) record of the PPO run `name` (started by `mvp` +
+    `train_argv`) in `records_dir`, record_path's name (a `.partial.json` is not finished),
+    or None. A record of that name whose config is not the one the study's command gives the
+    run (any setting but where it ran and how it logged, _UNCHECKED; an encoder file by its
+    name, the folder being the machine's) is refused: it would stand in for a run that was
+    never made."""
     import tyro
 
     from mvp.rl.config import TrainConfig, config_from_dict
@@ -343,7 +352,7 @@ def recorded(records_dir: str, name: str, train_argv: Sequence[str]) -> bool:
 
     path = record_path(records_dir, name)
     if not os.path.exists(path):
-        return False
+        return None
     record = load_record(path)
     want = _comparable(tyro.cli(TrainConfig, args=list(train_argv[1:])))
     got = _comparable(config_from_dict(record.get("config", {}), path))
@@ -354,7 +363,7 @@ def recorded(records_dir: str, name: str, train_argv: Sequence[str]) -> bool:
             + ", ".join(f"{k} {g!r}, the study's {v!r}" for k, (g, v) in wrong.items())
             + "): move it out of the records folder, or give another --records folder"
         )
-    return bool(record.get("eval"))  # not evaluated: not finished, so the study runs it
+    return record if record.get("eval") else None  # not evaluated: the study runs it
 
 
 _UNCHECKED = (

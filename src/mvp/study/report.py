@@ -97,16 +97,22 @@ def record_results(records_dir: str) -> list[Result]:
 
 
 def _record_result(path: str) -> Result | None:
-    """A PPO run record as a Result (None: the file is not one)."""
-    from mvp.rl.config import config_from_dict
-    from mvp.rl.records import RecordError, load_record, record_rows
+    """A PPO run record's file as a Result (None: the file is not one)."""
+    from mvp.rl.records import RecordError, load_record
     from mvp.runs.checkpoint import CheckpointError
 
     try:
-        record = load_record(path)
-        cfg = config_from_dict(record["config"])
+        return _result_of_record(load_record(path), path)
     except (RecordError, CheckpointError, TypeError, KeyError):
         return None
+
+
+def _result_of_record(record: dict[str, Any], path: str) -> Result:
+    """A loaded PPO run record (from the file `path`) as a Result."""
+    from mvp.rl.config import config_from_dict
+    from mvp.rl.records import record_rows
+
+    cfg = config_from_dict(record["config"])
     ev = record.get("eval")
     return Result(
         task=cfg.task,
@@ -128,7 +134,7 @@ def study_record_results(study: str, records_dir: str) -> list[Result]:
     records of (<run name>.json, checked against the run's command as `mvp study run
     --records` checks them): the whole study's report where its runs were made on several
     machines, and no other run of the folder in it."""
-    from mvp.study.execute import load_manifest, record_path, recorded, records_for_ppo
+    from mvp.study.execute import finished_record, load_manifest, record_path, records_for_ppo
     from mvp.study.spec import load_study
 
     if os.path.isfile(os.path.join(study, "manifest.json")):
@@ -143,11 +149,11 @@ def study_record_results(study: str, records_dir: str) -> list[Result]:
         raise StudyError(f"no study file or study folder at {study}")
     out = []
     for name, train, label in runs:
-        if recorded(records_dir, name, train):
-            result = _record_result(record_path(records_dir, name))
-            if result is not None:
-                # the study's own label, as in the report of its folder (study_results)
-                out.append(replace(result, encoder=label))
+        record = finished_record(records_dir, name, train)
+        if record is not None:
+            result = _result_of_record(record, record_path(records_dir, name))
+            # the study's own label, as in the report of its folder (study_results)
+            out.append(replace(result, encoder=label))
     return out
 
 
@@ -413,13 +419,13 @@ def _profiles(best: dict[tuple, list[Result]], path: str, reps: int) -> str | No
     return path
 
 
-def _interval(ci95: list[float], seeds: int) -> str:
-    """A bootstrap interval's cell, to the mean's 3 decimals (at 2, seeds of one value, 0.065
-    and 0.065, read as 0.065 (0.07-0.07)); one seed has none (resampling one value gives it
-    back)."""
+def _estimate(value: float, ci95: list[float], seeds: int) -> str:
+    """An estimate and its bootstrap interval in one cell, both to 3 decimals (at 2, seeds of
+    one value, 0.065 and 0.065, read as 0.065 (0.07-0.07)); one seed has no interval
+    (resampling one value gives it back)."""
     if seeds < 2:
-        return "(one seed: no interval)"
-    return f"({ci95[0]:.3f}–{ci95[1]:.3f})"
+        return f"{value:.3f} (one seed: no interval)"
+    return f"{value:.3f} ({ci95[0]:.3f}–{ci95[1]:.3f})"
 
 
 def markdown(data: dict[str, Any]) -> str:
@@ -439,7 +445,7 @@ def markdown(data: dict[str, Any]) -> str:
             f"| {row['task']} | {row['encoder']} | {row['demos'] or '–'} | "
             f"{row['best_learning_rate']:g} | {len(row['seeds'])} | "
             + ", ".join(f"{v:.3f}" for v in row["success"])
-            + f" | {row['mean']:.3f} {_interval(row['ci95'], len(row['seeds']))} | {by_lr} |"
+            + f" | {_estimate(row['mean'], row['ci95'], len(row['seeds']))} | {by_lr} |"
         )
     split = [(row, p, v) for row in data["table"] for p, v in row.get("by_view", {}).items()]
     if split:
@@ -475,7 +481,7 @@ def markdown(data: dict[str, Any]) -> str:
         ]
         for a in data["aggregates"]:
             cells = [
-                f"{a[k]['value']:.3f} {_interval(a[k]['ci95'], a['runs'])}"
+                _estimate(a[k]["value"], a[k]["ci95"], a["runs"])
                 for k in ("iqm", "mean", "optimality_gap")
             ]
             lines.append(
