@@ -29,7 +29,9 @@ def _run(tmp_path, finished: bool = True):
     (run / "config.json").write_text(json.dumps({"task": "KukaPick", "task_version": 1, "seed": 0}))
     if finished:
         (run / "summary.json").write_text(json.dumps({"iterations": 4}))
-        (run / "eval.json").write_text(json.dumps({"success_rate": 0.5, "episodes": 200}))
+        (run / "eval.json").write_text(
+            json.dumps({"success_rate": 0.5, "success_ci95": [0.43, 0.57], "episodes": 200})
+        )
     return run, rows
 
 
@@ -79,4 +81,11 @@ def test_bad_records_and_folders_are_refused_clearly(tmp_path) -> None:
         load_record(str(bad))
     bad.write_text(json.dumps({"format": 2, "metrics": {"a": [1], "b": [1, 2]}}))
     with pytest.raises(RecordError, match="unequal lengths"):
+        load_record(str(bad))
+    for ev in ({"mean_return": 1.0}, [0.5], {"success_rate": 0.5}):
+        bad.write_text(json.dumps({"format": 2, "metrics": {"a": [1]}, "eval": ev}))
+        with pytest.raises(RecordError, match=r"bad\.json: its 'eval' is not an evaluation"):
+            load_record(str(bad))
+    bad.write_text(json.dumps({"format": 2, "metrics": {"a": [1]}, "eval_sampled": {}}))
+    with pytest.raises(RecordError, match="'eval_sampled' is not an evaluation"):
         load_record(str(bad))

@@ -550,3 +550,23 @@ def test_a_studys_report_from_records_labels_runs_as_the_study_does(tmp_path) ->
     study_file = write(tmp_path / "tiny.toml", definition)
     data = report(study_file, str(tmp_path / "r1"), reps=50, records=str(records))
     assert sorted(r["encoder"] for r in data["runs"]) == ["mae", "random"]
+
+
+def test_a_hand_edited_record_stops_the_studys_report_naming_its_file(tmp_path) -> None:
+    """A record whose evaluation lacks what a report reads is refused with its file's name
+    and what to do, not read as a run without a result or failed with a KeyError."""
+    from mvp.rl.records import RecordError
+
+    definition = tiny(tasks=["FrankaReach"], seeds=[0])
+    records = tmp_path / "records"
+    records.mkdir()
+    runs = parse_study(definition).runs()
+    for run in runs:
+        write_run_record(records, run, run_config(run))
+    edited = records / f"{runs[0].name}.json"
+    data = json.loads(edited.read_text())
+    data["eval"] = {"mean_return": 12.0}
+    edited.write_text(json.dumps(data))
+    study_file = write(tmp_path / "tiny.toml", definition)
+    with pytest.raises(RecordError, match=f"{edited.name}: its 'eval' is not an evaluation"):
+        report(study_file, str(tmp_path / "r"), reps=50, records=str(records))

@@ -30,6 +30,8 @@ RECORD_KEYS = (
     "iteration_time",
 )
 RECORD_PREFIXES = ("criterion/", "reward/")
+EVAL_KEYS = frozenset({"success_rate", "success_ci95"})
+"""What every report reads of a record's evaluation (`mvp eval`'s eval.json)."""
 
 
 class RecordError(UserError, ValueError):
@@ -125,6 +127,15 @@ def load_record(path: str) -> dict[str, Any]:
     lengths = {len(v) for v in columns.values()}
     if not columns or len(lengths) != 1:
         raise RecordError(f"{path}: its metrics columns are missing or of unequal lengths")
+    for key in ("eval", "eval_sampled"):
+        ev = record.get(key)
+        if ev is not None and not (isinstance(ev, dict) and ev.keys() >= EVAL_KEYS):
+            raise RecordError(
+                f"{path}: its {key!r} is not an evaluation (it needs "
+                f"{', '.join(sorted(EVAL_KEYS))}); was the file edited by hand? Remake it from "
+                "its run folder (`mvp study report STUDY_DIR --records DIR`, or "
+                "mvp.rl.records.write_record)"
+            )
     return record
 
 
