@@ -4,33 +4,16 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import resource
 from typing import Any
 
-
-def cpu_model() -> str:
-    """The CPU's model name (from /proc/cpuinfo where there is one)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            names = (line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-            return next(names)
-    except (OSError, StopIteration):
-        return platform.processor()
+from mvp.machine import machine_info
 
 
 def machine(**extra: Any) -> dict[str, Any]:
-    """CPU count, platform, CPU model and torch threads, plus `extra` (a benchmark's own facts)."""
-    import torch
-
-    return {
-        "cpus": len(os.sched_getaffinity(0)),
-        "platform": platform.platform(),
-        "processor": cpu_model(),
-        "torch": torch.__version__,
-        "torch_threads": torch.get_num_threads(),
-        **extra,
-    }
+    """Where the benchmark ran (mvp.machine.machine_info: CPU model and flags, threads, versions,
+    commit), plus `extra` (a benchmark's own facts)."""
+    return {**machine_info(), **extra}
 
 
 def sync(device: Any) -> None:

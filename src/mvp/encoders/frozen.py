@@ -9,7 +9,6 @@ the encoder keeps its final norm aside (`norm`, frozen) for the policy to copy
 from __future__ import annotations
 
 import copy
-import functools
 import hashlib
 import os
 from collections.abc import Sequence
@@ -21,20 +20,9 @@ from timm.models.vision_transformer import VisionTransformer
 from torch import nn
 
 from mvp.encoders.loading import LoadReport, load_vit
+from mvp.machine import cpu_flags
 
 DType = Literal["auto", "fp32", "bf16"]
-
-
-@functools.cache
-def _cpu_flags() -> frozenset[str]:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("flags"):
-                    return frozenset(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return frozenset()
 
 
 def bf16_native(device: torch.device) -> bool:
@@ -45,7 +33,7 @@ def bf16_native(device: torch.device) -> bool:
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
     if device.type == "cpu":
-        native = {"avx512_bf16", "amx_bf16"} & _cpu_flags()
+        native = {"avx512_bf16", "amx_bf16"} & cpu_flags()
         return torch.backends.mkldnn.is_available() and bool(native)
     return False
 

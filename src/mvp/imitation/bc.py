@@ -34,6 +34,7 @@ import torch
 from torch import nn
 
 from mvp.imitation.demos import DemoError, DemoSet, read_demos, shard_frames
+from mvp.machine import machine_info
 from mvp.runs.checkpoint import CheckpointError, save_checkpoint
 from mvp.runs.checks import check_numbers
 from mvp.runs.errors import NonFiniteLossError
@@ -316,6 +317,7 @@ def train(cfg: BCConfig) -> dict[str, Any]:
         "encoder": cfg.encoder or None,
         **demos_info,
         "seconds": time.perf_counter() - start,
+        "machine": machine_info(encoder_precision=None if encoder is None else encoder.precision),
     }
     write_json(run_dir, SUMMARY, summary)
     return {**summary, "run_dir": run_dir}
@@ -442,4 +444,4 @@ def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[s
         return mean.clamp(-1.0, 1.0)
 
     progress = {"step": int(ckpt["step"]), "demos": int(ckpt["demos"]["train_episodes"])}
-    return Actor(setup, env, act, progress)
+    return Actor(setup, env, act, progress, None if encoder is None else encoder.precision)

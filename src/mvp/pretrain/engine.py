@@ -17,6 +17,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader
 
 from mvp.encoders.frozen import bf16_native
+from mvp.machine import machine_info
 from mvp.pretrain.data import (
     CROP_SCALES,
     DataKind,
@@ -558,6 +559,7 @@ class Pretrainer:
             "precision": "bf16" if self.bf16 else "fp32",
             "wall_clock_s": time.perf_counter() - start,
             "run_dir": cfg.run_dir,
+            "machine": machine_info(self.device),
         }
         if is_main:
             write_json(cfg.run_dir, SUMMARY, summary)

@@ -24,6 +24,7 @@ import torch
 from mvp.envs import EpisodeQuota, PixMCEnv
 from mvp.envs.tasks import Task, make_task, parse_task_options
 from mvp.files import write_text_atomic
+from mvp.machine import machine_info
 from mvp.rl.build import build_model, make_run_env, model_obs, restore_and_check_encoder
 from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.networks import ActorCritic
@@ -85,6 +86,9 @@ class Actor(NamedTuple):
     progress: dict[str, int]
     """Where the run was when its checkpoint was written (iteration and env steps for PPO;
     gradient steps and demonstrations for behaviour cloning)."""
+    precision: str | None = None
+    """What the frozen encoder computes its features in here ("fp32", "bf16"; None: no
+    encoder), which `--encoder-dtype auto` resolves per machine."""
 
 
 ACTOR_LOADERS: dict[str, str] = {
@@ -179,7 +183,8 @@ def ppo_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[
         return model.act(model_obs(obs, encoder), deterministic=deterministic)[0]
 
     progress = {"iteration": ckpt["iteration"], "env_steps": ckpt["env_steps"]}
-    return Actor(TaskSetup.of_config(cfg), env, act, progress)
+    precision = None if encoder is None else encoder.precision
+    return Actor(TaskSetup.of_config(cfg), env, act, progress, precision)
 
 
 @torch.no_grad()
@@ -257,7 +262,7 @@ def _evaluate(
     stem = os.path.join(run_dir, _stem(sample, options, name))
     if os.path.isdir(run_dir):  # (a missing folder: load_policy says there is no checkpoint)
         check_writable(run_dir, os.path.basename(stem) + ".json")
-    setup, env, act, progress = load_actor(run_dir, quota.num_envs, seed, options)
+    setup, env, act, progress, precision = load_actor(run_dir, quota.num_envs, seed, options)
     try:
         obs = env.reset(seed=seed)
         at_reset = env.points_in_view()  # each env's current episode's, from its reset
@@ -318,6 +323,7 @@ def _evaluate(
         "in_view_at_reset": success_by_view(successes, in_view),
         **progress,
         "seconds": round(time.perf_counter() - start, 2),
+        "machine": machine_info(env.device, encoder_precision=precision),
     }
     write_text_atomic(stem + ".json", json.dumps(result, indent=2) + "\n")
     if frames:

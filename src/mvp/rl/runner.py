@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from mvp.machine import machine_info
 from mvp.rl.build import (
     build_model,
     check_encoder,
@@ -152,6 +153,8 @@ class Runner:
         self.iteration = 0
         self.env_steps = 0
         self.train_time_s = 0.0  # training wall-clock over all sessions of a resumed run
+        self.machine = machine_info(self.device)
+        self.machines_before: list[dict[str, Any]] = []  # earlier sessions' (a resumed run)
         self.init_source: dict[str, Any] | None = None
         if checkpoint is not None:
             self._restore(checkpoint)
@@ -202,6 +205,7 @@ class Runner:
             **(ranks[0] if ranks else self._rank_state()),
             "train_time_s": self.train_time_s,
             "init_from": self.init_source,
+            "machines": [*self.machines_before, self.machine],
         }
         if ranks:  # only gathered when there are several
             payload["ranks"] = ranks
@@ -288,6 +292,8 @@ class Runner:
             ckpt["ppo_epoch"],
         )
         self.train_time_s = float(ckpt.get("train_time_s", 0.0))
+        # (a checkpoint from before machines were kept: none known)
+        self.machines_before = [m for m in ckpt.get("machines", ()) if m != self.machine]
         own = self._own_state(ckpt)
         if own is None:
             # Envs from reset, generators as seeded for this rank; rank 0's episode windows,
@@ -478,6 +484,10 @@ class Runner:
             # runs of one study on other machines can differ here.
             "encoder": self.encoder_identity,
             "encoder_precision": None if self.encoder is None else self.encoder.precision,
+            # Where it trained (CPU and its flags, threads, versions, commit): the machine of
+            # this session, and of each earlier session of a resumed run that differs from it.
+            "machine": self.machine,
+            "machines_before": [m for m in self.machines_before if m != self.machine],
         }
         if main:
             write_json(cfg.run_dir, SUMMARY, summary)

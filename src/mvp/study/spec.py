@@ -17,6 +17,7 @@ behaviour cloning) as one typed, validated TOML file, expanded into ordinary run
     [encoders]                           # label = encoder, for obs = "pixels"
     mae = "vit_patch8.mae_pixmc_cpu_tiny"
     random = { encoder = "vit_patch8.mae_pixmc_cpu_tiny", random = true }
+    maebf16 = { encoder = "vit_patch8.mae_pixmc_cpu_tiny", dtype = "bf16" }   # feature precision
     state = "state"                      # the oracle state beside them (its runs: --obs state)
 
     [bc]                                 # method = "bc"
@@ -75,6 +76,8 @@ class Encoder:
     encoder: str
     random: bool = False
     path: str = ""
+    dtype: str = "auto"
+    """The features' precision (`mvp train --encoder-dtype`): auto, fp32 or bf16."""
 
     @property
     def is_state(self) -> bool:
@@ -141,6 +144,9 @@ class Study:
         """What the study's runs are (everything but the executor), as plain data."""
         d = dataclasses.asdict(self)
         del d["executor"]
+        for enc in d["encoders"]:  # (studies from before `dtype` keep their definition)
+            if enc["dtype"] == "auto":
+                del enc["dtype"]
         return d
 
     def definition_hash(self) -> str:
@@ -228,6 +234,8 @@ class Run:
                 enc += ["--encoder-path", self.encoder.path]
             if self.encoder.random:
                 enc += ["--encoder-random"]
+            if self.encoder.dtype != "auto":
+                enc += ["--encoder-dtype", self.encoder.dtype]
         if s.method == "bc":
             assert demos_dir is not None and self.demos is not None
             argv = [
@@ -458,13 +466,19 @@ def _encoders(table: Any, obs: str) -> tuple[Encoder, ...]:
         if isinstance(value, str):
             value = {"encoder": value}
         _typed(value, dict, f"encoders.{label}")
-        _check_keys(value, {"encoder", "random", "path"}, f"encoders.{label}")
+        _check_keys(value, {"encoder", "random", "path", "dtype"}, f"encoders.{label}")
         enc = Encoder(
             label,
             _typed(value.get("encoder", ""), str, f"encoders.{label}.encoder"),
             _typed(value.get("random", False), bool, f"encoders.{label}.random"),
             _typed(value.get("path", ""), str, f"encoders.{label}.path"),
+            _typed(value.get("dtype", "auto"), str, f"encoders.{label}.dtype"),
         )
+        if enc.dtype not in ("auto", "fp32", "bf16"):
+            raise StudyError(
+                f"encoders.{label}.dtype: {enc.dtype!r} is not a feature precision; give "
+                '"auto", "fp32" or "bf16"'
+            )
         if enc.is_state:
             out.append(enc)
             continue
