@@ -113,7 +113,7 @@ def machine_info(device: Any = None, **extra: Any) -> dict[str, Any]:
         "gpu": gpu,
         "platform": platform.platform(),
         "python": platform.python_version(),
-        "torch": torch.__version__,
+        "torch": str(torch.__version__),  # (a TorchVersion: a checkpoint holds plain values)
         "mujoco": _mujoco_version(),
         "mvp": __version__,
         "commit": code_commit(),
