@@ -19,6 +19,7 @@ from timm.models.vision_transformer import VisionTransformer
 
 from mvp.cli import main
 from mvp.encoders import read_encoder_metadata
+from mvp.pretrain.data import make_synthetic_images
 from mvp.pretrain.engine import (
     PretrainConfig,
     Pretrainer,
@@ -283,3 +284,63 @@ def test_image_size_sets_the_token_count_through_to_the_frozen_encoder(
     assert build_mae("cpu_tiny").arch.img_size == 64
     with pytest.raises(ValueError, match="not a multiple of cpu_tiny's patch size 8"):
         Pretrainer(tiny_config(images, tmp_path / "bad", image_size=36))
+
+
+def test_held_out_loss_is_logged_with_fixed_masks_and_leaves_training_as_it_was(
+    images: pathlib.Path, tmp_path
+) -> None:
+    held = tmp_path / "held"
+    make_synthetic_images(held, 6, 64, seed=5)
+    plain = Pretrainer(tiny_config(images, tmp_path / "plain", steps=4))
+    plain.train()
+    scored = Pretrainer(
+        tiny_config(images, tmp_path / "scored", steps=4, val_data=(str(held),), val_every=2)
+    )
+    assert scored.held_out is not None and scored.held_out.shape == (6, 3, 64, 64)
+    before = scored.held_out_loss()
+    assert before == scored.held_out_loss()  # the same masks every time
+    summary = scored.train()
+    got = rows(tmp_path / "scored")
+    # Scored at steps 2 and 4 (the end); the rows between carry the key, empty.
+    assert [r["val_loss"] is not None for r in got] == [False, True, False, True]
+    assert summary["final_val_loss"] == got[-1]["val_loss"] != before
+    assert summary["val_images"] == 6
+    # Scoring draws its own masks: the training losses are those of a run without it.
+    assert [r["loss"] for r in got] == [r["loss"] for r in rows(tmp_path / "plain")]
+    header = (tmp_path / "scored" / "metrics.csv").read_text().splitlines()[0]
+    assert "val_loss" in header.split(",")
+
+
+def test_held_out_images_come_in_order_and_are_counted(images: pathlib.Path) -> None:
+    from mvp.pretrain.data import held_out_images
+
+    first = held_out_images([str(images)], 32, 3)
+    assert first.shape == (3, 3, 32, 32)
+    assert torch.equal(first, held_out_images([str(images)], 32, 5)[:3])
+    assert len(held_out_images([str(images)], 32, 100)) == 16  # all there are
+
+
+TINY_IMAGENET = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data" / "tiny-imagenet"
+
+
+@pytest.mark.skipif(
+    not (TINY_IMAGENET / "val-0000.tar").exists(),
+    reason=f"the real photographs are not here ({TINY_IMAGENET}: Tiny ImageNet shards)",
+)
+def test_real_photograph_shards_train_with_the_validation_shard_held_out(tmp_path) -> None:
+    # The shards as they are: JPEG members, ~3 % greyscale (read as RGB).
+    cfg = tiny_config(
+        pathlib.Path(TINY_IMAGENET / "train-0000.tar"),
+        tmp_path / "run",
+        steps=2,
+        batch_size=8,
+        tar_images=10_100,
+        val_data=(str(TINY_IMAGENET / "val-0000.tar"),),
+        val_images=64,
+        val_every=2,
+    )
+    trainer = Pretrainer(cfg)
+    assert trainer.held_out.shape == (64, 3, 64, 64)
+    summary = trainer.train()
+    assert summary["bad_images"] == 0
+    assert np.isfinite(summary["final_loss"]) and np.isfinite(summary["final_val_loss"])

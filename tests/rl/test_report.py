@@ -6,6 +6,8 @@ import dataclasses
 import json
 import os
 
+import pytest
+
 from mvp.cli import main as cli_main
 from mvp.rl import report as oracle_report
 from mvp.rl.ppo import PPOConfig
@@ -162,3 +164,53 @@ def test_run_and_record_names_the_report_reads() -> None:
     others += ["FrankaReach-v1-pixels-maepixmc-s0.json", "Nothing-state-s0.json"]
     for name in others:
         assert not oracle_report._RECORD_NAME.fullmatch(name), name
+
+
+def test_study_report_splits_rows_by_machine_and_precision(tmp_path) -> None:
+    from mvp.machine import machine_info
+    from mvp.rl.records import write_record
+    from mvp.study.report import report
+    from mvp.study.spec import StudyError
+
+    runs, records = tmp_path / "runs", tmp_path / "records"
+    records.mkdir()
+    here = machine_info()
+    native = here | {"cpu": "Test CPU", "cpu_flags": ["avx2", "avx512f", "avx512_bf16"]}
+    other = here | {"cpu": "Test CPU", "cpu_flags": ["avx2"]}
+    made = [  # (seed, machine, precision, success); the last made before records named it
+        (0, native, "bf16", 0.7),
+        (1, native, "fp32", 0.4),
+        (2, other, "fp32", 0.5),
+        (3, None, "fp32", 0.3),
+    ]
+    for seed, machine, precision, rate in made:
+        name = f"FrankaReach-v1-pixels-mae-s{seed}"
+        _run(runs, name, "FrankaReach", evaluated=True, task_version=1, obs="pixels", seed=seed)
+        summary = {"encoder_precision": precision} | ({"machine": machine} if machine else {})
+        (runs / name / "summary.json").write_text(json.dumps(summary))
+        result = json.loads((runs / name / "eval.json").read_text()) | {"success_rate": rate}
+        (runs / name / "eval.json").write_text(json.dumps(result))
+        write_record(str(runs / name), str(records / f"{name}.json"))
+
+    def table(*split_by: str) -> dict[str, list[float]]:
+        data = report(str(records), str(tmp_path / "out"), reps=10, split_by=split_by)
+        return {r["encoder"]: r["success"] for r in data["table"]}
+
+    assert list(table().values()) == [[0.7, 0.4, 0.5, 0.3]]  # one row without a split
+    enc = ""  # (the fake configs name no encoder)
+    assert table("precision") == {
+        f"{enc} [precision bf16]": [0.7],
+        f"{enc} [precision fp32]": [0.4, 0.5, 0.3],
+    }
+    assert table("cpu", "precision") == {
+        f"{enc} [cpu Test CPU (bf16), precision bf16]": [0.7],
+        f"{enc} [cpu Test CPU (bf16), precision fp32]": [0.4],
+        f"{enc} [cpu Test CPU, precision fp32]": [0.5],
+        f"{enc} [cpu unknown, precision fp32]": [0.3],
+    }
+    commit = here["commit"][:10] if here["commit"] else "unknown"
+    assert f"{enc} [commit {commit}" in next(iter(table("commit")))
+    with pytest.raises(StudyError, match="cannot split by gpu_colour; choose among: cpu, flags"):
+        table("gpu_colour")
+    with pytest.raises(StudyError, match="--reps must be at least 1"):
+        report(str(records), str(tmp_path / "out"), reps=0)

@@ -123,6 +123,11 @@ class StudyReportConfig:
     study folder's finished runs write theirs there first; the report is then the study's runs
     recorded there, made on this machine or another, and no other run of that folder. SOURCE
     may then be the study file itself."""
+    split_by: tuple[str, ...] = ()
+    """Split the rows by where and how the runs ran: cpu (the CPU model and whether it has
+    native bf16), flags (its speed and numerics flags), precision (the encoder's features:
+    fp32, bf16), commit, threads, torch, mujoco; e.g. `--split-by cpu precision`. Runs whose
+    records predate these facts say "unknown"."""
 
 
 def _report_dir(source: str) -> str:
@@ -139,7 +144,9 @@ def main_report(cfg: StudyReportConfig) -> None:
         print(f"wrote {len(paths)} run records into {cfg.records}")
     out = cfg.out or _report_dir(cfg.source)
     version = None if cfg.version == -1 else cfg.version
-    data = report(cfg.source, out, version, cfg.reps, records=cfg.records or None)
+    data = report(
+        cfg.source, out, version, cfg.reps, records=cfg.records or None, split_by=cfg.split_by
+    )
     with open(os.path.join(out, "report.md")) as f:
         print(f.read(), end="")
     print(f"wrote {out}/report.md, report.json" + "".join(f", {p}" for p in data["figures"]))

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 import torch
 from PIL import Image, ImageDraw, ImageFilter
-from torch.utils.data import Dataset, IterableDataset, Sampler, get_worker_info
+from torch.utils.data import DataLoader, Dataset, IterableDataset, Sampler, get_worker_info
 from torchvision import transforms
 
 from mvp.encoders.weights import IMAGENET_MEAN, IMAGENET_STD
@@ -387,6 +387,23 @@ def build_dataset(
             raise FileNotFoundError(f"no images at {p}")
         files.extend(found)
     return ImageFiles(files, transform, seed)
+
+
+def held_out_images(sources: Sequence[str], img_size: int, count: int) -> torch.Tensor:
+    """The first `count` readable images of `sources` (as for `build_dataset`, in their order),
+    resized and centre-cropped to `img_size` and normalised: (N, 3, S, S), for a held-out loss."""
+    dataset = build_dataset(sources, "auto", eval_transform(img_size), shuffle_buffer=1)
+    loader = DataLoader(dataset, batch_size=min(count, 250), collate_fn=collate, num_workers=0)
+    chunks: list[torch.Tensor] = []
+    have = 0
+    for imgs, _ in loader:
+        chunks.append(imgs[: count - have])
+        have += len(chunks[-1])
+        if have >= count:
+            break
+    if not have:
+        raise FileNotFoundError(f"no readable held-out images at {', '.join(sources)}")
+    return torch.cat(chunks)
 
 
 # -- video frames ----------------------------------------------------------------------------------

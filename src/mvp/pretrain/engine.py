@@ -25,6 +25,7 @@ from mvp.pretrain.data import (
     ImageFiles,
     build_dataset,
     collate,
+    held_out_images,
     stable_seed,
     train_transform,
 )
@@ -63,8 +64,11 @@ class PretrainConfig:
     """How to read `data`; auto: .tar/glob/folder with .tar files = tar, other file = list."""
     crop: Literal["imagenet", "hoi"] = "imagenet"
     """RandomResizedCrop scale preset: imagenet 0.2-1.0, hoi 0.1-0.75 (MVP's HOI frames)."""
-    model: Literal["cpu_tiny", "vit_tiny", "vit_small", "vit_base", "vit_large"] = "vit_small"
-    """Size: cpu_tiny (64 px, patch 8, 128 x 4, decoder 64 x 2; minutes on a CPU), vit_tiny
+    model: Literal["cpu_tiny", "cpu_tiny_p16", "vit_tiny", "vit_small", "vit_base", "vit_large"] = (
+        "vit_small"
+    )
+    """Size: cpu_tiny (64 px, patch 8, 128 x 4, decoder 64 x 2; minutes on a CPU), cpu_tiny_p16
+    (the same at 128 px with patch 16: the same 64 tokens), vit_tiny
     (ViT-Ti/16 at 64 px: 192 x 12, 3 heads, decoder 128 x 4), or ViT-S/B/L/16 at 224 px with the
     paper's decoder (512 x 8 x 16 heads)."""
     image_size: int = 0
@@ -110,6 +114,16 @@ class PretrainConfig:
     """Images held to shuffle tar shards across their members."""
     tar_images: int = 0
     """Images in the tar shards (sets the epoch length); 0 counts them from the tar headers."""
+    val_data: tuple[str, ...] = ()
+    """Held-out images (sources as for `data`, e.g. a validation shard): their MAE loss, with
+    fixed masks and no augmentation (resize, centre crop), is logged as `val_loss` every
+    `val_every` steps, so that one can see when training stops paying. None of them is trained
+    on; give other images than `data`."""
+    val_images: int = 1000
+    """How many of the held-out images to score (the first ones, in their order)."""
+    val_every: int = 250
+    """Optimizer steps between held-out losses (and one at the end); rounded up to a multiple
+    of `log_every`, since the loss is logged in a metrics row."""
     seed: int = 0
     """Seed of the initial weights, the data order, the crops and the masks."""
     run_dir: str = ""
@@ -137,6 +151,8 @@ class PretrainConfig:
                 "shuffle_buffer",
                 "checkpoint_every",
                 "log_every",
+                "val_images",
+                "val_every",
             ),
             non_negative=(
                 "warmup_epochs",
@@ -267,6 +283,13 @@ class Pretrainer:
             self.dist.rank,
             self.dist.world_size,
             cfg.shuffle_buffer,
+        )
+        # Held-out images, decoded once (rank 0 scores them: the others go on to the next step
+        # and wait for it in the gradient all-reduce).
+        self.held_out = (
+            held_out_images(cfg.val_data, img_size, cfg.val_images)
+            if cfg.val_data and self.dist.is_main
+            else None
         )
         self.sampler: EpochSampler | None = None
         if isinstance(self.dataset, ImageFiles):
@@ -454,6 +477,29 @@ class Pretrainer:
         self.epoch += 1
         self.batch_in_epoch = 0
 
+    @torch.no_grad()
+    def held_out_loss(self) -> float | None:
+        """The MAE loss on the held-out images (rank 0; None elsewhere or without them), with
+        the same masks at every call (seeded apart from training's), in the training
+        precision. The global generator is left as it was."""
+        if self.held_out is None:
+            return None
+        autocast = (
+            torch.autocast(self.device.type, dtype=torch.bfloat16) if self.bf16 else nullcontext()
+        )
+        state = torch.get_rng_state()
+        total, count = 0.0, 0
+        try:
+            torch.manual_seed(stable_seed(self.cfg.seed, 0x5EED, len(self.held_out)))
+            for chunk in self.held_out.split(250):
+                with autocast:
+                    loss, _, _ = self.model(chunk.to(self.device))
+                total += float(loss) * chunk.shape[0]  # (every image has as many masked patches)
+                count += chunk.shape[0]
+        finally:
+            torch.set_rng_state(state)
+        return total / count
+
     # -- the run -----------------------------------------------------------------------------------
     def _collect_bad(self) -> list[tuple[str, str]]:
         """Counts the unreadable files met since the last call on all ranks; returns the
@@ -496,9 +542,11 @@ class Pretrainer:
         t_log = time.perf_counter()
         images_at_log = self.images_seen
         start = time.perf_counter()
+        val_every = -(-cfg.val_every // cfg.log_every) * cfg.log_every  # a multiple of log_every
+        val_loss: float | None = None
 
         def on_step(loss: float, lr: float) -> None:
-            nonlocal t_log, images_at_log, last_row
+            nonlocal t_log, images_at_log, last_row, val_loss
             window.append(loss)
             if bar:
                 bar.update(1)
@@ -517,6 +565,12 @@ class Pretrainer:
                     "bad_files": len(self.bad_files),
                     "time": now - start,
                 }
+                if self.held_out is not None:
+                    # Every row has the key (None between scorings), so metrics.csv has its column.
+                    scored = self.step % val_every == 0 or self.step == stop
+                    last_row["val_loss"] = self.held_out_loss() if scored else None
+                    val_loss = last_row["val_loss"] if scored else val_loss
+                    now = time.perf_counter()  # (scoring is not training time)
                 window.clear()
                 t_log, images_at_log = now, self.images_seen
                 if log:
@@ -550,6 +604,8 @@ class Pretrainer:
             "data_passes": self.epoch,
             # (a resume with nothing left to train, killed before its summary: the last row)
             "final_loss": (last_row or metrics_row(cfg.run_dir, "step", self.step)).get("loss"),
+            "final_val_loss": val_loss,
+            "val_images": None if self.held_out is None else len(self.held_out),
             "images_seen": self.images_seen,
             "bad_images": self.bad_images,
             "bad_files": len(self.bad_files),

@@ -51,6 +51,19 @@ MAE_PRESETS: dict[str, MAEArch] = {
         decoder_depth=2,
         decoder_num_heads=4,
     ),
+    # cpu_tiny's widths with patch 16 at 128 px: the same 64 tokens (so about the same cost per
+    # image), each pixel a quarter of a patch where it was a sixteenth: a small goal in view
+    # covers four times the pixels.
+    "cpu_tiny_p16": MAEArch(
+        img_size=128,
+        patch_size=16,
+        embed_dim=128,
+        depth=4,
+        num_heads=4,
+        decoder_embed_dim=64,
+        decoder_depth=2,
+        decoder_num_heads=4,
+    ),
     # ViT-Ti/16 (192 x 12, 3 heads) at 64 px, the other CPU encoder: 16 tokens, 4 visible.
     "vit_tiny": MAEArch(
         img_size=64,

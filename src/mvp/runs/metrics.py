@@ -66,7 +66,7 @@ class MetricsLog:
             writer.writerow(row)
         if self.tb is not None:
             for k, v in row.items():
-                if k != self.index:
+                if k != self.index and v is not None:  # (None: not measured at this row)
                     self.tb.add_scalar(k, v, int(row[self.x]))
 
     def close(self) -> None:

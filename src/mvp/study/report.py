@@ -17,12 +17,14 @@ from __future__ import annotations
 import glob
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from mvp.files import write_text_atomic
+from mvp.machine import machine_label
 from mvp.study.spec import StudyError
 
 
@@ -43,6 +45,52 @@ class Result:
     by_view: dict[str, Any] | None = None
     """The evaluation's success split by whether each point of interest began in the wrist
     image (`in_view_at_reset` of `mvp eval`; None where the evaluation has none)."""
+    facts: dict[str, str] = field(default_factory=dict)
+    """Where and how it ran, one value per SPLITS key ("unknown" where its record predates
+    records saying so), for `--split-by`."""
+
+
+def _commit(machine: dict[str, Any]) -> str:
+    commit = machine.get("commit")
+    return "unknown" if not commit else commit[:10] + ("+dirty" if "+dirty" in commit else "")
+
+
+SPLITS: dict[str, Any] = {
+    "cpu": lambda m, s: machine_label(m),
+    "flags": lambda m, s: " ".join(m.get("cpu_flags") or ()) or "unknown",
+    "precision": lambda m, s: s.get("encoder_precision") or ("none" if m else "unknown"),
+    "commit": lambda m, s: _commit(m),
+    "threads": lambda m, s: str(m.get("torch_threads", "unknown")),
+    "torch": lambda m, s: str(m.get("torch", "unknown")),
+    "mujoco": lambda m, s: str(m.get("mujoco", "unknown")),
+}
+"""What a table can be split by (`mvp study report --split-by`), from a run's summary: its
+machine (`mvp.machine`: the CPU and its bf16 flag, the speed and numerics flags, the commit,
+threads, versions) and the feature precision it used. A record from before summaries named
+their machine says "unknown" (its precision is known where its summary gives it)."""
+
+
+def run_facts(summary: dict[str, Any] | None) -> dict[str, str]:
+    """A run summary's SPLITS values."""
+    summary = summary or {}
+    machine = summary.get("machine") or {}
+    return {k: f(machine, summary) for k, f in SPLITS.items()}
+
+
+def split_results(results: list[Result], split_by: Sequence[str]) -> list[Result]:
+    """The results with their encoder labels extended by the `split_by` facts, so that runs
+    that differ in them fall into separate rows, curves and aggregates."""
+    unknown = [k for k in split_by if k not in SPLITS]
+    if unknown:
+        raise StudyError(f"cannot split by {', '.join(unknown)}; choose among: {', '.join(SPLITS)}")
+    if not split_by:
+        return results
+    return [
+        replace(
+            r, encoder=r.encoder + " [" + ", ".join(f"{k} {r.facts[k]}" for k in split_by) + "]"
+        )
+        for r in results
+    ]
 
 
 def _rows(path: str) -> list[dict[str, Any]]:
@@ -85,6 +133,7 @@ def study_results(study_dir: str) -> list[Result]:
                 source=folder,
                 curve=_rows(folder) if method == "ppo" else [],
                 by_view=ev.get("in_view_at_reset") if ev else None,
+                facts=run_facts(json_or_none(os.path.join(folder, "summary.json"))),
             )
         )
     return out
@@ -126,6 +175,7 @@ def _result_of_record(record: dict[str, Any], path: str) -> Result:
         source=path,
         curve=record_rows(record),
         by_view=ev.get("in_view_at_reset") if ev else None,
+        facts=run_facts(record.get("summary")),
     )
 
 
@@ -218,10 +268,16 @@ def report(
     version: int | None = None,
     reps: int = 2000,
     records: str | None = None,
+    split_by: Sequence[str] = (),
 ) -> dict:
     """Write the report of `source` (a study folder or a folder of records) into `out`; with
-    `records`, of the study `source` (its folder or its file) from its runs' records there."""
+    `records`, of the study `source` (its folder or its file) from its runs' records there.
+    `split_by`: SPLITS keys (machine, precision, commit, ...) whose values split the rows."""
     from mvp.envs.tasks import VERSION
+
+    if reps < 1:
+        raise StudyError(f"--reps must be at least 1 bootstrap resample, not {reps}")
+    split_results([], split_by)  # unknown keys: an error before anything is read
 
     if records:
         results = study_record_results(source, records)
@@ -237,7 +293,7 @@ def report(
     else:
         raise StudyError(f"no study folder or records folder at {source}")
     version = VERSION if version is None else version
-    results = [r for r in results if r.version == version]
+    results = split_results([r for r in results if r.version == version], split_by)
     evaluated = [r for r in results if r.success is not None]
     if not evaluated:
         raise StudyError(
@@ -278,6 +334,7 @@ def report(
     data = {
         "source": source,
         "version": version,
+        "split_by": list(split_by),
         "table": table,
         "aggregates": aggregates,
         "figures": [p for p in (curves, profiles) if p],
