@@ -1,6 +1,6 @@
 """The render worker process of mvp.envs.render_proc (`python -m mvp._render_worker FD...`):
-imports only numpy, mujoco and PyOpenGL, so that it starts in well under a second and holds no
-torch. Its protocol is described in mvp.envs.render_proc."""
+imports only numpy, mujoco, PyOpenGL and mvp._frustum (frustum culling), so that it starts in
+well under a second and holds no torch. Its protocol is described in mvp.envs.render_proc."""
 
 from __future__ import annotations
 
@@ -31,6 +31,11 @@ def _child(argv: list[str]) -> None:
         frames = np.frombuffer(mmap.mmap(frames_fd, n * h * w * 3), np.uint8).reshape(n, h, w, 3)
         data = mujoco.MjData(model)
         renderer = mujoco.Renderer(model, h, w)
+        culler = None
+        if setup.get("cull", True):
+            from mvp._frustum import FrustumCuller
+
+            culler = FrustumCuller(model, setup["camera"], h, w)  # this process's own model
         info = gl_strings()
     except Exception as err:
         outbox.send_bytes(
@@ -55,6 +60,8 @@ def _child(argv: list[str]) -> None:
                         data.mocap_pos[:] = s[nq : nq + 3 * nm].reshape(nm, 3)
                         data.mocap_quat[:] = s[nq + 3 * nm :].reshape(nm, 4)
                     mujoco.mj_fwdPosition(model, data)
+                    if culler is not None:
+                        culler.cull(data)
                     renderer.update_scene(data, camera=camera)
                     renderer.render(out=frames[i])
             except Exception:

@@ -308,3 +308,75 @@ def test_render_processes_end_with_the_process_that_made_them() -> None:
         time.sleep(0.1)
     alive = [p for p in pids if running(p)]
     assert not alive, f"render processes {alive} outlived their env's process"
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_culling_hides_what_the_wrist_camera_cannot_see_and_no_pixel_changes(task: str) -> None:
+    """Frustum culling (mvp._frustum) hides the geoms whose bounding sphere is outside the wrist
+    camera's view: at reset and mid-episode, at 64 and 224 px, the frame is bit-identical to
+    the one drawn with every geom, and fewer geoms are drawn."""
+    import copy
+
+    from mvp._frustum import HIDDEN_GROUP, FrustumCuller
+
+    with PixMCEnv(task, 2, obs=("state",), seed=4) as env:
+        env.reset(seed=4)
+        datas = [mujoco.MjData(env.model) for _ in range(2)]
+        for d, own in zip(datas, env.datas, strict=True):  # the reset pose
+            mujoco.mj_copyData(d, env.model, own)
+        for a in np.random.default_rng(1).uniform(-1, 1, (25, 2, env.action_dim)):
+            env.step(a)
+        datas += env.datas  # and 25 steps later
+        for size in (64, 224):
+            model = copy.copy(env.model)
+            culler = FrustumCuller(model, "wrist", size, size)
+            assert culler.enabled
+            plain = make_renderer(env.model, size, size)
+            culled = make_renderer(model, size, size)
+            try:
+                for d in datas:
+                    plain.update_scene(d, camera="wrist")
+                    want = plain.render().copy()
+                    hidden = culler.cull(d)
+                    culled.update_scene(d, camera="wrist")
+                    assert culled.scene.ngeom < plain.scene.ngeom  # fewer draws
+                    assert (model.geom_group == HIDDEN_GROUP).sum() == (~hidden).sum()
+                    np.testing.assert_array_equal(culled.render(), want)
+            finally:
+                plain.close()
+                culled.close()
+
+
+def test_culled_env_frames_are_the_unculled_ones_on_processes_and_threads(monkeypatch) -> None:
+    frames = {}
+    for mode, cull in (("processes", False), ("processes", True), ("threads", True)):
+        monkeypatch.setenv("MVP_RENDER_WORKERS", mode)
+        with PixMCEnv(
+            "KukaReach", 3, obs=("pixels",), image_size=32, num_workers=2, cull=cull
+        ) as env:
+            out = [env.reset(seed=1)["pixels"].numpy()]
+            for a in np.random.default_rng(0).uniform(-1, 1, (3, 3, env.action_dim)):
+                out.append(env.step(a)[0]["pixels"].numpy())
+            frames[(mode, cull)] = np.stack(out)
+            assert np.all(env.model.geom_group < 5)  # the env's own model is left as it was
+    reference = frames[("processes", False)]
+    assert reference.std() > 1
+    for key, got in frames.items():
+        np.testing.assert_array_equal(got, reference, err_msg=str(key))
+
+
+def test_culling_stands_aside_where_unseen_geoms_can_change_pixels() -> None:
+    from mvp._frustum import FrustumCuller
+
+    xml = """<mujoco><visual><quality shadowsize="1024"/></visual><worldbody>
+      <light pos="0 0 3" castshadow="true"/><camera name="c" pos="0 0 2"/>
+      <geom size="0.1"/><geom pos="5 0 0" size="0.1"/></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    assert not FrustumCuller(model, "c", 32, 32).enabled  # a shadow from out of view
+    model = mujoco.MjModel.from_xml_string(xml.replace('castshadow="true"', 'castshadow="false"'))
+    culler = FrustumCuller(model, "c", 32, 32)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    assert culler.enabled and culler.cull(data).tolist() == [True, False]
+    with pytest.raises(ValueError, match="no camera named 'wrist'"):
+        FrustumCuller(model, "wrist", 32, 32)

@@ -32,6 +32,10 @@ class EnvBenchConfig:
     workers: tuple[int, ...] = (0,)
     """Render/physics worker threads, one measurement each (0: the usable cores): e.g.
     `--workers 1 2 4 8 14` for the scaling curve of a many-core machine."""
+    cull: tuple[bool, ...] = (True,)
+    """Pixel envs with frustum culling of the wrist frames (`PixMCEnv(cull=...)`: the same
+    pixels, fewer draws) and/or without, one row each: `--cull True False` measures what it
+    saves, in one run."""
     out: str = "out/bench_env.json"
     """Where the JSON results are written."""
 
@@ -85,7 +89,7 @@ def run(cfg: EnvBenchConfig) -> dict:
     rng = np.random.default_rng(0)
     rows = []
     print(
-        f"{'task':<14}{'workers':>8}{'envs':>6}{'obs':>12}{'env-steps/s':>14}{'ref frames/s':>14}"
+        f"{'task':<14}{'workers':>8}{'envs':>6}{'obs':>16}{'env-steps/s':>14}{'ref frames/s':>14}"
         f"{'env/ref':>9}"
     )
     for task, count in ((t, w) for t in tasks for w in cfg.workers):
@@ -96,29 +100,34 @@ def run(cfg: EnvBenchConfig) -> dict:
                 task, cfg.reference_envs, obs=("pixels",), image_size=size, num_workers=workers
             ) as env:
                 refs[size] = _reference_fps(env, cfg.seconds)
-        for n in cfg.num_envs:
-            for size in (None, *cfg.image_sizes):
-                obs = ("state",) if size is None else ("pixels", "proprio")
-                with PixMCEnv(task, n, obs=obs, image_size=size or 64, num_workers=workers) as env:
-                    sps = _steps_per_second(env, cfg.seconds, rng)
-                    used = env.num_workers
-                ref = refs.get(size)
-                row = {
-                    "task": task,
-                    "workers": used,
-                    "num_envs": n,
-                    "obs": "state" if size is None else f"pixels{size}",
-                    "env_steps_per_s": round(sps, 1),
-                    "reference_frames_per_s": round(ref, 1) if ref else None,
-                    "ratio_to_reference": round(sps / ref, 3) if ref else None,
-                }
-                rows.append(row)
-                print(
-                    f"{task:<14}{row['workers']:>8}{n:>6}{row['obs']:>12}{sps:>14.0f}"
-                    f"{(f'{ref:.0f}' if ref else '-'):>14}"
-                    f"{(f'{sps / ref:.2f}' if ref else '-'):>9}",
-                    flush=True,
-                )
+        cases = [(n, None, True) for n in cfg.num_envs]  # (envs, image size, cull)
+        cases += [(n, s, c) for n in cfg.num_envs for s in cfg.image_sizes for c in cfg.cull]
+        for n, size, cull in sorted(cases, key=lambda c: (c[0], c[1] or 0, not c[2])):
+            obs = ("state",) if size is None else ("pixels", "proprio")
+            with PixMCEnv(
+                task, n, obs=obs, image_size=size or 64, num_workers=workers, cull=cull
+            ) as env:
+                sps = _steps_per_second(env, cfg.seconds, rng)
+                used = env.num_workers
+            ref = refs.get(size)
+            name = "state" if size is None else f"pixels{size}" + ("" if cull else "-nocull")
+            row = {
+                "task": task,
+                "workers": used,
+                "num_envs": n,
+                "obs": name,
+                "cull": None if size is None else cull,
+                "env_steps_per_s": round(sps, 1),
+                "reference_frames_per_s": round(ref, 1) if ref else None,
+                "ratio_to_reference": round(sps / ref, 3) if ref else None,
+            }
+            rows.append(row)
+            print(
+                f"{task:<14}{row['workers']:>8}{n:>6}{row['obs']:>16}{sps:>14.0f}"
+                f"{(f'{ref:.0f}' if ref else '-'):>14}"
+                f"{(f'{sps / ref:.2f}' if ref else '-'):>9}",
+                flush=True,
+            )
     result = {
         "config": asdict(cfg),
         "machine": machine(

@@ -29,6 +29,7 @@ bounded (their lead over a grasped object is the grip force).
 
 from __future__ import annotations
 
+import copy
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -37,6 +38,7 @@ import mujoco
 import numpy as np
 import torch
 
+from mvp._frustum import FrustumCuller
 from mvp.envs.render import WorkerPool, gl_info, make_renderer, note_gl_info, render_workers
 from mvp.envs.scene import SensorLayout, build_scene
 from mvp.envs.tasks import Readings, Task, make_task
@@ -100,6 +102,9 @@ class PixMCEnv:
         visual: "fast" (decimated meshes, no shadows) or "full" (original meshes, shadows).
         num_workers: threads that step and render env slices; default: the usable cores.
         arm_contact_force: arm-link contact force (N) that terminates an episode.
+        cull: before each wrist frame is drawn, hide the geoms outside the camera's view
+            (mvp._frustum): the same pixels, fewer draws; False draws everything (to measure
+            what it saves).
 
     The task's rules (its version and options: `make_task`) include the arm-target bound.
     """
@@ -115,8 +120,10 @@ class PixMCEnv:
         visual: str = "fast",
         num_workers: int | None = None,
         arm_contact_force: float = ARM_CONTACT_FORCE,
+        cull: bool = True,
     ):
         self.task = make_task(task) if isinstance(task, str) else task
+        self.cull = cull
         unknown = [k for k in obs if k not in OBS_KEYS]
         if unknown or not obs:
             raise ValueError(
@@ -531,7 +538,9 @@ class PixMCEnv:
             from mvp.envs.render_proc import RenderProcesses
 
             size, k = self.image_size, len(self._chunks)
-            procs = RenderProcesses(self.model, self.num_envs, size, size, "wrist", k)
+            procs = RenderProcesses(
+                self.model, self.num_envs, size, size, "wrist", k, cull=self.cull
+            )
             procs.frames[:] = self._pixels
             self._render_procs, self._pixels = procs, procs.frames
             note_gl_info(procs.gl_info)
@@ -540,8 +549,18 @@ class PixMCEnv:
     def _render(self, local: dict, ids: np.ndarray) -> None:
         renderer = local.get("wrist")
         if renderer is None:
-            renderer = local["wrist"] = make_renderer(self.model, self.image_size, self.image_size)
+            # A model of this thread's own: culling hides geoms by changing its geom groups.
+            model = copy.copy(self.model) if self.cull else self.model
+            renderer = local["wrist"] = make_renderer(model, self.image_size, self.image_size)
+            local["cull"] = (
+                FrustumCuller(model, "wrist", self.image_size, self.image_size)
+                if self.cull
+                else None
+            )
+        culler = local["cull"]
         for i in ids:
+            if culler is not None:
+                culler.cull(self.datas[i])
             renderer.update_scene(self.datas[i], camera="wrist")
             renderer.render(out=self._pixels[i])
 

@@ -18,9 +18,10 @@ OpenGL strings or an error; then each request is an int32 array of env indices, 
 those envs' frames are in the shared frame buffer. The child sets each env's `qpos`,
 `mocap_pos` and `mocap_quat` from the shared state and runs `mj_fwdPosition`, which gives the
 same poses the env's own data holds (the env runs `mj_step1` or `mj_forward` before it
-observes). Closing the request pipe ends the child, and so does the parent's death, which
-closes it (no parent-death signal: Linux sends that when the *thread* that started the child
-ends, and an env may be made on a thread that ends before the env).
+observes); with `cull`, the geoms outside the camera's view are then hidden (mvp._frustum: the
+same pixels, fewer draws). Closing the request pipe ends the child, and so does the parent's
+death, which closes it (no parent-death signal: Linux sends that when the *thread* that started
+the child ends, and an env may be made on a thread that ends before the env).
 
 The child is `python -m mvp._render_worker`, which imports only numpy, mujoco and PyOpenGL (not
 mvp.envs, torch or timm): a render process starts in well under a second.
@@ -61,7 +62,14 @@ class RenderProcesses:
     uint8 in `frames` (shared with the processes)."""
 
     def __init__(
-        self, model: Any, num_envs: int, height: int, width: int, camera: str, workers: int
+        self,
+        model: Any,
+        num_envs: int,
+        height: int,
+        width: int,
+        camera: str,
+        workers: int,
+        cull: bool = True,
     ):
         self.nq, self.nmocap = model.nq, model.nmocap
         self._row = model.nq + 7 * model.nmocap
@@ -85,6 +93,7 @@ class RenderProcesses:
                     "height": height,
                     "width": width,
                     "camera": camera,
+                    "cull": cull,
                 }
             )
             self._procs: list[tuple[subprocess.Popen, Connection, Connection]] = []
