@@ -57,31 +57,41 @@ class FrustumCuller:
             or model.cam_projection[self.cam] != mujoco.mjtProjection.mjPROJ_PERSPECTIVE
         )
         extent = model.stat.extent
-        self.near = model.vis.map.znear * extent
-        self.far = model.vis.map.zfar * extent
-        self.tan_y = math.tan(math.radians(model.cam_fovy[self.cam]) / 2)
-        self.tan_x = self.tan_y * width / height  # mjr_render: the viewport's aspect
+        near, far = model.vis.map.znear * extent, model.vis.map.zfar * extent
+        tan_y = math.tan(math.radians(model.cam_fovy[self.cam]) / 2)
+        tan_x = tan_y * width / height  # mjr_render: the viewport's aspect
+        ox, oy = 1.0 / math.sqrt(1.0 + tan_x**2), 1.0 / math.sqrt(1.0 + tan_y**2)
+        # The frustum's six planes in the camera's frame (x right, y up, looking along -z), unit
+        # outward normals n and offsets c: a point v is outside a plane where n.v + c > 0.
+        self._normals = np.array(
+            [
+                [0.0, 0.0, 1.0],  # near: z = -near
+                [0.0, 0.0, -1.0],  # far: z = -far
+                [ox, 0.0, tan_x * ox],  # right: x = tan_x * depth
+                [-ox, 0.0, tan_x * ox],  # left
+                [0.0, oy, tan_y * oy],  # top
+                [0.0, -oy, tan_y * oy],  # bottom
+            ]
+        )
+        self._offsets = np.array([near, -far, 0.0, 0.0, 0.0, 0.0])
         self.groups = model.geom_group.copy()  # each geom's own group
         unbounded = np.isin(
             model.geom_type, (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
         )
-        self.always = unbounded | (model.geom_rbound <= 0)
-        self.radius = model.geom_rbound * _MARGIN + 1e-4
-        self.drawn = self.groups < HIDDEN_GROUP  # the geoms culling may hide
+        # Geoms never hidden: unbounded ones, and those no frame draws anyway (groups 3-5).
+        never = unbounded | (model.geom_rbound <= 0) | (self.groups >= 3)
+        radius = model.geom_rbound * _MARGIN + 1e-4
+        self._radius = np.where(never, np.inf, radius)[:, None]  # (ngeom, 1)
         self.visible = np.ones(model.ngeom, bool)
 
     def in_view(self, data: Any) -> np.ndarray:
-        """(ngeom,) bool: the geoms whose bounding sphere reaches into the camera's view."""
-        rot = data.cam_xmat[self.cam].reshape(3, 3)  # columns: the camera's x, y, z in world
-        v = (data.geom_xpos - data.cam_xpos[self.cam]) @ rot  # camera frame (x right, y up)
-        x, y, depth = v[:, 0], v[:, 1], -v[:, 2]  # it looks along its -z
-        r = self.radius
-        ox = 1.0 / math.sqrt(1.0 + self.tan_x**2)  # side planes' unit normals
-        oy = 1.0 / math.sqrt(1.0 + self.tan_y**2)
-        inside = (depth > self.near - r) & (depth < self.far + r)
-        inside &= (np.abs(x) - self.tan_x * depth) * ox <= r
-        inside &= (np.abs(y) - self.tan_y * depth) * oy <= r
-        return inside | self.always
+        """(ngeom,) bool: the geoms whose bounding sphere reaches into the camera's view, and
+        those culling leaves alone (unbounded ones, those in groups that are not drawn)."""
+        rot = data.cam_xmat[self.cam].reshape(3, 3)  # columns: the camera's axes in the world
+        normals = self._normals @ rot.T  # the planes' normals in the world
+        offsets = self._offsets - normals @ data.cam_xpos[self.cam]
+        distance = data.geom_xpos @ normals.T + offsets  # (ngeom, 6): > 0 outside a plane
+        return (distance <= self._radius).all(axis=1)
 
     def cull(self, data: Any) -> np.ndarray:
         """Hide the geoms outside the view of `data`'s camera pose (their poses: `mj_kinematics`
@@ -90,6 +100,6 @@ class FrustumCuller:
             return self.visible
         visible = self.in_view(data)
         if not np.array_equal(visible, self.visible):
-            self.model.geom_group[:] = np.where(visible | ~self.drawn, self.groups, HIDDEN_GROUP)
+            self.model.geom_group[:] = np.where(visible, self.groups, HIDDEN_GROUP)
             self.visible = visible
         return visible
