@@ -101,6 +101,12 @@ COMMANDS: dict[str, Any] = {
     },
     "pretrain": {
         "train": ("pretrain", "PretrainConfig", "main_train", "MAE pre-training of a ViT."),
+        "supervised": (
+            "pretrain",
+            "SupervisedConfig",
+            "main_supervised",
+            "Supervised pre-training of a ViT: image classification.",
+        ),
         "visualize": (
             "pretrain",
             "VisualizeConfig",

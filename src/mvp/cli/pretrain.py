@@ -1,4 +1,5 @@
-"""`mvp pretrain train`: MAE pre-training; `mvp pretrain visualize`: a reconstruction figure."""
+"""`mvp pretrain train`: MAE pre-training; `mvp pretrain supervised`: supervised pre-training
+(classification); `mvp pretrain visualize`: a reconstruction figure."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import sys
 from dataclasses import dataclass
 
 from mvp.pretrain.engine import PretrainConfig, pretrain
+from mvp.pretrain.supervised import SupervisedConfig, pretrain_supervised
 from mvp.runs import CheckpointError, NonFiniteLossError
 from mvp.runs.checks import check_numbers
 
@@ -20,6 +22,15 @@ def main_train(cfg: PretrainConfig) -> None:
         raise SystemExit(1) from err
     if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one summary
         print(json.dumps(summary, indent=2))
+
+
+def main_supervised(cfg: SupervisedConfig) -> None:
+    try:
+        summary = pretrain_supervised(cfg)
+    except (NonFiniteLossError, CheckpointError, FileNotFoundError, KeyError, ValueError) as err:
+        print(f"mvp pretrain supervised: {err}", file=sys.stderr)
+        raise SystemExit(1) from err
+    print(json.dumps(summary, indent=2))
 
 
 @dataclass

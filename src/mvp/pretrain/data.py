@@ -172,13 +172,20 @@ class ImageFiles(Dataset):
     max_tries = 64
     """Consecutive unreadable files tolerated before giving up (the data is likely wrong)."""
 
-    def __init__(self, paths: Sequence[str], transform: Transform, seed: int = 0):
+    def __init__(
+        self,
+        paths: Sequence[str],
+        transform: Transform,
+        seed: int = 0,
+        labels: Labels | None = None,
+    ):
         if not paths:
             raise ValueError("no image files given")
         self.paths = list(paths)
         self.transform = transform
         self.seed = seed
         self.epoch = 0
+        self.labels = labels
 
     def set_epoch(self, epoch: int) -> None:
         """New crops every epoch (read by DataLoader workers when they start)."""
@@ -196,7 +203,8 @@ class ImageFiles(Dataset):
             except (UnreadableImageError, FileNotFoundError) as err:
                 skipped.append((path, str(err)))
                 continue
-            return _seeded(self.transform, img, stable_seed(self.seed, self.epoch, index)), skipped
+            x = _seeded(self.transform, img, stable_seed(self.seed, self.epoch, index))
+            return (x if self.labels is None else (x, self.labels.of(path))), skipped
         raise RuntimeError(
             f"{len(skipped)} consecutive unreadable images starting at {self.paths[index]} "
             f"(last: {skipped[-1][0]}: {skipped[-1][1]}); is the data path right?"
@@ -254,6 +262,7 @@ class TarShards(IterableDataset):
         rank: int = 0,
         world_size: int = 1,
         shuffle_buffer: int = 1000,
+        labels: Labels | None = None,
     ):
         if not shards:
             raise ValueError("no tar shards given")
@@ -262,6 +271,7 @@ class TarShards(IterableDataset):
         self.seed, self.rank, self.world_size = seed, rank, world_size
         self.shuffle_buffer = shuffle_buffer
         self.epoch = 0
+        self.labels = labels
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -342,6 +352,8 @@ class TarShards(IterableDataset):
             if held is not None:
                 yield held
             x = _seeded(self.transform, img, stable_seed(self.seed, self.epoch, sample_id))
+            if self.labels is not None:
+                x = (x, self.labels.of(name))
             held, pending = (x, pending), []
         if held is not None:
             yield held
@@ -360,6 +372,58 @@ def collate(batch: list[Sample]) -> tuple[torch.Tensor, Skipped]:
     return images, skipped
 
 
+def collate_labelled(
+    batch: list[tuple[tuple[torch.Tensor, int], Skipped]],
+) -> tuple[torch.Tensor, torch.Tensor, Skipped]:
+    """Stack images (N, 3, S, S) and their labels (N,) of a labelled dataset; concatenate the
+    skipped-file reports."""
+    images = torch.stack([x for (x, _), _ in batch])
+    labels = torch.tensor([y for (_, y), _ in batch], dtype=torch.long)
+    return images, labels, [s for _, sk in batch for s in sk]
+
+
+class Labels:
+    """Class labels of images by file name, from a TSV file with a header naming a `member`
+    column (an image's file name: its tar member name, or the file's name in a folder) and a
+    `class` column (an integer, 0 to num_classes - 1), e.g. Tiny ImageNet's labels.tsv."""
+
+    def __init__(self, path: str | os.PathLike):
+        import csv
+
+        path = os.fspath(path)
+        try:
+            with open(path, newline="") as f:
+                rows = list(csv.DictReader(f, delimiter="\t"))
+        except OSError as err:
+            raise FileNotFoundError(f"cannot read the labels file {path}: {err}") from err
+        if not rows or not {"member", "class"} <= set(rows[0]):
+            raise ValueError(
+                f"{path} is not a labels file: it needs a header line with tab-separated "
+                "'member' and 'class' columns and one line per image"
+            )
+        self.path = path
+        self.by_name: dict[str, int] = {}
+        for k, row in enumerate(rows, start=2):
+            try:
+                label = int(row["class"])
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"{path} line {k}: class {row['class']!r} is not an integer"
+                ) from None
+            self.by_name[os.path.basename(row["member"])] = label
+        self.num_classes = max(self.by_name.values()) + 1
+
+    def of(self, name: str) -> int:
+        """The label of the image named `name` (a path or shard/member: its last part)."""
+        try:
+            return self.by_name[os.path.basename(name)]
+        except KeyError:
+            raise KeyError(
+                f"{self.path} has no label for {name}: labels and images must come from one "
+                "data set"
+            ) from None
+
+
 def build_dataset(
     paths: Sequence[str],
     kind: DataKind,
@@ -368,8 +432,10 @@ def build_dataset(
     rank: int = 0,
     world_size: int = 1,
     shuffle_buffer: int = 1000,
+    labels: Labels | None = None,
 ) -> ImageFiles | TarShards:
-    """One dataset over several sources of the same kind (folders and lists may be mixed)."""
+    """One dataset over several sources of the same kind (folders and lists may be mixed);
+    with `labels`, its samples are (image, class) pairs."""
     if not paths:
         raise ValueError("no data paths given")
     kinds = [detect_kind(p) if kind == "auto" else kind for p in paths]
@@ -379,14 +445,14 @@ def build_dataset(
         shards = [s for p in paths for s in find_shards(p)]
         if not shards:
             raise FileNotFoundError(f"no .tar files at {', '.join(paths)}")
-        return TarShards(shards, transform, seed, rank, world_size, shuffle_buffer)
+        return TarShards(shards, transform, seed, rank, world_size, shuffle_buffer, labels)
     files: list[str] = []
     for p, k in zip(paths, kinds, strict=True):
         found = read_file_list(p) if k == "list" else find_images(p)
         if not found:
             raise FileNotFoundError(f"no images at {p}")
         files.extend(found)
-    return ImageFiles(files, transform, seed)
+    return ImageFiles(files, transform, seed, labels)
 
 
 def held_out_images(sources: Sequence[str], img_size: int, count: int) -> torch.Tensor:

@@ -47,6 +47,7 @@ KINDS = {
     "ppo": "a PPO training run (mvp train)",
     "mae": "MAE pre-training (mvp pretrain)",
     "bc": "a behaviour-cloning run (mvp bc train)",
+    "supervised": "supervised pre-training (mvp pretrain supervised)",
 }
 
 
