@@ -129,7 +129,7 @@ def test_the_command_runs_and_bad_labels_are_clear_errors(labelled, tmp_path, ca
     few = tmp_path / "few.tsv"
     few.write_text("member\tclass\ns0_0.png\t0\n")
     with pytest.raises(
-        KeyError, match="has no label for .*train-.\.tar/s.*labels and images must come"
+        KeyError, match=r"has no label for .*train-.\.tar/s.*labels and images must come"
     ):
         SupervisedTrainer(config(labelled, tmp_path / "few", labels=str(few)), device="cpu").train()
     with pytest.raises(SystemExit):
