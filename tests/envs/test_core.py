@@ -429,6 +429,11 @@ def test_action_dtypes_torch_and_numpy(make_env) -> None:
         (a.to(torch.complex64), "real numbers, got a complex tensor"),
         (a.numpy().astype(np.complex128), "real numbers, got a complex array"),
         ([["x"] * env.action_dim] * 2, "array of numbers"),
+        # numpy would read these as floats: numeric strings, bytes, dates and durations
+        (np.full((2, env.action_dim), "0.5"), "array of numbers, got dtype <U3"),
+        (np.full((2, env.action_dim), b"0.5"), "array of numbers, got dtype"),
+        (np.zeros((2, env.action_dim), "datetime64[s]"), "got dtype datetime64"),
+        (np.zeros((2, env.action_dim), "timedelta64[s]"), "got dtype timedelta64"),
     ):
         with pytest.raises(ValueError, match=match):
             env.step(bad)
@@ -533,3 +538,19 @@ def test_points_in_view_are_the_tasks_points_of_interest(shared_env, task: str) 
     for name, flags in seen.items():
         assert flags.dtype == bool and flags.shape == (2,)
         np.testing.assert_array_equal(flags, env.in_wrist_view(where[name]))
+
+
+def test_construction_arguments_are_checked_by_name() -> None:
+    for kwargs, match in (
+        ({"num_envs": 2.5}, "num_envs must be an integer, got 2.5"),
+        ({"num_envs": "4"}, "num_envs must be an integer, got '4'"),
+        ({"num_envs": True}, "num_envs must be an integer, got True"),
+        ({"image_size": "64"}, "image_size must be an integer, got '64'"),
+        ({"seed": 1.5}, "seed must be an integer"),
+        ({"num_workers": 1.0}, "num_workers must be an integer or None"),
+    ):
+        with pytest.raises(TypeError, match=match):
+            PixMCEnv("FrankaReach", **({"num_envs": 1, "obs": ("state",)} | kwargs))
+    for obs in ((), "state"):
+        with pytest.raises(ValueError, match="obs must be a sequence of observation keys, one"):
+            PixMCEnv("FrankaReach", 1, obs=obs)

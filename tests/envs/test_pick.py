@@ -473,6 +473,8 @@ def test_command_line_task_options() -> None:
         parse_task_options("FrankaReach", ["=3"])
     with pytest.raises(ValueError, match="'pul=true' is not an option of the task; KukaCabinet"):
         parse_task_options("KukaCabinet", ["pul=true"])
+    with pytest.raises(ValueError, match="'distractor' is given twice .'distractor=colour' and"):
+        parse_task_options("FrankaPick", ["distractor=colour", "distractor=shape"])
     with pytest.raises(ValueError, match="has no option 'pul'; its options: pull"):
         make_task("KukaCabinet", pul=True)
     # Each value is parsed by its option's type (`mvp tasks --options`), not guessed.

@@ -94,6 +94,18 @@ def test_file_list(images: pathlib.Path, tmp_path) -> None:
     assert ds[0][0].shape == (3, 32, 32)
 
 
+def test_one_image_file_is_a_data_set_of_one_and_a_binary_file_is_refused(
+    images: pathlib.Path, tmp_path
+) -> None:
+    one = find_images(images)[0]
+    ds = build_dataset([one], "auto", eval_transform(32))
+    assert len(ds) == 1 and ds[0][0].shape == (3, 32, 32)
+    binary = tmp_path / "weights.bin"
+    binary.write_bytes(bytes(range(256)))
+    with pytest.raises(ValueError, match="neither an image file .* nor a text file listing"):
+        build_dataset([str(binary)], "auto", eval_transform(32))
+
+
 def _write_shards(folder: pathlib.Path, images: pathlib.Path, n_shards: int) -> list[str]:
     folder.mkdir(parents=True, exist_ok=True)
     files = find_images(images)

@@ -9,6 +9,8 @@ from typing import Literal
 
 from tyro.conf import Positional
 
+from mvp.runs.checks import check_numbers
+
 
 def _default_dir(study: str) -> str:
     from mvp.study.spec import load_study
@@ -45,6 +47,13 @@ class StudyRunConfig:
     """A folder of run records (PPO studies): a run whose record <run name>.json is there is
     done, even where its run folder is gone, and each run finished here writes its record
     there: a study carried across machines, e.g. `--records docs/runs`."""
+
+    def __post_init__(self) -> None:
+        check_numbers(self, non_negative=("parallel", "time_min"))
+        if self.gpus < -1:
+            raise ValueError(
+                f"--gpus must be a count >= 0 (or -1: the study file's), not {self.gpus}"
+            )
 
 
 def main_run(cfg: StudyRunConfig) -> None:
@@ -117,7 +126,7 @@ class StudyReportConfig:
     version: int = -1
     """Task version to report (-1: the benchmark's)."""
     reps: int = 2000
-    """Bootstrap resamples."""
+    """Bootstrap resamples (at least 1)."""
     records: str = ""
     """The folder of the study's run records (PPO studies, as `mvp study run --records`): a
     study folder's finished runs write theirs there first; the report is then the study's runs

@@ -122,10 +122,22 @@ class PixMCEnv:
         arm_contact_force: float = ARM_CONTACT_FORCE,
         cull: bool = True,
     ):
+        for name, value in (("num_envs", num_envs), ("image_size", image_size), ("seed", seed)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise TypeError(f"{name} must be an integer, got {value!r}")
+        if num_workers is not None and (
+            isinstance(num_workers, bool) or not isinstance(num_workers, (int, np.integer))
+        ):
+            raise TypeError(f"num_workers must be an integer or None, got {num_workers!r}")
         self.task = make_task(task) if isinstance(task, str) else task
         self.cull = cull
+        if isinstance(obs, str) or not obs:
+            raise ValueError(
+                f"obs must be a sequence of observation keys, one or more of {', '.join(OBS_KEYS)};"
+                f" got {obs!r}"
+            )
         unknown = [k for k in obs if k not in OBS_KEYS]
-        if unknown or not obs:
+        if unknown:
             raise ValueError(
                 f"unknown observation keys {unknown}; choose from {', '.join(OBS_KEYS)}"
             )
@@ -444,6 +456,14 @@ class PixMCEnv:
             actions = actions.detach().to("cpu", torch.float64).numpy()
         elif np.iscomplexobj(actions):
             raise ValueError("actions must be real numbers, got a complex array")
+        else:
+            # Only numbers: numpy would also turn numeric strings, bytes, dates and durations
+            # into floats.
+            kind = np.asarray(actions).dtype.kind
+            if kind not in "biuf":
+                raise ValueError(
+                    f"actions must be an array of numbers, got dtype {np.asarray(actions).dtype}"
+                )
         try:
             a = np.asarray(actions, dtype=np.float64)
         except (TypeError, ValueError) as err:

@@ -448,7 +448,18 @@ def build_dataset(
         return TarShards(shards, transform, seed, rank, world_size, shuffle_buffer, labels)
     files: list[str] = []
     for p, k in zip(paths, kinds, strict=True):
-        found = read_file_list(p) if k == "list" else find_images(p)
+        if k == "list" and is_image_name(p):
+            found = [p] if os.path.isfile(p) else []  # one image file
+        elif k == "list":
+            try:
+                found = read_file_list(p)
+            except UnicodeDecodeError:
+                raise ValueError(
+                    f"{p} is neither an image file (by its extension) nor a text file listing "
+                    "image paths; give images, a folder of them, a list or tar shards"
+                ) from None
+        else:
+            found = find_images(p)
         if not found:
             raise FileNotFoundError(f"no images at {p}")
         files.extend(found)

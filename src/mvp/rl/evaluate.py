@@ -60,7 +60,9 @@ class TaskSetup:
 
     def make_task(self, extra: Sequence[str] = ()) -> Task:
         """The task with its options, then `extra` (test-time) options."""
-        options = parse_task_options(self.task, (*self.task_options, *extra))
+        # Test-time options override the run's own (a variant of what it trained on).
+        options = parse_task_options(self.task, self.task_options)
+        options |= parse_task_options(self.task, extra)
         return make_task(self.task, self.task_version, **options)
 
     def make_env(
@@ -131,6 +133,13 @@ class Policy(NamedTuple):
     encoder: Any
 
 
+def with_options(own: Sequence[str], extra: Sequence[str]) -> tuple[str, ...]:
+    """A run's task options (KEY=VALUE) with the test-time `extra` ones in place of its own of
+    the same keys."""
+    keys = {item.partition("=")[0] for item in extra}
+    return (*(item for item in own if item.partition("=")[0] not in keys), *extra)
+
+
 def test_options(setup: TaskSetup, items: Sequence[str]) -> tuple[str, ...]:
     """`items` (KEY=VALUE) checked as test-time options of the run's task: each must be one the
     task lets change at evaluation (Task.test_time_options); one that would change its rules,
@@ -159,7 +168,7 @@ def load_policy(run_dir: str, num_envs: int, seed: int, options: Sequence[str] =
 def _ppo_policy(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Policy:
     cfg = config_from_dict(ckpt["config"])
     extra = test_options(TaskSetup.of_config(cfg), options)
-    env_cfg = dataclasses.replace(cfg, task_options=(*cfg.task_options, *extra))
+    env_cfg = dataclasses.replace(cfg, task_options=with_options(cfg.task_options, extra))
     env = make_run_env(env_cfg, num_envs, seed)
     try:
         model, encoder = build_model(cfg, env)

@@ -123,11 +123,13 @@ def task_options(name: str) -> dict[str, Any]:
 def parse_task_options(name: str, items: Sequence[str]) -> dict[str, Any]:
     """Command-line task options, `["object=sphere", "pull=true"]`, as make_task keywords,
     each parsed by its option's type (`mvp tasks --options`). A malformed item, an option the
-    task does not have or a value of the wrong type is an error that says what it takes."""
+    task does not have, one given twice or a value of the wrong type is an error that says what
+    it takes."""
     if name not in TASKS:
         raise UnknownTaskError(f"unknown task '{name}'; registered tasks: {', '.join(TASKS)}")
     specs = task_option_specs(name)
     options: dict[str, Any] = {}
+    given: dict[str, str] = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key or key not in specs:
@@ -135,6 +137,11 @@ def parse_task_options(name: str, items: Sequence[str]) -> dict[str, Any]:
             raise ValueError(
                 f"task option {item!r} {what}; {name}'s options: {', '.join(specs) or 'none'}"
             )
+        if key in given:
+            raise ValueError(
+                f"task option {key!r} is given twice ({given[key]!r} and {item!r}); give it once"
+            )
+        given[key] = item
         options[key] = specs[key].parse(name, text)
     return options
 
