@@ -45,7 +45,7 @@ def test_bench_train_unfreeze_needs_pixels(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit) as exit_info:
         cli_main(["bench", "train", *TINY, "--unfreeze", "--out", str(tmp_path / "b.json")])
     assert exit_info.value.code == 1
-    assert "--unfreeze is about the pixel encoder: it needs --obs pixels" in capsys.readouterr().err
+    assert "--unfreeze is for pixel runs: it needs --obs pixels" in capsys.readouterr().err
 
 
 def test_bench_env_writes_json(tmp_path) -> None:

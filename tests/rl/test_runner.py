@@ -509,6 +509,37 @@ def test_two_iteration_pixel_run_with_frozen_encoder(tmp_path) -> None:
     assert result["episodes"] >= 2
 
 
+def test_an_asymmetric_critic_reads_the_state_while_the_actor_reads_pixels(tmp_path) -> None:
+    ppo = PPOConfig(num_steps=16, epochs=2, num_minibatches=2, critic_obs="state")
+    cfg = small(
+        str(tmp_path),
+        obs="pixels",
+        encoder="vit_tiny_patch16.random",
+        image_size=32,
+        num_envs=4,
+        ppo=ppo,
+    )
+    runner = Runner(cfg)
+    try:
+        model = runner.model
+        assert set(runner.storage.obs) == {"features", "proprio", "state"}
+        assert model.critic[0].in_features == runner.env.state_dim  # the critic: the state
+        assert model.actor[0].in_features == model.input.out_dim  # the actor: pixels, proprio
+        obs = {k: v[0] for k, v in runner.storage.obs.items()}
+        changed = dict(obs, state=obs["state"] + 1.0)
+        with torch.no_grad():
+            a, v = model.act(obs, deterministic=True), model.act(changed, deterministic=True)
+        assert torch.equal(a[0], v[0]) and not torch.equal(a[2], v[2])  # same action, new value
+        runner.train_iteration()
+        runner.save()
+    finally:
+        runner.close()
+    result = evaluate(str(tmp_path), episodes=2, num_envs=2, video_episodes=0)
+    assert result["episodes"] >= 2
+    with pytest.raises(ValueError, match="--ppo.critic-obs state.*--obs pixels"):
+        Runner(small(str(tmp_path / "state"), ppo=ppo))
+
+
 def test_a_pixel_runs_summary_names_its_encoders_weights_and_precision(tmp_path) -> None:
     cfg = small(
         str(tmp_path), obs="pixels", encoder="vit_tiny_patch16.random", image_size=32, num_envs=4

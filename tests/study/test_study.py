@@ -105,6 +105,36 @@ def test_grid_names_overrides_and_commands() -> None:
     assert parse_study(tiny(seeds=[0])).definition_hash() != local.definition_hash()
 
 
+def test_an_encoder_entry_can_be_a_recipe_with_its_own_frames_budget_rate_and_flags() -> None:
+    recipes = {
+        "base": ENCODER,
+        "long": {"encoder": ENCODER, "iterations": 9},
+        "big": {"encoder": ENCODER, "image_size": 32},
+        "slow": {"encoder": ENCODER, "learning_rate": 5e-4},
+        "asym": {"encoder": ENCODER, "args": ["--ppo.critic-obs", "state"]},
+    }
+    study = parse_study(tiny(tasks=["FrankaReach"], seeds=[0], encoders=recipes))
+    runs = {r.encoder_label: r for r in study.runs()}
+    assert len(study.runs()) == 5  # one rate each: the entry's own, or the study's preset
+    assert runs["slow"].name == "FrankaReach-v1-pixels-slow-lr0.0005-s0"
+    assert runs["base"].name == "FrankaReach-v1-pixels-base-lrpreset-s0"
+
+    def flag(run, name: str) -> str:
+        argv = run.train_argv("R")
+        return argv[argv.index(name) + 1]
+
+    assert flag(runs["long"], "--iterations") == "9" and flag(runs["base"], "--iterations") == "3"
+    assert flag(runs["big"], "--image-size") == "32" and flag(runs["base"], "--image-size") == "16"
+    assert runs["asym"].train_argv("R")[-2:] == ["--ppo.critic-obs", "state"]
+    # Study files without these keys keep their definition (and their study folders).
+    plain = parse_study(tiny()).definition()
+    assert set(plain["encoders"][0]) == {"label", "encoder", "random", "path"}
+    with pytest.raises(StudyError, match="encoders.x.iterations must be positive"):
+        parse_study(tiny(encoders={"x": {"encoder": ENCODER, "iterations": -1}}))
+    with pytest.raises(StudyError, match="encoders.x.args must be a list"):
+        parse_study(tiny(encoders={"x": {"encoder": ENCODER, "args": "--y"}}))
+
+
 def test_another_definition_is_not_run_into_a_study_folder(tmp_path) -> None:
     prepare(parse_study(tiny()), str(tmp_path))
     prepare(parse_study(tiny(executor={"kind": "slurm"})), str(tmp_path))  # same runs

@@ -27,9 +27,13 @@ def build_model(
     """
     hidden, std, norm_value = cfg.ppo.hidden, cfg.ppo.init_std, cfg.ppo.normalize_value
     if cfg.obs == "state":
-        for flag, on in (("--unfreeze", cfg.unfreeze), ("--encoder-random", cfg.encoder_random)):
+        for flag, on in (
+            ("--unfreeze", cfg.unfreeze),
+            ("--encoder-random", cfg.encoder_random),
+            ("--ppo.critic-obs state", cfg.ppo.critic_obs == "state"),
+        ):
             if on:
-                raise ValueError(f"{flag} is about the pixel encoder: it needs --obs pixels")
+                raise ValueError(f"{flag} is for pixel runs: it needs --obs pixels")
         with torch_threads(1):  # orthogonal init is a QR: its result depends on the thread count
             state_input = StateInput(env.state_dim, normalize=cfg.ppo.normalize_obs)
             model = ActorCritic(state_input, env.action_dim, hidden, std, norm_value)
@@ -58,7 +62,11 @@ def build_model(
             pixel_input = EncoderPixelInput(encoder, env.proprio_dim)
         else:
             pixel_input = PixelInput.from_encoder(encoder, env.proprio_dim)
-        model = ActorCritic(pixel_input, env.action_dim, hidden, std, norm_value)
+        # An asymmetric critic reads the raw oracle state, as the oracle runs' critic does.
+        critic_input = StateInput(env.state_dim) if cfg.ppo.critic_obs == "state" else None
+        model = ActorCritic(
+            pixel_input, env.action_dim, hidden, std, norm_value, critic_input=critic_input
+        )
     return model.to(device), encoder
 
 
@@ -156,5 +164,9 @@ def model_obs(
     if encoder is None:
         return {"state": obs["state"].float()}
     if encoder.trainable:  # --unfreeze: the model runs the encoder itself
-        return {"pixels": obs["pixels"], "proprio": obs["proprio"].float()}
-    return {"features": encoder(obs["pixels"]), "proprio": obs["proprio"].float()}
+        out = {"pixels": obs["pixels"], "proprio": obs["proprio"].float()}
+    else:
+        out = {"features": encoder(obs["pixels"]), "proprio": obs["proprio"].float()}
+    if "state" in obs:  # an asymmetric critic's input (--ppo.critic-obs state)
+        out["state"] = obs["state"].float()
+    return out

@@ -137,5 +137,9 @@ def run_task(cfg: TrainConfig) -> Task:
 
 
 def obs_keys(cfg: TrainConfig) -> tuple[str, ...]:
-    """What the env must return for `cfg.obs`."""
-    return ("state",) if cfg.obs == "state" else ("pixels", "proprio")
+    """What the env must return for `cfg.obs` (and an asymmetric critic: the state)."""
+    if cfg.obs == "state":
+        return ("state",)
+    return (
+        ("pixels", "proprio", "state") if cfg.ppo.critic_obs == "state" else ("pixels", "proprio")
+    )

@@ -170,11 +170,15 @@ class ActorCritic(nn.Module):
         hidden: Sequence[int] = (256, 128, 64),
         init_std: float = 1.0,
         normalize_value: bool = False,
+        critic_input: InputModule | None = None,
     ):
         super().__init__()
         self.input = input_module
+        # An asymmetric critic reads its own input (e.g. the oracle state behind a pixel actor).
+        self.critic_input = critic_input
+        critic_dim = (critic_input or input_module).out_dim
         self.actor = mlp(input_module.out_dim, hidden, action_dim, out_gain=0.01)
-        self.critic = mlp(input_module.out_dim, hidden, 1, out_gain=1.0)
+        self.critic = mlp(critic_dim, hidden, 1, out_gain=1.0)
         self.log_std = nn.Parameter(torch.full((action_dim,), math.log(init_std)))
         self.value_norm = RunningNorm(1, clip=math.inf) if normalize_value else None
 
@@ -209,7 +213,13 @@ class ActorCritic(nn.Module):
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
-        return tuple(self.input.keys)
+        extra = () if self.critic_input is None else self.critic_input.keys
+        return (*self.input.keys, *(k for k in extra if k not in self.input.keys))
+
+    def _critic_features(
+        self, obs: dict[str, torch.Tensor], features: torch.Tensor
+    ) -> torch.Tensor:
+        return features if self.critic_input is None else self.critic_input(obs)
 
     def distribution(self, features: torch.Tensor) -> Normal:
         mean = self.actor(features)  # (B, A)
@@ -217,6 +227,8 @@ class ActorCritic(nn.Module):
         return Normal(mean, self.log_std.exp().expand_as(mean), validate_args=False)
 
     def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.critic_input is not None:
+            return self._critic(self.critic_input(obs))  # (B,)
         return self._critic(self.input(obs))  # (B,)
 
     def act(
@@ -226,7 +238,8 @@ class ActorCritic(nn.Module):
         features = self.input(obs)
         dist = self.distribution(features)
         actions = dist.mean if deterministic else dist.rsample()  # rsample: no NaN check on std
-        return actions, dist.log_prob(actions).sum(-1), self._critic(features)
+        value = self._critic(self._critic_features(obs, features))
+        return actions, dist.log_prob(actions).sum(-1), value
 
     def evaluate(
         self, obs: dict[str, torch.Tensor], actions: torch.Tensor
@@ -237,5 +250,5 @@ class ActorCritic(nn.Module):
         return (
             dist.log_prob(actions).sum(-1),
             dist.entropy().sum(-1),
-            self._critic(features),
+            self._critic(self._critic_features(obs, features)),
         )

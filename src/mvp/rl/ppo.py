@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import torch
 import torch.distributed as dist
@@ -54,6 +54,12 @@ class PPOConfig:
     each rollout's returns before its update); the logged value loss is then in those units. Not
     in the paper, whose critic fit the raw returns. None: the task preset's (on for the v1 Move
     tasks, off elsewhere: mvp.rl.presets), fixed in the run's config when it is made."""
+    critic_obs: Literal["shared", "state"] = "shared"
+    """What the critic reads. shared: the actor's input (the paper: pixel features and proprio,
+    or the oracle state). state: an asymmetric critic that reads the oracle state while the actor
+    reads pixel features and proprio: the privileged critic of many simulation-trained vision
+    policies, a departure from the paper (the policy still acts from pixels alone; only the
+    value estimates behind its advantages see the state). `--obs pixels` only."""
 
     def __post_init__(self) -> None:
         check_numbers(

@@ -248,6 +248,8 @@ def _encoder_label(cfg: Any) -> str:
         label += f" normalize-value={cfg.ppo.normalize_value}"
     if cfg.ppo.normalize_obs:
         label += " +normalize-obs"
+    if cfg.ppo.critic_obs != "shared":  # a departure from the paper, named as such
+        label += f" asymmetric-critic({cfg.ppo.critic_obs})"
     return label
 
 

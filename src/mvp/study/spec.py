@@ -78,6 +78,15 @@ class Encoder:
     path: str = ""
     dtype: str = "auto"
     """The features' precision (`mvp train --encoder-dtype`): auto, fp32 or bf16."""
+    image_size: int = 0
+    """This entry's frame side (0: the study's `image_size`): an encoder made for other frames."""
+    iterations: int = 0
+    """This entry's PPO iterations (0: the study's `iterations`)."""
+    learning_rate: float = 0.0
+    """This entry's one learning rate (0: the study's `learning_rates`)."""
+    args: tuple[str, ...] = ()
+    """More `mvp train` flags for this entry's runs (after the study's `args`): an entry is
+    then a recipe (an encoder and how it is trained), e.g. `["--ppo.normalize-value"]`."""
 
     @property
     def is_state(self) -> bool:
@@ -144,9 +153,11 @@ class Study:
         """What the study's runs are (everything but the executor), as plain data."""
         d = dataclasses.asdict(self)
         del d["executor"]
-        for enc in d["encoders"]:  # (studies from before `dtype` keep their definition)
-            if enc["dtype"] == "auto":
-                del enc["dtype"]
+        defaults = {f.name: f.default for f in dataclasses.fields(Encoder) if f.name != "label"}
+        for enc in d["encoders"]:  # (studies from before these keys keep their definition)
+            for key in ("dtype", "image_size", "iterations", "learning_rate", "args"):
+                if enc[key] == defaults[key] or (key == "args" and not enc[key]):
+                    del enc[key]
         return d
 
     def definition_hash(self) -> str:
@@ -165,8 +176,9 @@ class Study:
         for seed in self.seeds:
             for task in self.tasks:
                 for enc in encoders:
+                    own = (enc.learning_rate,) if enc and enc.learning_rate else rates
                     for count in counts:
-                        for lr in rates:
+                        for lr in own:
                             out.append(Run(self, task, version, enc, count, lr, seed))
         return out
 
@@ -216,6 +228,8 @@ class Run:
 
     def extra_args(self) -> list[str]:
         args = list(self.study.args)
+        if self.encoder is not None:
+            args += list(self.encoder.args)
         for o in self.study.overrides:
             if all(self.key.get(k) == v for k, v in o.match.items()):
                 args += list(o.args)
@@ -268,11 +282,17 @@ class Run:
             ]
             if s.task_options:
                 argv += ["--task-options", *s.task_options]
-            if s.iterations:
-                argv += ["--iterations", str(s.iterations)]
+            iterations = (self.encoder.iterations if self.encoder else 0) or s.iterations
+            if iterations:
+                argv += ["--iterations", str(iterations)]
             if self.obs == "pixels":
-                argv += ["--image-size", str(s.image_size)]
+                argv += ["--image-size", str(self.image_size)]
         return argv + self.extra_args()
+
+    @property
+    def image_size(self) -> int:
+        """The frame side of this run: its encoder entry's, else the study's."""
+        return (self.encoder.image_size if self.encoder else 0) or self.study.image_size
 
     def resume_argv(self, run_dir: str) -> list[str]:
         return ["train", "--resume", run_dir, "--no-progress"]
@@ -466,14 +486,24 @@ def _encoders(table: Any, obs: str) -> tuple[Encoder, ...]:
         if isinstance(value, str):
             value = {"encoder": value}
         _typed(value, dict, f"encoders.{label}")
-        _check_keys(value, {"encoder", "random", "path", "dtype"}, f"encoders.{label}")
+        keys = {"encoder", "random", "path", "dtype", "image_size", "iterations"}
+        _check_keys(value, keys | {"learning_rate", "args"}, f"encoders.{label}")
+        where = f"encoders.{label}"
         enc = Encoder(
             label,
-            _typed(value.get("encoder", ""), str, f"encoders.{label}.encoder"),
-            _typed(value.get("random", False), bool, f"encoders.{label}.random"),
-            _typed(value.get("path", ""), str, f"encoders.{label}.path"),
-            _typed(value.get("dtype", "auto"), str, f"encoders.{label}.dtype"),
+            _typed(value.get("encoder", ""), str, f"{where}.encoder"),
+            _typed(value.get("random", False), bool, f"{where}.random"),
+            _typed(value.get("path", ""), str, f"{where}.path"),
+            _typed(value.get("dtype", "auto"), str, f"{where}.dtype"),
+            _typed(value.get("image_size", 0), int, f"{where}.image_size"),
+            _typed(value.get("iterations", 0), int, f"{where}.iterations"),
+            float(_typed(value.get("learning_rate", 0.0), (int, float), f"{where}.learning_rate")),
+            _list(value.get("args", []), str, f"{where}.args"),
         )
+        for key in ("image_size", "iterations", "learning_rate"):
+            if getattr(enc, key) < 0:
+                raise StudyError(f"{where}.{key} must be positive (0: the study's), not "
+                                 f"{getattr(enc, key)!r}")  # fmt: skip
         if enc.dtype not in ("auto", "fp32", "bf16"):
             raise StudyError(
                 f"encoders.{label}.dtype: {enc.dtype!r} is not a feature precision; give "
