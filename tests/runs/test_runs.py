@@ -196,3 +196,69 @@ def test_numeric_settings_are_checked_when_parsed(capsys) -> None:
     err = capsys.readouterr().err
     assert exit_info.value.code == 1 and "Traceback" not in err
     assert err.startswith("mvp train: unknown task 'FrankaReech'; registered tasks: FrankaReach")
+
+
+def test_a_folder_has_one_writer_and_a_killed_holder_leaves_no_lock(tmp_path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mvp.runs.lock import FolderLock
+
+    hold = (
+        "import sys, time; from mvp.runs.lock import FolderLock; "
+        "lock = FolderLock(sys.argv[1], 'holder test'); print('held', flush=True); time.sleep(60)"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", hold, str(tmp_path / "run")], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout.readline().strip() == "held"
+        with pytest.raises(RunFolderError, match=rf"being written by pid {proc.pid} on .*holder"):
+            FolderLock(str(tmp_path / "run"))
+        other = FolderLock(str(tmp_path / "run"), name=".mvp-eval-lock")  # another writer's lock
+        other.release()
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    for _ in range(50):  # the kernel drops a killed process's lock with its descriptors
+        try:
+            lock = FolderLock(str(tmp_path / "run"))
+            break
+        except RunFolderError:
+            time.sleep(0.1)
+    again = FolderLock(str(tmp_path / "run"))  # re-entrant within one process
+    again.release()
+    lock.release()
+
+
+def test_two_trainings_started_together_into_one_folder_leave_one_run(tmp_path) -> None:
+    """Fault injection: two `mvp train` into one folder at once, three times; each time one
+    trains and the other is refused naming the holder, and the folder holds one run's rows."""
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "mvp.cli", "train", "--task", "FrankaReach", "--num-envs", "4"]
+    argv += ["--iterations", "2", "--ppo.num-steps", "8", "--no-progress", "--no-tensorboard"]
+    for k in range(3):
+        run = tmp_path / f"run{k}"
+        procs = [
+            subprocess.Popen(
+                [*argv, "--run-dir", str(run), "--seed", str(seed)],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for seed in (0, 1)
+        ]
+        outs = [p.communicate(timeout=300) for p in procs]
+        codes = sorted(p.returncode for p in procs)
+        assert codes[0] == 0 and codes[1] != 0, outs
+        refused = next(err for (_, err), p in zip(outs, procs, strict=True) if p.returncode)
+        assert "being written by pid" in refused or "already holds a run" in refused, refused
+        rows = _jsonl(run / "metrics.jsonl")
+        assert [r["iteration"] for r in rows] == [1, 2]
+        seed = json.loads((run / "config.json").read_text())["seed"]
+        winner = next(p for p in procs if p.returncode == 0)
+        assert ["--seed", str(seed)] == winner.args[-2:]

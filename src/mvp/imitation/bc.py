@@ -47,6 +47,7 @@ from mvp.runs.folder import (
     torch_threads,
     write_json,
 )
+from mvp.runs.lock import FolderLock
 from mvp.runs.metrics import MetricsLog
 
 
@@ -269,6 +270,7 @@ def train(cfg: BCConfig) -> dict[str, Any]:
     run_dir = cfg.run_dir or default_run_dir(
         f"bc-{demos.task}-v{demos.task_version}-{cfg.obs}-s{cfg.seed}"
     )
+    lock = FolderLock(run_dir, "mvp bc train")  # one writer per run folder
     check_new_run_dir(run_dir)
     start = time.perf_counter()
     train_ids, val_ids = split_episodes(demos, cfg)
@@ -320,6 +322,7 @@ def train(cfg: BCConfig) -> dict[str, Any]:
         "machine": machine_info(encoder_precision=None if encoder is None else encoder.precision),
     }
     write_json(run_dir, SUMMARY, summary)
+    lock.release()
     return {**summary, "run_dir": run_dir}
 
 

@@ -52,6 +52,7 @@ import numpy as np
 
 from mvp.errors import UserError
 from mvp.files import write_atomic_path
+from mvp.runs.lock import FolderLock
 
 SHARD = "demos-{:05d}.hdf5"
 IMAGE_KEY = "wrist_image"
@@ -269,7 +270,41 @@ def collect(
     """Collect `episodes` episodes of the scripted solver (or of the `expert` run's policy) into
     the folder `out` (see the module docstring); a folder that holds some already gets only the
     missing ones, and one that holds demos of another setup or demonstrator is refused. Returns
-    a summary (episodes, successes, seconds)."""
+    a summary (episodes, successes, seconds).
+    One process writes the folder at a time (mvp.runs.lock)."""
+    with FolderLock(out, "mvp demos collect"):
+        return _collect(
+            task=task,
+            episodes=episodes,
+            out=out,
+            version=version,
+            options=options,
+            pixels=pixels,
+            image_size=image_size,
+            num_envs=num_envs,
+            seed=seed,
+            visual=visual,
+            progress=progress,
+            expert=expert,
+        )
+
+
+def _collect(
+    task: str,
+    episodes: int,
+    out: str,
+    *,
+    version: int | None = None,
+    options: Sequence[str] = (),
+    pixels: bool = True,
+    image_size: int = 64,
+    num_envs: int = 16,
+    seed: int = 0,
+    visual: str = "fast",
+    progress: bool = True,
+    expert: str | None = None,
+) -> dict[str, Any]:
+    """The work of `collect` (its folder locked)."""
     from mvp.envs import VERSION, PixMCEnv, make_task
     from mvp.envs.scripted import make_solver
     from mvp.envs.tasks import parse_task_options

@@ -48,6 +48,7 @@ from mvp.runs import (
     write_json,
 )
 from mvp.runs.checks import check_numbers
+from mvp.runs.lock import FolderLock
 from mvp.runs.metrics import last_row as metrics_row
 
 ENCODER = "encoder.safetensors"
@@ -232,6 +233,10 @@ class Pretrainer:
     """One rank of MAE pre-training; rank 0 writes logs and checkpoints."""
 
     def __init__(self, cfg: PretrainConfig):
+        # One writer per run folder (rank 0's), taken before the folder is read.
+        target = cfg.resume or cfg.run_dir
+        main_rank = int(os.environ.get("RANK", "0")) == 0
+        self._lock = FolderLock(target, "mvp pretrain train") if target and main_rank else None
         checkpoint = None
         if cfg.resume:
             checkpoint = read_checkpoint(cfg.resume, "mae")
@@ -256,6 +261,8 @@ class Pretrainer:
             torch.backends.cudnn.benchmark = True
         if not cfg.run_dir:
             cfg = dataclasses.replace(cfg, run_dir=default_run_dir(f"mae-{cfg.model}"))
+            if self.dist.is_main:
+                self._lock = FolderLock(cfg.run_dir, "mvp pretrain train")
         self.cfg = cfg
         self.bf16 = use_bf16(cfg.precision, self.device, MAE_PRESETS[cfg.model].embed_dim)
 
@@ -619,6 +626,8 @@ class Pretrainer:
         }
         if is_main:
             write_json(cfg.run_dir, SUMMARY, summary)
+        if self._lock is not None:
+            self._lock.release()
         return summary
 
 

@@ -66,6 +66,7 @@ from mvp.runs import (
     write_json,
 )
 from mvp.runs.checks import check_numbers
+from mvp.runs.lock import FolderLock
 
 
 @dataclass
@@ -173,6 +174,8 @@ class SupervisedTrainer:
     """One process of supervised pre-training (CPU or one GPU)."""
 
     def __init__(self, cfg: SupervisedConfig, device: str = "auto"):
+        target = cfg.resume or cfg.run_dir  # one writer per run folder, before it is read
+        self._lock = FolderLock(target, "mvp pretrain supervised") if target else None
         checkpoint = None
         if cfg.resume:
             checkpoint = read_checkpoint(cfg.resume, "supervised")
@@ -205,6 +208,7 @@ class SupervisedTrainer:
             torch.set_num_threads(cfg.threads)
         if not cfg.run_dir:
             cfg = dataclasses.replace(cfg, run_dir=default_run_dir(f"sup-{cfg.model}"))
+            self._lock = FolderLock(cfg.run_dir, "mvp pretrain supervised")
         self.cfg = cfg
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -409,6 +413,8 @@ class SupervisedTrainer:
             "machine": machine_info(self.device),
         }
         write_json(cfg.run_dir, SUMMARY, summary)
+        if self._lock is not None:
+            self._lock.release()
         return summary
 
 

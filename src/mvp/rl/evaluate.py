@@ -30,6 +30,11 @@ from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.networks import ActorCritic
 from mvp.runs.checkpoint import CheckpointError
 from mvp.runs.folder import check_writable, read_checkpoint
+from mvp.runs.lock import FolderLock
+
+EVAL_LOCK = ".mvp-eval-lock"
+"""The lock of a run's evaluation files (`mvp.runs.lock`): one evaluation at a time, beside
+the run's own writer."""
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -269,7 +274,10 @@ def _evaluate(
     start = time.perf_counter()
     quota = EpisodeQuota(num_envs, episodes)
     stem = os.path.join(run_dir, _stem(sample, options, name))
+    lock = None
     if os.path.isdir(run_dir):  # (a missing folder: load_policy says there is no checkpoint)
+        # One evaluation writes a run's evaluation files at a time (training may go on).
+        lock = FolderLock(run_dir, "mvp eval", name=EVAL_LOCK)
         check_writable(run_dir, os.path.basename(stem) + ".json")
     setup, env, act, progress, precision = load_actor(run_dir, quota.num_envs, seed, options)
     try:
@@ -339,6 +347,8 @@ def _evaluate(
         import imageio.v3 as iio
 
         iio.imwrite(stem + ".mp4", np.stack(frames), fps=30, codec="libx264")
+    if lock is not None:
+        lock.release()
     return result
 
 

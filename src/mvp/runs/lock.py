@@ -1,0 +1,112 @@
+"""One writer per folder: a run folder (PPO, MAE, supervised, BC), a study folder, a demo or
+frame collection, a run's evaluation outputs, is written by one process at a time.
+
+The lock is an advisory `flock` on a file in the folder (`.mvp-lock`, or a named one such as
+`.mvp-eval-lock` for a writer that may work beside another), taken before the folder's state is
+read; the file holds the holder's pid, host, command and start time, for the message a second
+writer gets. The kernel drops the lock when its process ends however it ends (a kill -9
+included), so a killed run never leaves a lock that blocks its resume: the file stays, the lock
+does not.
+
+Within one process a folder's lock is re-entrant (a run made, closed and resumed in one Python
+session, a quick start's stages): only other processes are kept out.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import socket
+import sys
+import time
+from typing import Any
+
+from mvp.runs.errors import RunFolderError
+
+LOCK = ".mvp-lock"
+"""The lock file of a folder's writer."""
+
+_HELD: dict[str, tuple[int, int]] = {}
+"""This process's locks: lock file (real path) -> (file descriptor, holders)."""
+
+
+def _holder(path: str) -> str:
+    try:
+        with open(path) as f:
+            info = json.load(f)
+    except (OSError, ValueError):
+        return "another process"
+    since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(info.get("since", 0)))
+    what = info.get("what", "")
+    return (
+        f"pid {info.get('pid')} on {info.get('host')}"
+        + (f" ({what})" if what else "")
+        + f", since {since}"
+    )
+
+
+class FolderLock:
+    """The lock of `folder` (made if missing) for `what` (e.g. "mvp train"); a RunFolderError
+    names the holder when another process has it. `release()` (or the end of the process) lets
+    it go; a `with` block releases at its end."""
+
+    def __init__(self, folder: str, what: str = "", name: str = LOCK):
+        os.makedirs(folder, exist_ok=True)
+        self.path = os.path.realpath(os.path.join(folder, name))
+        self.released = False
+        fd, holders = _HELD.get(self.path, (-1, 0))
+        if holders:
+            _HELD[self.path] = (fd, holders + 1)
+            return
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise RunFolderError(
+                f"{folder} is being written by {_holder(self.path)}; wait for it to end (or stop "
+                "it), or give this one another folder"
+            ) from None
+        except OSError as err:  # a file system without locks: go on unguarded, say so once
+            os.close(fd)
+            print(f"mvp: cannot lock {self.path} ({err}); nothing keeps a second writer out",
+                  file=sys.stderr)  # fmt: skip
+            self.released = True
+            return
+        info: dict[str, Any] = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "what": what or " ".join(os.path.basename(a) for a in sys.argv[:3]),
+            "since": time.time(),
+        }
+        os.ftruncate(fd, 0)
+        os.write(fd, (json.dumps(info) + "\n").encode())
+        _HELD[self.path] = (fd, 1)
+
+    def release(self) -> None:
+        if self.released:
+            return
+        self.released = True
+        fd, holders = _HELD.get(self.path, (-1, 0))
+        if holders > 1:
+            _HELD[self.path] = (fd, holders - 1)
+        elif holders == 1:
+            del _HELD[self.path]
+            os.close(fd)  # closing the descriptor drops the flock
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):  # (at interpreter shutdown)
+            self.release()
+
+
+def lock_folder(folder: str, what: str = "", name: str = LOCK) -> FolderLock:
+    """`FolderLock(folder, what, name)`."""
+    return FolderLock(folder, what, name)
