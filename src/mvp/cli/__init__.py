@@ -73,6 +73,12 @@ COMMANDS: dict[str, Any] = {
             "main_oracle",
             "Results table and per-task figures of oracle-state runs.",
         ),
+        "results": (
+            "report",
+            "ResultsReportConfig",
+            "main_results",
+            "Write the results page's tables from the run records.",
+        ),
     },
     "encoders": {
         "list": ("encoders", "ListConfig", "main_list", "List the registered encoder weights."),

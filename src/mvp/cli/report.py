@@ -1,5 +1,6 @@
 """`mvp report oracle`: the oracle-state results table and figures of docs/results.md, from run
-folders and the records that outlive them (encoders are ranked by `mvp study report`)."""
+folders and the records that outlive them (encoders are ranked by `mvp study report`);
+`mvp report results`: the results page's tables written from the records (mvp.study.results)."""
 
 from __future__ import annotations
 
@@ -30,3 +31,30 @@ def main_oracle(cfg: OracleReportConfig) -> None:
     from mvp.rl.report import oracle_report
 
     oracle_report(cfg.runs_dir, cfg.fig_dir, cfg.records or None, cfg.version)
+
+
+@dataclass
+class ResultsReportConfig:
+    """Write the results page's tables from the run records (docs/results.toml says which
+    records form which table); `--check` only compares."""
+
+    manifest: str = "docs/results.toml"
+    """The results manifest (TOML): the page, the records folder, the tables."""
+    check: bool = False
+    """Write nothing; exit 1 where the page's tables differ from what the records say."""
+
+
+def main_results(cfg: ResultsReportConfig) -> None:
+    import sys
+
+    from mvp.study.results import write_results
+
+    same, stale = write_results(cfg.manifest, check=cfg.check)
+    if cfg.check and not same:
+        print(
+            f"mvp report results: the tables {', '.join(stale)} differ from what the records "
+            f"say; run `mvp report results --manifest {cfg.manifest}` and commit the page",
+            file=sys.stderr,
+        )
+        raise SystemExit(1)
+    print("up to date" if same else f"wrote the tables {', '.join(stale)}")

@@ -1,0 +1,298 @@
+"""The results page's tables, written from the run records: `mvp report results`.
+
+A manifest (docs/results.toml) says which records form which table and which columns it has;
+each table stands in the page (docs/results.md) between two markers,
+
+    <!-- results:ID -->
+    | task | ... |
+    <!-- /results:ID -->
+
+and everything between them is written by the code: success per seed with its interval, the
+mean over seeds with a bootstrap interval, criteria, env steps, wall-clock and time per
+iteration, the machine, the command, the record files. Prose outside the markers is the
+author's. `mvp report results --check` exits non-zero where the page differs from what the
+records say (CI runs it), so a number on the page is never one copied by hand.
+
+    [[table]]
+    id = "oracle-v1"
+    columns = ["task", "version", "seeds", "success", "mean", "criteria", "env_steps",
+               "wall_clock", "machine", "command", "records"]
+    [[table.rows]]
+    label = "FrankaReach"                 # the first column's text (default: the task)
+    records = ["FrankaReach-v1-state-s0", "FrankaReach-v1-state-s1"]   # files in `records`
+    command = "mvp train --task FrankaReach --obs state --seed S"
+    note = ""                              # appended to the records cell
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+from dataclasses import dataclass, field
+from typing import Any
+
+import tomllib
+
+from mvp.files import write_text_atomic
+from mvp.machine import machine_label
+from mvp.study.spec import StudyError
+
+COLUMNS: dict[str, str] = {
+    "task": "task",
+    "version": "version",
+    "setting": "setting",
+    "seeds": "seeds",
+    "success": "eval success per seed (95 % CI)",
+    "mean": "mean (95 % CI over seeds)",
+    "criteria": "criteria (mean)",
+    "train_success": "train success, last 10 iterations (mean)",
+    "env_steps": "env steps",
+    "wall_clock": "wall-clock per run",
+    "machine": "machine",
+    "precision": "features",
+    "command": "command",
+    "records": "records",
+}
+"""The columns a table may have, and their headers."""
+
+
+@dataclass
+class Row:
+    label: str
+    records: list[str]
+    command: str = ""
+    note: str = ""
+
+
+@dataclass
+class Table:
+    id: str
+    columns: list[str]
+    rows: list[Row] = field(default_factory=list)
+
+
+@dataclass
+class Manifest:
+    page: str
+    records: str
+    tables: list[Table]
+
+
+def load_manifest(path: str) -> Manifest:
+    """The results manifest (TOML), checked: columns, records and ids."""
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except OSError as err:
+        raise StudyError(f"cannot read the results manifest {path}: {err}") from err
+    except tomllib.TOMLDecodeError as err:
+        raise StudyError(f"{path} is not valid TOML: {err}") from err
+    base = os.path.dirname(os.path.abspath(path))
+    root = os.path.dirname(base) if os.path.basename(base) == "docs" else base
+    tables, seen = [], set()
+    for t in data.get("table", []):
+        tid = t.get("id", "")
+        if not tid or tid in seen:
+            raise StudyError(f"{path}: every [[table]] needs its own id (got {tid!r})")
+        seen.add(tid)
+        unknown = [c for c in t.get("columns", []) if c not in COLUMNS]
+        if unknown or not t.get("columns"):
+            raise StudyError(
+                f"{path}: table {tid}: unknown columns {unknown}; choose among "
+                + ", ".join(COLUMNS)
+            )
+        rows = [
+            Row(
+                r.get("label", ""),
+                list(r.get("records", [])),
+                r.get("command", ""),
+                r.get("note", ""),
+            )
+            for r in t.get("rows", [])
+        ]
+        if any(not r.records for r in rows):
+            raise StudyError(f"{path}: table {tid}: every row names its records")
+        tables.append(Table(tid, list(t["columns"]), rows))
+    return Manifest(
+        page=os.path.join(root, data.get("page", "docs/results.md")),
+        records=os.path.join(root, data.get("records", "docs/runs")),
+        tables=tables,
+    )
+
+
+# -- cells ----------------------------------------------------------------------------------------
+def _steps(n: float) -> str:
+    return f"{n / 1e6:.1f} M" if n >= 1e6 else f"{n / 1e3:.0f} k"
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.0f} min" if seconds >= 600 else f"{seconds / 60:.1f} min"
+
+
+class _Run:
+    """What the cells need of one record."""
+
+    def __init__(self, name: str, record: dict[str, Any]):
+        from mvp.rl.records import record_rows
+
+        self.name = name
+        self.config = record.get("config", {})
+        self.summary = record.get("summary") or {}
+        self.eval = record.get("eval")
+        self.rows = record_rows(record)
+
+    @property
+    def seed(self) -> int:
+        return int(self.config.get("seed", 0))
+
+    @property
+    def success(self) -> float | None:
+        return None if self.eval is None else float(self.eval["success_rate"])
+
+    @property
+    def iteration_median(self) -> float | None:
+        times = [r["iteration_time"] for r in self.rows if "iteration_time" in r]
+        return statistics.median(times) if times else None
+
+
+def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
+    from mvp.study.report import bootstrap_interval
+
+    runs = sorted(runs, key=lambda r: r.seed)
+    cfg = runs[0].config
+    rates = [r.success for r in runs if r.success is not None]
+    cells: dict[str, str] = {}
+    cells["task"] = row.label or cfg.get("task", "")
+    cells["setting"] = row.label
+    versions = sorted({f"v{r.config.get('task_version')}" for r in runs})
+    cells["version"] = ", ".join(versions)
+    seeds = [r.seed for r in runs]
+    cells["seeds"] = (
+        f"{len(seeds)} (seed{'s' if len(seeds) > 1 else ''} " + ", ".join(map(str, seeds)) + ")"
+    )
+    per_seed = []
+    for r in runs:
+        if r.eval is None:
+            per_seed.append("not evaluated")
+            continue
+        lo, hi = r.eval["success_ci95"]
+        per_seed.append(f"{r.success:.3f} ({lo:.2f}–{hi:.2f})")
+    cells["success"] = ", ".join(per_seed)
+    if rates:
+        mean = statistics.fmean(rates)
+        if len(rates) > 1:
+            lo, hi = bootstrap_interval(rates)
+            cells["mean"] = f"**{mean:.3f}** ({lo:.3f}–{hi:.3f})"
+        else:
+            cells["mean"] = f"**{mean:.3f}** (one seed)"
+    else:
+        cells["mean"] = "–"
+    names = sorted({k for r in runs if r.eval for k in (r.eval.get("criteria") or {})})
+    crit = []
+    for name in names:
+        values = [
+            r.eval["criteria"][name]["rate"]
+            for r in runs
+            if r.eval and name in r.eval.get("criteria", {})
+        ]
+        crit.append(f"{name} {statistics.fmean(values):.3f}")
+    cells["criteria"] = ", ".join(crit) or "–"
+    train = []
+    for r in runs:
+        last = [x["success_rate"] for x in r.rows[-10:] if "success_rate" in x]
+        if last:
+            train.append(statistics.fmean(last))
+    cells["train_success"] = ", ".join(f"{t:.3f}" for t in train) or "–"
+    steps = sorted(
+        {
+            int(r.summary.get("env_steps") or (r.rows[-1].get("env_steps", 0) if r.rows else 0))
+            for r in runs
+        }
+    )
+    cells["env_steps"] = ", ".join(_steps(s) for s in steps)
+    walls = []
+    for r in runs:
+        wall = r.summary.get("wall_clock_s")
+        median = r.iteration_median
+        text = _minutes(wall) if wall else "–"
+        if median:
+            text += f" ({median:.2f} s per iteration, median)"
+        walls.append(text)
+    cells["wall_clock"] = "; ".join(walls)
+    machines = []
+    for r in runs:
+        label = machine_label(r.summary.get("machine"))
+        machines.append("not recorded" if label == "unknown" else label)
+    cells["machine"] = ", ".join(dict.fromkeys(machines))
+    precisions = [r.summary.get("encoder_precision") or "–" for r in runs]
+    cells["precision"] = ", ".join(dict.fromkeys(precisions))
+    cells["command"] = f"`{row.command}`" if row.command else "–"
+    files = [f"`docs/runs/{r.name}.json`" for r in runs]
+    cells["records"] = ", ".join(files) + (f" {row.note}" if row.note else "")
+    return cells
+
+
+def table_markdown(table: Table, records_dir: str) -> str:
+    """The table's markdown from the records."""
+    from mvp.rl.records import RecordError, load_record
+
+    lines = [
+        "| " + " | ".join(COLUMNS[c] for c in table.columns) + " |",
+        "|" + "---|" * len(table.columns),
+    ]
+    for row in table.rows:
+        runs = []
+        for name in row.records:
+            path = os.path.join(records_dir, name + ".json")
+            if not os.path.exists(path):
+                raise StudyError(
+                    f"table {table.id}: no record {path}; name a file of {records_dir} "
+                    "(without .json)"
+                )
+            try:
+                runs.append(_Run(name, load_record(path)))
+            except RecordError as err:
+                raise StudyError(f"table {table.id}: {err}") from err
+        cells = _cells(table, row, runs)
+        lines.append("| " + " | ".join(cells[c] for c in table.columns) + " |")
+    return "\n".join(lines)
+
+
+def _markers(tid: str) -> tuple[str, str]:
+    return f"<!-- results:{tid} -->", f"<!-- /results:{tid} -->"
+
+
+def render_page(manifest: Manifest, text: str) -> str:
+    """The page `text` with every table of the manifest written between its markers."""
+    for table in manifest.tables:
+        begin, end = _markers(table.id)
+        if text.count(begin) != 1 or text.count(end) != 1:
+            raise StudyError(
+                f"{manifest.page} needs the markers {begin} and {end} once each (the table "
+                f"{table.id} goes between them)"
+            )
+        head, rest = text.split(begin)
+        _, tail = rest.split(end)
+        body = table_markdown(table, manifest.records)
+        text = f"{head}{begin}\n{body}\n{end}{tail}"
+    return text
+
+
+def write_results(manifest_path: str, check: bool = False) -> tuple[bool, list[str]]:
+    """Write (or with `check`, compare) the page's tables; returns (whether the page was up to
+    date, the ids of the tables that differed)."""
+    manifest = load_manifest(manifest_path)
+    try:
+        with open(manifest.page) as f:
+            text = f.read()
+    except OSError as err:
+        raise StudyError(f"cannot read {manifest.page}: {err}") from err
+    new = render_page(manifest, text)
+    stale = []
+    for table in manifest.tables:
+        begin, end = _markers(table.id)
+        if text.split(begin)[1].split(end)[0] != new.split(begin)[1].split(end)[0]:
+            stale.append(table.id)
+    if not check and new != text:
+        write_text_atomic(manifest.page, new)
+    return new == text, stale

@@ -1,0 +1,82 @@
+"""The results page's tables are written from the run records (mvp.study.results): the project's
+own page matches its records, and a table is rebuilt, checked and refused as it should be."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import pytest
+
+from mvp.cli import main
+from mvp.study.results import write_results
+from mvp.study.spec import StudyError
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def test_the_results_page_says_what_its_records_say() -> None:
+    same, stale = write_results(str(REPO / "docs" / "results.toml"), check=True)
+    assert same, f"run `mvp report results`: the tables {stale} differ from docs/runs"
+
+
+def _record(path: pathlib.Path, seed: int, success: float, machine: dict | None = None) -> None:
+    from mvp.rl.records import RECORD_FORMAT
+
+    summary = {"env_steps": 8192, "wall_clock_s": 90.0} | ({"machine": machine} if machine else {})
+    record = {
+        "format": RECORD_FORMAT,
+        "run": path.stem,
+        "config": {"task": "FrankaReach", "task_version": 1, "seed": seed},
+        "summary": summary,
+        "eval": {
+            "success_rate": success,
+            "success_ci95": [success - 0.05, success + 0.05],
+            "criteria": {"once": {"rate": success + 0.1, "ci95": [0, 1]}},
+        },
+        "metrics": {
+            "iteration": [1, 2],
+            "env_steps": [4096, 8192],
+            "success_rate": [0.1, 0.3],
+            "iteration_time": [2.0, 4.0],
+        },
+    }
+    path.write_text(json.dumps(record))
+
+
+def test_a_table_is_written_between_its_markers_and_checked(tmp_path, capsys) -> None:
+    (tmp_path / "runs").mkdir()
+    _record(tmp_path / "runs" / "a-s0.json", 0, 0.5, {"cpu": "Test CPU", "cpu_flags": ["avx2"]})
+    _record(tmp_path / "runs" / "a-s1.json", 1, 0.7)
+    manifest = tmp_path / "results.toml"
+    manifest.write_text(
+        'page = "page.md"\nrecords = "runs"\n[[table]]\nid = "t"\n'
+        'columns = ["task", "seeds", "success", "mean", "criteria", "train_success", '
+        '"env_steps", "wall_clock", "machine", "command", "records"]\n'
+        '[[table.rows]]\nrecords = ["a-s0", "a-s1"]\ncommand = "mvp train --seed S"\n'
+    )
+    page = tmp_path / "page.md"
+    page.write_text("# Results\n\nProse.\n\n<!-- results:t -->\nold\n<!-- /results:t -->\n\nEnd.\n")
+    assert write_results(str(manifest), check=True) == (False, ["t"])
+    assert "old" in page.read_text()  # --check writes nothing
+    assert write_results(str(manifest)) == (False, ["t"])
+    text = page.read_text()
+    assert text.startswith("# Results\n\nProse.\n\n<!-- results:t -->\n| task | seeds |")
+    assert text.endswith("<!-- /results:t -->\n\nEnd.\n")
+    row = text.splitlines()[7]
+    assert row.startswith("| FrankaReach | 2 (seeds 0, 1) | 0.500 (0.45–0.55), 0.700 (0.65–0.75) ")
+    assert "| **0.600** (0.500–0.700) | once 0.700 | 0.200, 0.200 | 8 k |" in row
+    assert "1.5 min (3.00 s per iteration, median)" in row
+    assert "| Test CPU, not recorded | `mvp train --seed S` |" in row
+    assert write_results(str(manifest), check=True) == (True, [])
+    # The command: --check exits 1 naming the table when a record changes.
+    _record(tmp_path / "runs" / "a-s1.json", 1, 0.9)
+    with pytest.raises(SystemExit):
+        main(["report", "results", "--manifest", str(manifest), "--check"])
+    assert "the tables t differ from what the records say" in capsys.readouterr().err
+    page.write_text("no markers here\n")
+    with pytest.raises(StudyError, match="needs the markers <!-- results:t --> and"):
+        write_results(str(manifest))
+    manifest.write_text('[[table]]\nid = "t"\ncolumns = ["colour"]\n')
+    with pytest.raises(StudyError, match="unknown columns \\['colour'\\]; choose among task"):
+        write_results(str(manifest))
