@@ -18,7 +18,7 @@ records say (CI runs it), so a number on the page is never one copied by hand.
     columns = ["task", "version", "seeds", "success", "mean", "criteria", "env_steps",
                "wall_clock", "machine", "command", "records"]
     [[table.rows]]
-    label = "FrankaReach"                 # the first column's text (default: the task)
+    label = "the paper's critic"          # the `setting` column's text
     records = ["FrankaReach-v1-state-s0", "FrankaReach-v1-state-s1"]   # files in `records`
     command = "mvp train --task FrankaReach --obs state --seed S"
     note = ""                              # appended to the records cell
@@ -162,8 +162,8 @@ def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
     cfg = runs[0].config
     rates = [r.success for r in runs if r.success is not None]
     cells: dict[str, str] = {}
-    cells["task"] = row.label or cfg.get("task", "")
-    cells["setting"] = row.label
+    cells["task"] = cfg.get("task", "")
+    cells["setting"] = row.label or "–"
     versions = sorted({f"v{r.config.get('task_version')}" for r in runs})
     cells["version"] = ", ".join(versions)
     seeds = [r.seed for r in runs]
@@ -224,7 +224,7 @@ def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
         label = machine_label(r.summary.get("machine"))
         machines.append("not recorded" if label == "unknown" else label)
     cells["machine"] = ", ".join(dict.fromkeys(machines))
-    precisions = [r.summary.get("encoder_precision") or "–" for r in runs]
+    precisions = [r.summary.get("encoder_precision") or "not recorded" for r in runs]
     cells["precision"] = ", ".join(dict.fromkeys(precisions))
     cells["command"] = f"`{row.command}`" if row.command else "–"
     files = [f"`docs/runs/{r.name}.json`" for r in runs]
