@@ -1,6 +1,6 @@
 """The frozen encoder: uint8 images → the CLS token of the last ViT block, before the final norm.
 
-MVP (spec §4) feeds the policy the CLS token *before* the ViT's final LayerNorm and puts a
+MVP (docs/encoders.md) feeds the policy the CLS token *before* the ViT's final LayerNorm and puts a
 trainable LayerNorm, initialised from that final norm, in front of the policy's first Linear. So
 the encoder keeps its final norm aside (`norm`, frozen) for the policy to copy
 (`trainable_norm()`), and runs the blocks only.
@@ -72,7 +72,7 @@ class FrozenEncoder(nn.Module):
         self.dtype_mode = dtype
         self.load_report = load_report
         self.norm = vit.norm  # the final LayerNorm: frozen here, copied trainable by the policy
-        vit.norm = nn.Identity()  # so forward_features ends at the last block (spec §4)
+        vit.norm = nn.Identity()  # so forward_features ends at the last block (docs/encoders.md)
         self.vit = vit
         self.register_buffer(
             "mean", torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1), False

@@ -2,9 +2,10 @@
 
 An architecture is named `vit_{size}_patch{P}` (timm's spelling without the image size): the
 builder of that size with patch size P. Image size and head count are parameters, because the
-same weights run at other image sizes (position embeddings are resampled) and because the released
-MVP ViT-S checkpoints use 12 heads where DeiT/timm's ViT-S uses 6 (spec §5). `vit_patch{P}` is the
-generic builder (embed dim and depth as arguments), for tests and non-standard checkpoints.
+same weights run at other image sizes (position embeddings are resampled) and because the
+released MVP ViT-S checkpoints use 12 heads where DeiT/timm's ViT-S uses 6 (docs/encoders.md).
+`vit_patch{P}` is the generic builder (embed dim and depth as arguments), for tests and
+non-standard checkpoints.
 
 Every model here drops the classification head (`num_classes=0`) and pools the CLS token: the
 frozen encoder reads the CLS token of the last block.

@@ -145,7 +145,7 @@ def weights_dirs() -> list[str]:
     return [d for d in os.environ.get(WEIGHTS_DIR_ENV, "").split(os.pathsep) if d]
 
 
-# MVP's ViT-S checkpoints were built with 12 heads (head dim 32), not DeiT's 6 (spec §5).
+# MVP's ViT-S checkpoints were built with 12 heads (head dim 32), not DeiT's 6 (docs/encoders.md).
 _MVP_SMALL = {"num_heads": 12}
 _CPU_TINY = {"embed_dim": 128, "depth": 4, "num_heads": 4}
 """mvp.pretrain's `cpu_tiny` preset (patch 8): the released CPU encoders' architecture."""

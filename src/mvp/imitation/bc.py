@@ -1,8 +1,8 @@
 """Behaviour cloning on frozen features: the imitation track's policy, its training and its
 evaluation (shared with PPO's: mvp.rl.evaluate).
 
-The policy has PPO's pixel input layers (spec §4: the frozen encoder's CLS token, a trainable
-LayerNorm initialised from the ViT's final norm and Linear(D → 128); proprio through
+The policy has PPO's pixel input layers (docs/encoders.md: the frozen encoder's CLS token, a
+trainable LayerNorm initialised from the ViT's final norm and Linear(D → 128); proprio through
 Linear(→ 128)) and an MLP head to the action (PPO's actor sizes); `--obs state` puts the oracle
 state, standardised by the training set's mean and standard deviation, in their place: the
 ceiling on the same demonstrations. Loss: MSE on the actions, or (`--loss gaussian`) the

@@ -21,7 +21,7 @@ def build_model(
     """The actor-critic for `cfg.obs`, and the encoder for pixels (None for state).
 
     With pixels the frozen encoder is not part of the model: it runs once per env step and the
-    rollout stores its features (spec section 4); the model starts at the trainable LayerNorm.
+    rollout stores its features (docs/encoders.md); the model starts at the trainable LayerNorm.
     With `unfreeze` the encoder is the model's first layer, trained with it, and the rollout
     stores images.
     """

@@ -1,4 +1,5 @@
-"""The pixel actor-critic's input layers: frozen features and proprio → one vector (spec §4).
+"""The pixel actor-critic's input layers: frozen features and proprio → one vector
+(docs/encoders.md, "In the PPO runner").
 
 The frozen encoder is not in here: it runs once per env step and the rollout stores its features,
 so PPO's epochs reuse them. What is trained is the LayerNorm (initialised from the ViT's final
