@@ -37,15 +37,9 @@ def preset_learning_rate(task: str) -> float:
 
 NORMALIZE_VALUE = {"Cabinet": True, "Move": True}
 """Task families (rules version 1 on) whose critic fits standardised returns
-(`--ppo.normalize-value`). Move: a carrying policy's returns reach thousands, and with the
-paper's value clip (0.1 per update) the critic's error stays large where the policy must learn
-to stop at the goal; with standardised returns FrankaMove-v1 learned to lift and carry about
-three times sooner and to stop at the goal (docs/notes/move-shaping.md). KukaMove has the same
-preset by analogy (its returns are as large); no KukaMove-v1 run has measured it yet.
-Cabinet: the returns reach 2,000-3,400 and the paper's critic left a value loss in the hundreds;
-FrankaCabinet-v1, seed 0, went from a one-finger hook (success 0.010) to the grasp the success
-asks for with standardised returns, and KukaCabinet-v1, seed 0, from a hook over the drawer
-front (0.000) to the pinch (1.000) (docs/notes/oracle-v1.md)."""
+(`--ppo.normalize-value`): their returns reach the thousands, where the paper's value clip (0.1
+per update) leaves the critic's error large. Why, and what it changed: docs/notes/move-shaping.md
+(Move) and docs/notes/oracle-v1.md (Cabinet); KukaMove has the preset by analogy with FrankaMove."""
 
 
 def preset_normalize_value(task: str, version: int) -> bool:
