@@ -79,6 +79,15 @@ def write(path: pathlib.Path, data: dict) -> str:
         ({"executor": {"kind": "k8s"}}, "one of local, slurm"),
         ({"executor": {"slurm": {"partitions": "gpu"}}}, "unknown key partitions"),
         ({"method": "bc", "bc": {"demos": [100], "collect": 50}}, "bc.collect 50"),
+        ({"args": ["--seed", "7"]}, "args: --seed is set per run by the study; use seeds"),
+        ({"args": ["--task=KukaReach"]}, "args: --task is set per run by the study; use tasks"),
+        ({"tasks": ["KukaReach", "KukaReach"]}, "tasks: KukaReach listed twice"),
+        ({"learning_rates": [1e-3, 0.0010000001]}, "two runs would share the folder"),
+        ({"override": [{"task": "KukaPick", "args": ["--x"]}]}, "task = 'KukaPick'.* matches no"),
+        (
+            {"encoders": {"x": {"encoder": ENCODER, "args": ["--iterations", "9"]}}},
+            "encoders.x.args: --iterations is set per run.*an encoder entry's iterations",
+        ),
     ],
 )
 def test_bad_study_files_are_refused_with_the_valid_choices(change: dict, message: str) -> None:
@@ -212,6 +221,14 @@ def test_a_failing_run_is_retried_once_then_marked_failed(tmp_path) -> None:
     assert "clip-coef" in tries[-1]["log_tail"]
     assert run_study(study, str(tmp_path)) == {name: "failed"}  # not tried a third time
     assert len(attempts(str(tmp_path), name)) == 2
+    # The command says so by its exit status.
+    from mvp.cli import main
+
+    failing = tiny(obs="state", encoders={}, tasks=["FrankaReach"], seeds=[0])
+    path = write(tmp_path / "fail.toml", failing | {"args": ["--ppo.clip-coef", "-1"]})
+    with pytest.raises(SystemExit) as exit_:
+        main(["study", "run", path, "--out", str(tmp_path)])
+    assert exit_.value.code == 1
 
 
 def test_a_crashed_run_is_retried_and_a_stopped_one_is_not(tmp_path, monkeypatch) -> None:

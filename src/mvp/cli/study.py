@@ -4,6 +4,7 @@ seeds) from one study file, locally or on SLURM (docs/study.md)."""
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import dataclass
 from typing import Literal
 
@@ -86,6 +87,15 @@ def main_run(cfg: StudyRunConfig) -> None:
     for s in states.values():
         counts[s] = counts.get(s, 0) + 1
     print(f"{out}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
+    failed = sorted(name for name, s in states.items() if s == "failed")
+    if failed:
+        print(
+            f"mvp study run: {len(failed)} run(s) failed ({', '.join(failed[:5])}"
+            + (", ..." if len(failed) > 5 else "")
+            + f"); their logs: `mvp study status {out}`",
+            file=sys.stderr,
+        )
+        raise SystemExit(1)
 
 
 @dataclass

@@ -468,7 +468,69 @@ def parse_study(data: dict[str, Any], where: str = "study") -> Study:
             parse_task_options(task, study.task_options)
         except ValueError as err:
             raise StudyError(f"task_options for {task}: {err}") from err
+    _check_runs(study)
     return study
+
+
+RESERVED_FLAGS = {
+    "--task": "tasks",
+    "--task-version": "task_version",
+    "--task-options": "task_options",
+    "--obs": "obs",
+    "--seed": "seeds",
+    "--learning-rate": "learning_rates (or an encoder entry's learning_rate)",
+    "--encoder": "[encoders]",
+    "--encoder-path": "[encoders] path",
+    "--encoder-random": "[encoders] random",
+    "--encoder-dtype": "[encoders] dtype",
+    "--iterations": "iterations (or an encoder entry's iterations)",
+    "--image-size": "image_size (or an encoder entry's image_size)",
+    "--run-dir": "the study folder (mvp study run --out)",
+    "--resume": "the study folder (a rerun resumes its runs)",
+    "--init-from": "a study of its own",
+    "--demos": "[bc]",
+    "--episodes": "[bc] demos",
+}
+"""Flags a study sets per run, refused in `args` (they would make a run other than its name
+says): flag -> the study key to use instead."""
+
+
+def _check_runs(study: Study) -> None:
+    """Refused before anything runs: `args` that set what the study sets per run, two runs of
+    one name (a task listed twice, learning rates that print alike), and an override that
+    matches no run."""
+    places = [("args", study.args)]
+    places += [(f"encoders.{e.label}.args", e.args) for e in study.encoders]
+    places += [(f"override[{i}].args", o.args) for i, o in enumerate(study.overrides)]
+    for where, args in places:
+        for arg in args:
+            flag = arg.split("=", 1)[0]
+            if flag in RESERVED_FLAGS:
+                raise StudyError(
+                    f"{where}: {flag} is set per run by the study; use {RESERVED_FLAGS[flag]} "
+                    "instead"
+                )
+    if len(set(study.tasks)) != len(study.tasks):
+        twice = sorted({t for t in study.tasks if study.tasks.count(t) > 1})
+        raise StudyError(f"tasks: {', '.join(twice)} listed twice; give each task once")
+    runs = study.runs()
+    names: dict[str, Run] = {}
+    for run in runs:
+        other = names.setdefault(run.name, run)
+        if other is not run:
+            raise StudyError(
+                f"two runs would share the folder {run.name} (learning rates "
+                f"{other.learning_rate!r} and {run.learning_rate!r}, encoders "
+                f"{other.encoder_label} and {run.encoder_label}); make them differ as printed"
+            )
+    for i, o in enumerate(study.overrides):
+        if not any(all(r.key.get(k) == v for k, v in o.match.items()) for r in runs):
+            values = {k: sorted({str(r.key[k]) for r in runs}) for k in o.match}
+            raise StudyError(
+                f"override[{i}] ({', '.join(f'{k} = {v!r}' for k, v in o.match.items())}) "
+                "matches no run; the runs have "
+                + "; ".join(f"{k}: {', '.join(v)}" for k, v in values.items())
+            )
 
 
 def _encoders(table: Any, obs: str) -> tuple[Encoder, ...]:
