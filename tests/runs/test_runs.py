@@ -262,3 +262,39 @@ def test_two_trainings_started_together_into_one_folder_leave_one_run(tmp_path) 
         seed = json.loads((run / "config.json").read_text())["seed"]
         winner = next(p for p in procs if p.returncode == 0)
         assert ["--seed", str(seed)] == winner.args[-2:]
+
+
+def test_a_run_stopped_before_its_first_checkpoint_starts_over_and_says_so(
+    tmp_path, capsys
+) -> None:
+    from mvp.rl.config import TrainConfig
+    from mvp.rl.ppo import PPOConfig
+    from mvp.rl.runner import train
+    from mvp.runs.folder import check_new_run_dir
+
+    run = tmp_path / "run"
+    (run / "tb").mkdir(parents=True)
+    (run / "metrics.jsonl").write_text('{"iteration": 1, "success_rate": 0.5}\n')
+    (run / "config.json").write_text("{}")
+    with pytest.raises(CheckpointError, match="stopped before its first one.*without --resume"):
+        read_checkpoint(str(run), "ppo")
+    cfg = TrainConfig(
+        task="FrankaReach",
+        num_envs=4,
+        iterations=1,
+        run_dir=str(run),
+        progress=False,
+        tensorboard=False,
+        ppo=PPOConfig(num_steps=8, epochs=1, num_minibatches=2),
+    )
+    train(cfg)
+    assert "stopped before its first checkpoint (nothing to resume): starting over" in (
+        capsys.readouterr().err
+    )
+    rows = _jsonl(run / "metrics.jsonl")
+    assert [r["iteration"] for r in rows] == [1] and "episode_return" in rows[0]  # the new run's
+    assert not (run / "tb").exists()
+    with pytest.raises(RunFolderError, match="already holds a run .*--resume"):
+        check_new_run_dir(str(run))  # with a checkpoint: refused as before
+    with pytest.raises(RunFolderError, match="another --run-dir, or remove the folder"):
+        check_new_run_dir(str(run), resume_flag=None)

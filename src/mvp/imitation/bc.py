@@ -271,7 +271,7 @@ def train(cfg: BCConfig) -> dict[str, Any]:
         f"bc-{demos.task}-v{demos.task_version}-{cfg.obs}-s{cfg.seed}"
     )
     lock = FolderLock(run_dir, "mvp bc train")  # one writer per run folder
-    check_new_run_dir(run_dir)
+    check_new_run_dir(run_dir, resume_flag=None)  # (a BC run is short: it has no --resume)
     start = time.perf_counter()
     train_ids, val_ids = split_episodes(demos, cfg)
     task = make_task(demos.task, demos.task_version)

@@ -45,14 +45,36 @@ def held_run_files(run_dir: str) -> list[str]:
     return [n for n in (CHECKPOINT, JSONL) if os.path.exists(os.path.join(run_dir, n))]
 
 
-def check_new_run_dir(run_dir: str) -> None:
-    """Refuse to start a new run in a folder that holds one (its checkpoint or metrics would be
-    overwritten or mixed with the new run's)."""
+STALE_LOGS = (JSONL, "metrics.csv", CONFIG, SUMMARY, "bad_images.txt")
+"""What a run stopped before its first checkpoint leaves (besides tb/): replaced by a new run."""
+
+
+def check_new_run_dir(run_dir: str, resume_flag: str | None = "--resume") -> None:
+    """Refuse to start a new run in a folder that holds one (its checkpoint would be overwritten
+    and its metrics mixed with the new run's). A folder that holds only the logs of a run
+    stopped before its first checkpoint (nothing to resume) is started over: its logs are
+    removed, and the command says so. `resume_flag`: the flag that continues a run of this kind
+    (None: it has none), for the advice."""
     held = held_run_files(run_dir)
+    if CHECKPOINT in held:
+        advice = (
+            f"continue it with {resume_flag} {run_dir}, or give the new run another --run-dir"
+            if resume_flag
+            else "give the new run another --run-dir, or remove the folder"
+        )
+        raise RunFolderError(f"{run_dir} already holds a run ({', '.join(held)}); {advice}")
     if held:
-        raise RunFolderError(
-            f"{run_dir} already holds a run ({', '.join(held)}); continue it with --resume "
-            f"{run_dir}, or give the new run another --run-dir"
+        import shutil
+        import sys
+
+        for name in STALE_LOGS:
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(os.path.join(run_dir, name))
+        shutil.rmtree(os.path.join(run_dir, "tb"), ignore_errors=True)
+        print(
+            f"mvp: {run_dir} held the logs of a run stopped before its first checkpoint "
+            "(nothing to resume): starting over in it",
+            file=sys.stderr,
         )
 
 
@@ -111,8 +133,18 @@ def resume_config(saved: Any, given: Any, may_change: Iterable[str], prefix: str
 
 def read_checkpoint(run_dir: str, kind: str | tuple[str, ...]) -> dict[str, Any]:
     """The run folder's checkpoint, which must be of `kind` (or one of a tuple of kinds; a
-    CheckpointError otherwise)."""
-    return load_checkpoint(os.path.join(run_dir, CHECKPOINT), kind)
+    CheckpointError otherwise). A folder with logs but no checkpoint is a run stopped before
+    its first one: the error says how to start it over."""
+    path = os.path.join(run_dir, CHECKPOINT)
+    if not os.path.exists(path) and os.path.exists(os.path.join(run_dir, JSONL)):
+        from mvp.runs.checkpoint import CheckpointError
+
+        raise CheckpointError(
+            f"no checkpoint at {path}: the run in {run_dir} stopped before its first one, so "
+            "there is nothing to resume; start it again with its command without --resume (it "
+            "starts over in that folder)"
+        )
+    return load_checkpoint(path, kind)
 
 
 def write_json(run_dir: str, name: str, data: Any) -> None:
