@@ -276,3 +276,16 @@ def test_env_without_models_names_menagerie_root(monkeypatch, tmp_path, task: st
     with pytest.raises(ModelNotFoundError, match="MENAGERIE_ROOT") as err:
         PixMCEnv(task, num_envs=1, obs=("state",))
     assert str(tmp_path) in str(err.value)
+
+
+def test_missing_models_are_one_line_from_the_command(monkeypatch, tmp_path, capsys) -> None:
+    from mvp.cli import main
+
+    monkeypatch.setenv("MENAGERIE_ROOT", str(tmp_path))
+    with pytest.raises(SystemExit) as exit_:
+        main(["solve", "--task", "FrankaReach", "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 1 and len(err.strip().splitlines()) == 1
+    assert f"MENAGERIE_ROOT={tmp_path} does not hold a usable" in err and "--debug" in err
+    with pytest.raises(ModelNotFoundError):  # --debug: the error itself, with its traceback
+        main(["solve", "--task", "FrankaReach", "--episodes", "1", "--debug"])

@@ -298,3 +298,14 @@ def test_a_run_stopped_before_its_first_checkpoint_starts_over_and_says_so(
         check_new_run_dir(str(run))  # with a checkpoint: refused as before
     with pytest.raises(RunFolderError, match="another --run-dir, or remove the folder"):
         check_new_run_dir(str(run), resume_flag=None)
+
+
+def test_a_device_this_machine_lacks_is_one_clear_error(monkeypatch) -> None:
+    from mvp.runs.folder import check_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ValueError, match="--device cuda: this machine has no usable CUDA GPU"):
+        check_device("cuda")
+    with pytest.raises(ValueError, match="--device 'gpu' is not a torch device"):
+        check_device("gpu")
+    check_device("cpu")

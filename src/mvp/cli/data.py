@@ -114,23 +114,19 @@ class CollectConfig:
 def main_collect(cfg: CollectConfig) -> None:
     from mvp.pretrain.collect import collect_frames
 
-    try:
-        manifest = collect_frames(
-            cfg.out,
-            cfg.tasks,
-            cfg.frames,
-            cfg.image_size,
-            cfg.seed,
-            cfg.num_envs,
-            cfg.every,
-            cfg.scripted_fraction,
-            cfg.shard_size,
-            None if cfg.task_version == -1 else cfg.task_version,
-            cfg.progress,
-        )
-    except (ValueError, FileExistsError) as err:
-        print(f"mvp data collect: {err}", file=sys.stderr)
-        raise SystemExit(2) from err
+    manifest = collect_frames(
+        cfg.out,
+        cfg.tasks,
+        cfg.frames,
+        cfg.image_size,
+        cfg.seed,
+        cfg.num_envs,
+        cfg.every,
+        cfg.scripted_fraction,
+        cfg.shard_size,
+        None if cfg.task_version == -1 else cfg.task_version,
+        cfg.progress,
+    )
     counts = ", ".join(f"{t} {m['frames']}" for t, m in manifest["tasks"].items())
     print(
         f"wrote {cfg.frames} frames ({cfg.image_size} px) in {len(manifest['shards'])} shards "

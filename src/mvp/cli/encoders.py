@@ -4,7 +4,6 @@ checkpoint's encoder weights as safetensors (for pickles that hold more than ten
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -68,13 +67,9 @@ class ConvertConfig:
 
 
 def main_convert(cfg: ConvertConfig) -> None:
-    from mvp.encoders import EncoderWeightsError, convert_checkpoint
+    from mvp.encoders import convert_checkpoint
 
-    try:
-        spec, report = convert_checkpoint(
-            cfg.src, cfg.dst, cfg.name or None, cfg.num_heads or None, cfg.trust
-        )
-    except (EncoderWeightsError, ValueError) as err:
-        print(f"mvp encoders convert: {err}", file=sys.stderr)
-        raise SystemExit(1) from err
+    spec, report = convert_checkpoint(
+        cfg.src, cfg.dst, cfg.name or None, cfg.num_heads or None, cfg.trust
+    )
     print(f"{report.summary()}\nwrote {cfg.dst} as {spec.name} ({spec.architecture_text})")

@@ -5,31 +5,21 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 from dataclasses import dataclass
 
 from mvp.pretrain.engine import PretrainConfig, pretrain
 from mvp.pretrain.supervised import SupervisedConfig, pretrain_supervised
-from mvp.runs import CheckpointError, NonFiniteLossError
 from mvp.runs.checks import check_numbers
 
 
 def main_train(cfg: PretrainConfig) -> None:
-    try:
-        summary = pretrain(cfg)
-    except (NonFiniteLossError, CheckpointError, FileNotFoundError, ValueError) as err:
-        print(f"mvp pretrain train: {err}", file=sys.stderr)
-        raise SystemExit(1) from err
+    summary = pretrain(cfg)
     if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one summary
         print(json.dumps(summary, indent=2))
 
 
 def main_supervised(cfg: SupervisedConfig) -> None:
-    try:
-        summary = pretrain_supervised(cfg)
-    except (NonFiniteLossError, CheckpointError, FileNotFoundError, KeyError, ValueError) as err:
-        print(f"mvp pretrain supervised: {err}", file=sys.stderr)
-        raise SystemExit(1) from err
+    summary = pretrain_supervised(cfg)
     print(json.dumps(summary, indent=2))
 
 
@@ -65,19 +55,15 @@ class VisualizeConfig:
 def main_visualize(cfg: VisualizeConfig) -> None:
     from mvp.pretrain.visualize import reconstruction_figure
 
-    try:
-        out = reconstruction_figure(
-            cfg.run,
-            cfg.images,
-            cfg.out,
-            cfg.num_images,
-            cfg.columns,
-            cfg.seed,
-            cfg.mask_ratio,
-            cfg.paste_visible,
-            cfg.device,
-        )
-    except (CheckpointError, FileNotFoundError, ValueError) as err:
-        print(f"mvp pretrain visualize: {err}", file=sys.stderr)
-        raise SystemExit(1) from err
+    out = reconstruction_figure(
+        cfg.run,
+        cfg.images,
+        cfg.out,
+        cfg.num_images,
+        cfg.columns,
+        cfg.seed,
+        cfg.mask_ratio,
+        cfg.paste_visible,
+        cfg.device,
+    )
     print(f"wrote {out}")

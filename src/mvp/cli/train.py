@@ -10,16 +10,12 @@ from dataclasses import dataclass
 from mvp.rl.config import TrainConfig
 from mvp.rl.evaluate import evaluate
 from mvp.rl.runner import train
-from mvp.runs import CheckpointError, NonFiniteLossError
+from mvp.runs import CheckpointError
 from mvp.runs.checks import check_numbers
 
 
 def main_train(cfg: TrainConfig) -> None:
-    try:
-        summary = train(cfg)
-    except (NonFiniteLossError, CheckpointError) as err:
-        print(f"mvp train: {err}", file=sys.stderr)
-        raise SystemExit(1) from err
+    summary = train(cfg)
     if os.environ.get("RANK", "0") == "0":
         print(json.dumps(summary, indent=2))
 

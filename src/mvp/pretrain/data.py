@@ -29,6 +29,7 @@ from torch.utils.data import DataLoader, Dataset, IterableDataset, Sampler, get_
 from torchvision import transforms
 
 from mvp.encoders.weights import IMAGENET_MEAN, IMAGENET_STD
+from mvp.errors import UserError
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".ppm", ".tif", ".tiff")
 VIDEO_EXTENSIONS = (".mp4", ".mkv", ".avi", ".webm", ".mov", ".m4v")
@@ -93,6 +94,10 @@ def _seeded(transform: Transform, img: Image.Image, seed: int) -> torch.Tensor:
 
 
 # -- decoding --------------------------------------------------------------------------------------
+class UnreadableDataError(UserError, RuntimeError):
+    """So many unreadable files in a row that the data path is likely wrong."""
+
+
 class UnreadableImageError(ValueError):
     """A file is not a decodable image (corrupt, truncated, or another format)."""
 
@@ -205,7 +210,7 @@ class ImageFiles(Dataset):
                 continue
             x = _seeded(self.transform, img, stable_seed(self.seed, self.epoch, index))
             return (x if self.labels is None else (x, self.labels.of(path))), skipped
-        raise RuntimeError(
+        raise UnreadableDataError(
             f"{len(skipped)} consecutive unreadable images starting at {self.paths[index]} "
             f"(last: {skipped[-1][0]}: {skipped[-1][1]}); is the data path right?"
         )
@@ -382,6 +387,13 @@ def collate_labelled(
     return images, labels, [s for _, sk in batch for s in sk]
 
 
+class LabelError(UserError, KeyError):
+    """An image without a label in the labels file."""
+
+    def __str__(self) -> str:  # (KeyError's str() is the repr of its message)
+        return str(self.args[0]) if self.args else ""
+
+
 class Labels:
     """Class labels of images by file name, from a TSV file with a header naming a `member`
     column (an image's file name: its tar member name, or the file's name in a folder) and a
@@ -418,7 +430,7 @@ class Labels:
         try:
             return self.by_name[os.path.basename(name)]
         except KeyError:
-            raise KeyError(
+            raise LabelError(
                 f"{self.path} has no label for {name}: labels and images must come from one "
                 "data set"
             ) from None

@@ -155,11 +155,35 @@ def write_json(run_dir: str, name: str, data: Any) -> None:
     write_text_atomic(os.path.join(run_dir, name), json.dumps(data, indent=2) + "\n")
 
 
+def check_device(device: str) -> None:
+    """Refuse a device this machine does not have (a ValueError: one line from the command),
+    saying what it has."""
+    try:
+        kind = torch.device(device).type
+    except RuntimeError as err:
+        raise ValueError(
+            f"--device {device!r} is not a torch device ({err}); give cpu, cuda, cuda:N or auto"
+        ) from None
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise ValueError(
+            f"--device {device}: this machine has no usable CUDA GPU (torch "
+            f"{torch.__version__} sees none); use --device cpu, or auto"
+        )
+    if kind == "cuda":
+        index = torch.device(device).index
+        if index is not None and index >= torch.cuda.device_count():
+            raise ValueError(
+                f"--device {device}: this machine has {torch.cuda.device_count()} GPU(s), "
+                f"cuda:0 to cuda:{torch.cuda.device_count() - 1}"
+            )
+
+
 def choose_device(device: str) -> tuple[Dist, torch.device]:
     """Join torchrun's process group (if any) and pick this rank's device: `auto` is a GPU where
     there is one, else the CPU; `cuda` under several ranks is the rank's local GPU."""
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
+    check_device(device)
     dist = init_distributed(device)
     if device.startswith("cuda") and dist.world_size > 1:
         device = f"cuda:{dist.local_rank}"

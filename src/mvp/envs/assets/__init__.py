@@ -19,10 +19,11 @@ import pathlib
 import mujoco
 import numpy as np
 
+from mvp.errors import UserError
 from mvp.files import write_atomic
 
 
-class ModelNotFoundError(RuntimeError):
+class ModelNotFoundError(UserError, RuntimeError):
     """A robot model could not be obtained (offline and not under MENAGERIE_ROOT)."""
 
 
