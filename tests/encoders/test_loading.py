@@ -423,3 +423,10 @@ def test_convert_cli(mvp_file, capsys):
     cli_main(["encoders", "convert", str(path), str(out), "--num-heads", "2", "--trust"])
     assert "wrote" in capsys.readouterr().out
     assert load_vit(out)[0].blocks[0].attn.num_heads == 2
+
+
+def test_a_folder_given_as_weights_says_to_name_the_file_in_it(tmp_path) -> None:
+    from mvp.encoders import EncoderWeightsError, load_vit
+
+    with pytest.raises(EncoderWeightsError, match="is a folder, not a weights file; name the"):
+        load_vit(tmp_path)

@@ -617,3 +617,11 @@ def test_a_hand_edited_record_stops_the_studys_report_naming_its_file(tmp_path) 
     study_file = write(tmp_path / "tiny.toml", definition)
     with pytest.raises(RecordError, match=f"{edited.name}: its 'eval' is not an evaluation"):
         report(study_file, str(tmp_path / "r"), reps=50, records=str(records))
+
+
+def test_a_corrupt_study_manifest_is_named(tmp_path) -> None:
+    from mvp.study.execute import load_manifest
+
+    (tmp_path / "manifest.json").write_text('{"runs": [{"name": "cut sho')
+    with pytest.raises(StudyError, match=r"manifest.json is not a readable study manifest"):
+        load_manifest(str(tmp_path))

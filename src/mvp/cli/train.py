@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 from dataclasses import dataclass
 
 from mvp.rl.config import TrainConfig
 from mvp.rl.evaluate import evaluate
 from mvp.rl.runner import train
-from mvp.runs import CheckpointError
 from mvp.runs.checks import check_numbers
 
 
@@ -57,19 +55,15 @@ def main_eval(cfg: EvalConfig) -> None:
     if cfg.variants:
         _main_variants(cfg)
         return
-    try:
-        result = evaluate(
-            cfg.run,
-            cfg.episodes,
-            cfg.num_envs,
-            cfg.seed,
-            cfg.video_episodes,
-            sample=cfg.sample,
-            options=cfg.task_options,
-        )
-    except CheckpointError as err:
-        print(f"mvp eval: {err}", file=sys.stderr)
-        raise SystemExit(1) from err
+    result = evaluate(
+        cfg.run,
+        cfg.episodes,
+        cfg.num_envs,
+        cfg.seed,
+        cfg.video_episodes,
+        sample=cfg.sample,
+        options=cfg.task_options,
+    )
     print_eval(result)
 
 

@@ -254,6 +254,11 @@ def read_checkpoint(path: str | os.PathLike, trust: bool = False) -> Checkpoint:
     `mvp encoders convert --trust` passes it.
     """
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise EncoderWeightsError(
+            f"{path} is a folder, not a weights file; name the file in it (e.g. "
+            f"{os.path.join(path, 'encoder.safetensors')} for an `mvp pretrain` run)"
+        )
     if not os.path.isfile(path):
         raise EncoderWeightsError(f"no such weights file: {path}")
     kind = _sniff(path)

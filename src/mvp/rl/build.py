@@ -151,9 +151,10 @@ def check_encoder(
     now = current["sha256"]
     if now != saved["sha256"]:
         raise CheckpointError(
-            f"--encoder {cfg.encoder!r} now loads other weights (sha256 {now[:12]}) than the "
-            f"policy was trained on ({saved['name']} from {saved['source']}, sha256 "
-            f"{saved['sha256'][:12]}); point --encoder / --encoder-path at the original file"
+            f"the run's encoder {cfg.encoder!r} now loads other weights (sha256 {now[:12]}) "
+            f"than the policy was trained on ({saved['name']} from {saved['source']}, sha256 "
+            f"{saved['sha256'][:12]}); put the original file back where the run's config says "
+            "(mvp train --resume, mvp eval and mvp demos read the encoder from it)"
         )
 
 

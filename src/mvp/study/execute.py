@@ -106,8 +106,14 @@ def load_manifest(study_dir: str) -> dict[str, Any]:
     path = os.path.join(study_dir, MANIFEST)
     if not os.path.isfile(path):
         raise StudyError(f"{study_dir} is not a study folder (no {MANIFEST}); run `mvp study run`")
-    with open(path) as f:
-        return json.load(f)
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except json.JSONDecodeError as err:
+        raise StudyError(
+            f"{path} is not a readable study manifest ({err}); it is written by `mvp study "
+            "run`: restore it, or run the study into a new --out folder"
+        ) from None
 
 
 def finished(folder: str) -> bool:
