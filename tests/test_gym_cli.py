@@ -30,6 +30,17 @@ def test_make_vec_spaces_and_step(task: str) -> None:
         envs.close()
 
 
+def test_gym_refuses_what_it_cannot_do_and_says_what_to_call() -> None:
+    for make in (
+        lambda: gym.make("mvp/FrankaReach-v1"),
+        lambda: gym.make_vec("mvp/FrankaReach-v1", num_envs=2, vectorization_mode="sync"),
+    ):
+        with pytest.raises(gym.error.Error, match="is batched.*gym.make_vec.'mvp/FrankaReach-v1'"):
+            make()
+    with pytest.raises(ValueError, match="render_mode 'human' is not one of PixMC's.*rgb_array"):
+        gym.make_vec("mvp/FrankaReach-v1", num_envs=2, render_mode="human")
+
+
 def test_gym_final_obs_on_truncation() -> None:
     envs = gym.make_vec("mvp/FrankaReach-v1", num_envs=1, obs=("state",))
     try:

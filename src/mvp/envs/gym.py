@@ -42,6 +42,11 @@ class PixMCVectorEnv(VectorEnv):
         task_options: dict[str, Any] | None = None,
         **kwargs: Any,
     ):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode {render_mode!r} is not one of PixMC's: it renders headless, so "
+                "render_mode='rgb_array' (render() returns env 0's third-person frame) or None"
+            )
         self.env = PixMCEnv(make_task(task, version, **(task_options or {})), num_envs, **kwargs)
         self.num_envs = num_envs
         self.render_mode = render_mode
@@ -97,6 +102,16 @@ class PixMCVectorEnv(VectorEnv):
         self.env.close()
 
 
+def _one_env(task: str, version: int, **kwargs: Any) -> gym.Env:
+    """What `gym.make` (and `make_vec`'s sync and async modes, which build envs one by one)
+    reach: refused, saying what to call instead."""
+    raise gym.error.Error(
+        f"mvp/{task}-v{version} is batched: one PixMC env steps many envs at once. Use "
+        f"gym.make_vec('mvp/{task}-v{version}', num_envs=N) (its default vectorization mode), "
+        "not gym.make or vectorization_mode='sync'/'async'"
+    )
+
+
 def register_envs() -> None:
     """Register `mvp/<Task>-v<version>` for every task and rule version (idempotent)."""
     for name in TASKS:
@@ -104,7 +119,12 @@ def register_envs() -> None:
             env_id = f"mvp/{name}-v{version}"
             if env_id not in gym.registry:
                 kwargs = {"task": name, "version": version}
-                gym.register(id=env_id, vector_entry_point=PixMCVectorEnv, kwargs=kwargs)
+                gym.register(
+                    id=env_id,
+                    entry_point=_one_env,
+                    vector_entry_point=PixMCVectorEnv,
+                    kwargs=kwargs,
+                )
 
 
 register_envs()
