@@ -112,6 +112,36 @@ def measure(task: str, size: int, frames: int, poses: int) -> list[dict]:
     return rows
 
 
+def empty_scene(task: str, size: int, frames: int) -> float:
+    """ms per `mjr_render` + `glFinish` of the wrist frame with every geom hidden: what a frame
+    costs before anything is drawn (clear, lights, skybox)."""
+    # isort: off
+    from mvp.envs import PixMCEnv
+    import mujoco
+
+    # isort: on
+    from OpenGL import GL
+
+    with PixMCEnv(task, 1, obs=("state",)) as env:
+        model = copy.copy(env.model)
+        data = mujoco.MjData(model)
+        data.qpos[:] = env.datas[0].qpos
+        mujoco.mj_fwdPosition(model, data)
+    model.geom_group[:] = 5
+    r = mujoco.Renderer(model, size, size)
+    r.update_scene(data, camera="wrist")
+    for _ in range(10):
+        mujoco.mjr_render(r._rect, r._scene, r._mjr_context)
+    GL.glFinish()
+    start = time.perf_counter()
+    for _ in range(frames):
+        mujoco.mjr_render(r._rect, r._scene, r._mjr_context)
+        GL.glFinish()
+    per = (time.perf_counter() - start) / frames * 1e3
+    r.close()
+    return per
+
+
 def tiled(task: str, size: int, frames: int) -> dict:
     """16 envs' frames in the viewports of one 4 x 4 buffer, one read."""
     # isort: off
@@ -183,6 +213,10 @@ def main() -> None:
                     f"{row['faces_drawn']:.0f} | {row['same_pixels']}",
                     flush=True,
                 )
+    for size in args.sizes:
+        empty = empty_scene(tasks[0], size, args.frames)
+        print(f"empty ({tasks[0]}, {size} px, every geom hidden): draw {empty:.3f} ms per frame")
+        rows.append({"task": tasks[0], "size": size, "empty_scene_draw_ms": round(empty, 4)})
     tile = tiled(tasks[0], min(args.sizes), args.frames)
     print(
         f"16 viewports, one read ({tile['task']}, {tile['size']} px): {tile['ms_per_frame']:.3f} "
