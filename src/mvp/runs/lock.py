@@ -4,9 +4,9 @@ frame collection, a run's evaluation outputs, is written by one process at a tim
 The lock is an advisory `flock` on a file in the folder (`.mvp-lock`, or a named one such as
 `.mvp-eval-lock` for a writer that may work beside another), taken before the folder's state is
 read; the file holds the holder's pid, host, command and start time, for the message a second
-writer gets. The kernel drops the lock when its process ends however it ends (a kill -9
-included), so a killed run never leaves a lock that blocks its resume: the file stays, the lock
-does not.
+writer gets, and is removed when the holder lets go. The kernel drops the lock when its process
+ends however it ends (a kill -9 included), so a killed run never leaves a lock that blocks its
+resume: its file stays, unlocked, and the resume takes it over.
 
 Within one process a folder's lock is re-entrant (a run made, closed and resumed in one Python
 session, a quick start's stages): only other processes are kept out.
@@ -60,21 +60,33 @@ class FolderLock:
         if holders:
             _HELD[self.path] = (fd, holders + 1)
             return
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        for _ in range(20):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                raise RunFolderError(
+                    f"{folder} is being written by {_holder(self.path)}; wait for it to end (or "
+                    "stop it), or give this one another folder"
+                ) from None
+            except OSError as err:  # a file system without locks: go on unguarded, say so
+                os.close(fd)
+                print(f"mvp: cannot lock {self.path} ({err}); nothing keeps a second writer out",
+                      file=sys.stderr)  # fmt: skip
+                self.released = True
+                return
+            # The holder before us removes the file when it lets go: a lock on a removed file
+            # guards nothing, so take the one at the path now.
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
             os.close(fd)
-            raise RunFolderError(
-                f"{folder} is being written by {_holder(self.path)}; wait for it to end (or stop "
-                "it), or give this one another folder"
-            ) from None
-        except OSError as err:  # a file system without locks: go on unguarded, say so once
-            os.close(fd)
-            print(f"mvp: cannot lock {self.path} ({err}); nothing keeps a second writer out",
-                  file=sys.stderr)  # fmt: skip
-            self.released = True
-            return
+        else:
+            raise RunFolderError(f"could not lock {self.path}: it keeps being replaced")
         info: dict[str, Any] = {
             "pid": os.getpid(),
             "host": socket.gethostname(),
@@ -94,6 +106,11 @@ class FolderLock:
             _HELD[self.path] = (fd, holders - 1)
         elif holders == 1:
             del _HELD[self.path]
+            # Removed while still held (the next writer checks it locked the file at the path),
+            # so a folder that was written and let go holds no lock file; a killed holder's
+            # file stays, unlocked, and is taken over.
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.path)
             os.close(fd)  # closing the descriptor drops the flock
 
     def __enter__(self) -> FolderLock:
