@@ -148,7 +148,8 @@ def weights_dirs() -> list[str]:
 # MVP's ViT-S checkpoints were built with 12 heads (head dim 32), not DeiT's 6 (docs/encoders.md).
 _MVP_SMALL = {"num_heads": 12}
 _CPU_TINY = {"embed_dim": 128, "depth": 4, "num_heads": 4}
-"""mvp.pretrain's `cpu_tiny` preset (patch 8): the released CPU encoders' architecture."""
+"""mvp.pretrain's `cpu_tiny` widths: the released CPU encoders' architecture (patch 8 at 64 px,
+or `cpu_tiny_p16`'s patch 16 at 128 px: the `vit_patch{P}` name says which)."""
 
 register_weights(
     # -- random initialisation (timm's init, seeded) ---------------------------------------------
@@ -225,6 +226,15 @@ register_weights(
         file_name="mae_pixmc_cpu_tiny.safetensors",
         sha256="c85963ab39e1d0e80e76fb9b641005118667ee101d1487bd5ec266e8f3f08f50",
         description="our MAE (cpu_tiny, 64 px) on 7,680 PixMC wrist frames",
+    ),
+    WeightSpec(
+        "vit_patch16.mae_pixmc_cpu_tiny_128",
+        "package",
+        _CPU_TINY,
+        input_size=128,
+        file_name="mae_pixmc_cpu_tiny_128.safetensors",
+        sha256="a9ff22245070a811100042587c00f48c4f83edc55bccf150299c12f2b4057c65",
+        description="our MAE (cpu_tiny_p16, 128 px, patch 16) on 7,680 PixMC wrist frames",
     ),
     WeightSpec(
         "vit_patch8.mae_synthetic_cpu_tiny",
