@@ -46,3 +46,12 @@ def test_quickstart_tiny(tmp_path, capsys) -> None:
     assert exit_info.value.code == 1
     assert "already holds a quick start" in capsys.readouterr().err
     assert (out / "ppo" / "eval.json").read_bytes() == before
+
+
+def test_quickstart_checks_its_stages_settings_before_the_first(tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["quickstart", "--out", str(tmp_path / "qs"), "--frames", "64"])
+    assert exit_.value.code == 2  # refused at parse time: nothing collected
+    err = " ".join(capsys.readouterr().err.replace("│", " ").split())  # (tyro boxes it)
+    assert "--frames 64 is too few for pre-training's batches" in err and "at least 128" in err
+    assert not (tmp_path / "qs").exists()

@@ -23,6 +23,9 @@ from mvp.runs import RunFolderError
 from mvp.runs.checks import check_numbers
 from mvp.runs.folder import held_run_files
 
+MIN_FRAMES = 128
+"""The fewest frames the pre-training stage can make a step of (2 workers x batch 64)."""
+
 
 @dataclass
 class QuickstartConfig:
@@ -56,6 +59,13 @@ class QuickstartConfig:
         check_numbers(
             self, positive=("frames", "pretrain_steps", "num_envs", "iterations", "eval_episodes")
         )
+        # The stages' settings checked together before the first one runs: pre-training reads
+        # the frames in two data-loader workers, each making whole batches of 64.
+        if self.frames < MIN_FRAMES:
+            raise ValueError(
+                f"--frames {self.frames} is too few for pre-training's batches (two readers x 64 "
+                f"frames a step); give at least {MIN_FRAMES}"
+            )
 
 
 def main(cfg: QuickstartConfig) -> None:
