@@ -45,6 +45,28 @@ def test_glfw_without_a_display_is_refused_not_left_to_hang(monkeypatch) -> None
         make_renderer(model, 32, 32)
 
 
+def test_backend_setup_errors_are_one_line_from_the_command(capsys) -> None:
+    """A MUJOCO_GL value MuJoCo refuses at its import, and glfw without a display in the render
+    processes (the default workers), each one line with the fix."""
+    env = {**os.environ, "MUJOCO_GL": "foo"}
+    out = subprocess.run(
+        [sys.executable, "-m", "mvp.cli", "tasks"], env=env, capture_output=True, text=True
+    )
+    assert out.returncode == 1 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert "MUJOCO_GL='foo' is not a MuJoCo rendering backend: use egl or osmesa" in out.stderr
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    code = (
+        "from mvp.envs import PixMCEnv; PixMCEnv('FrankaReach', 1, obs=('pixels',)).render_wrist()"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env | {"MUJOCO_GL": "glfw"},
+        capture_output=True,
+        text=True,
+    )
+    assert "MUJOCO_GL=glfw needs a display" in out.stderr
+
+
 def test_user_backend_choice_wins(monkeypatch) -> None:
     monkeypatch.setenv("MUJOCO_GL", "OSMesa")
     assert select_backend() == "osmesa"

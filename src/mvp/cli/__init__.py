@@ -171,10 +171,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         # A stderr without a file descriptor (a notebook's) cannot take it: run without.
         with contextlib.suppress(AttributeError, ValueError, OSError, RuntimeError):
             faulthandler.enable(all_threads=True)
-    module = importlib.import_module(f"mvp.cli.{module_name}")
-    run: Callable[[Any], Any] = getattr(module, main_name)
-    cfg = tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc)
     try:
+        # (inside: an import can refuse a setup, e.g. a MUJOCO_GL value MuJoCo does not take)
+        module = importlib.import_module(f"mvp.cli.{module_name}")
+        run: Callable[[Any], Any] = getattr(module, main_name)
+        cfg = tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc)
         run(cfg)
     except BrokenPipeError:  # the reader went away (`mvp tasks | head`): nothing to say
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -16,14 +16,45 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from mvp.errors import UserError
+
 GL_PACKAGES = (
     "Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri) or OSMesa "
     "(apt-get install libosmesa6)"
 )
 
 
-class RenderBackendError(RuntimeError):
+class RenderBackendError(UserError, RuntimeError):
     """No headless OpenGL backend could be loaded."""
+
+
+BACKENDS = ("egl", "osmesa", "glfw", "glx")
+"""The MUJOCO_GL values MuJoCo takes on Linux (headless: egl, osmesa; with a display: glfw,
+glx); MuJoCo's aliases for its default (enable, on, true, 1) and for none (disable, off, false,
+0) are taken too."""
+_ALIASES = ("", "enable", "enabled", "on", "true", "1", "disable", "disabled", "off", "false", "0")
+
+
+def check_backend(backend: str | None) -> None:
+    """Refuse, before any GL work, a backend that cannot render here: none found, a value
+    MuJoCo does not know, or glfw without a display."""
+    if backend is None:
+        raise RenderBackendError(
+            f"no headless OpenGL backend found: install {GL_PACKAGES}, then set MUJOCO_GL=egl or "
+            "MUJOCO_GL=osmesa (before mujoco is imported)"
+        )
+    if backend.lower().strip() not in (*BACKENDS, *_ALIASES):
+        raise RenderBackendError(
+            f"MUJOCO_GL={backend!r} is not a MuJoCo rendering backend: use egl or osmesa "
+            "(headless), glfw or glx (with a display), or unset it to let mvp choose"
+        )
+    if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        # GLFW needs a window system; without one, worker threads creating contexts together
+        # have deadlocked in MuJoCo's context creation instead of failing.
+        raise RenderBackendError(
+            "MUJOCO_GL=glfw needs a display (DISPLAY or WAYLAND_DISPLAY is not set): on a "
+            "headless machine set MUJOCO_GL=egl (or osmesa), or unset it to let mvp choose"
+        )
 
 
 def _loads(*names: str) -> bool:
@@ -51,6 +82,11 @@ def select_backend() -> str | None:
 
 
 def configure_backend() -> str | None:
+    """Choose the backend before mujoco is first imported (`import mvp.envs` calls it). A
+    MUJOCO_GL that MuJoCo would refuse at its import is refused here, in one line."""
+    user = os.environ.get("MUJOCO_GL")
+    if user is not None and user.lower().strip() not in (*BACKENDS, *_ALIASES):
+        check_backend(user)
     backend = select_backend()
     if backend and "MUJOCO_GL" not in os.environ:
         os.environ["MUJOCO_GL"] = backend
@@ -170,18 +206,8 @@ def make_renderer(model: Any, height: int, width: int) -> Renderer:
     import mujoco
 
     backend = os.environ.get("MUJOCO_GL")
-    if backend is None:
-        raise RenderBackendError(
-            f"no headless OpenGL backend found: install {GL_PACKAGES}, then set MUJOCO_GL=egl or "
-            "MUJOCO_GL=osmesa (before mujoco is imported)"
-        )
-    if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        # GLFW needs a window system; without one, worker threads creating contexts together
-        # have deadlocked in MuJoCo's context creation instead of failing.
-        raise RenderBackendError(
-            "MUJOCO_GL=glfw needs a display (DISPLAY or WAYLAND_DISPLAY is not set): on a "
-            "headless machine set MUJOCO_GL=egl (or osmesa), or unset it to let mvp choose"
-        )
+    check_backend(backend)
+    assert backend is not None
     _bind_backend(backend)
     # Load torch's compiler stack (torch._dynamo, which loads triton and the CUDA bindings) before
     # the first GL context: imported later, beside a live EGL context, it crashes the process

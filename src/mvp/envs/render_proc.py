@@ -71,6 +71,9 @@ class RenderProcesses:
         workers: int,
         cull: bool = True,
     ):
+        from mvp.envs.render import check_backend
+
+        check_backend(os.environ.get("MUJOCO_GL"))  # (a process that cannot render: said now)
         self.nq, self.nmocap = model.nq, model.nmocap
         self._row = model.nq + 7 * model.nmocap
         fds, maps = [], []
