@@ -39,6 +39,12 @@ def test_bench_train_writes_json(tmp_path, capsys, extra) -> None:
     pixels = "--obs" in extra
     assert ("encoder_only_images_per_s" in result) == pixels
     assert "train_steps_per_s" in capsys.readouterr().out
+    # The iteration by part: every part measured, together no more than the iteration.
+    parts = result["by_part_s"]
+    assert {"encode", "policy", "physics", "render", "env_other", "update"} <= set(parts)
+    assert all(v >= -1e-6 for v in parts.values())
+    assert sum(parts.values()) <= result["seconds_per_iteration"] * 1.001
+    assert (parts["render"] > 0) == pixels
 
 
 def test_bench_train_unfreeze_needs_pixels(tmp_path, capsys) -> None:
@@ -56,3 +62,11 @@ def test_bench_env_writes_json(tmp_path) -> None:
     assert {row["obs"] for row in result["rows"]} >= {"state"}
     assert all(row["task"] == "KukaMove" for row in result["rows"])
     assert [row["workers"] for row in result["rows"]] == [1, 1, 2, 2]  # (state, 32 px) each
+    out = tmp_path / "cull.json"
+    cli_main(["bench", "env", *args, "--cull", "True", "False", "--out", str(out)])
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["obs"], r["cull"]) for r in rows] == [
+        ("state", None),
+        ("pixels32", True),
+        ("pixels32-nocull", False),
+    ]

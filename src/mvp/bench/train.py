@@ -151,6 +151,17 @@ def run(cfg: TrainBenchConfig) -> dict:
             "env_then_encoder_steps_per_s": round(sequential, 1),
             "train_over_env_then_encoder": round(train_sps / sequential, 3),
         }
+    # The iteration by part (the runner's own timers, means over the measured iterations):
+    # render, encode, physics and the update are the work; the rest is overhead.
+    keys = sorted({k for r in rows for k in r if k.startswith("time/")})
+    by_part = {k[5:]: sum(r.get(k, 0.0) for r in rows) / cfg.iterations for k in keys}
+    by_part["update"] = update / cfg.iterations
+    per_iteration = total / cfg.iterations
+    result |= {
+        "seconds_per_iteration": round(per_iteration, 3),
+        "by_part_s": {k: round(v, 4) for k, v in by_part.items()},
+        "by_part_share": {k: round(v / per_iteration, 4) for k, v in by_part.items()},
+    }
     result |= {
         "update_share": round(update / total, 3),
         "rollout_share": round(rollout / total, 3),
@@ -160,7 +171,10 @@ def run(cfg: TrainBenchConfig) -> dict:
         "peak_gpu_mib": None if gpu_peak is None else round(gpu_peak, 1),
     }
     for k, v in result.items():
-        if k not in ("config", "machine"):
+        if k not in ("config", "machine", "by_part_s", "by_part_share"):
             print(f"{k:<30}{v}")
+    print("per iteration, by part:")
+    for k, v in by_part.items():
+        print(f"  {k:<26}{v:8.3f} s  {v / per_iteration:6.1%}")
     write_result(result, cfg.out)
     return result

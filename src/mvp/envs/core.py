@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import copy
 import os
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -211,6 +212,9 @@ class PixMCEnv:
         self._initial_seed: int | None = seed
         self._main_renderers: dict[tuple[int, int], Any] = {}
         self._render_procs: Any = None  # made at the first wrist frame (render_workers())
+        self.time_parts: dict[str, float] = {"physics": 0.0, "render": 0.0}
+        """Seconds spent so far in the physics workers and in rendering wrist frames (a
+        caller reads and resets them to split its own time: `mvp bench train`)."""
         self.readings = self._reset_envs(np.arange(num_envs))
 
     # -- spaces --------------------------------------------------------------------------------
@@ -348,7 +352,9 @@ class PixMCEnv:
             targets[:, :k] = np.clip(targets[:, :k], q - lead, q + lead)
         self.targets = np.clip(targets, self.target_lower, self.target_upper)
         self._write_ctrl(slice(None))
+        t0 = time.perf_counter()
         self._pool.run(self._physics, self._chunks)
+        self.time_parts["physics"] += time.perf_counter() - t0
         r = self._read()
 
         raw = self.task.raw_terms(r)
@@ -551,6 +557,13 @@ class PixMCEnv:
         """The wrist frames of the envs in `chunks` into `_pixels`, chunk k on render worker k:
         a process each (mvp.envs.render_proc: no Mesa race between threads' contexts), or with
         MVP_RENDER_WORKERS=threads the env's worker threads."""
+        t0 = time.perf_counter()
+        try:
+            self._render_chunks(chunks)
+        finally:
+            self.time_parts["render"] += time.perf_counter() - t0
+
+    def _render_chunks(self, chunks: Sequence[np.ndarray]) -> None:
         if render_workers() == "threads":
             self._pool.run(self._render, chunks)
             return

@@ -166,6 +166,7 @@ class Runner:
         self.env_steps = 0
         self.train_time_s = 0.0  # training wall-clock over all sessions of a resumed run
         self.machine = machine_info(self.device)
+        self._log_time = 0.0  # the last iteration's logging and checkpoint, in seconds
         self.machines_before: list[dict[str, Any]] = []  # earlier sessions' (a resumed run)
         self.init_source: dict[str, Any] | None = None
         if checkpoint is not None:
@@ -353,24 +354,35 @@ class Runner:
         small = self.device.type == "cpu" and not unfrozen
         threads = self.cfg.rollout_threads if small else 0
         start = time.perf_counter()
+        parts = collections.defaultdict(float)  # seconds by part (`time/...` in the metrics)
+        env.time_parts.update(physics=0.0, render=0.0)
         for _ in range(storage.num_steps):
+            t0 = time.perf_counter()
             obs = self._model_obs(self.obs)
+            t1 = time.perf_counter()
             with torch_threads(threads):
                 actions, log_probs, values = model.act(obs)
+            t2 = time.perf_counter()
+            parts["encode"] += t1 - t0
+            parts["policy"] += t2 - t1
             if not torch.isfinite(actions).all():
                 raise NonFiniteLossError(
                     "the policy produced non-finite actions (its parameters hold NaN or inf); "
                     "stopping. The last checkpoint is intact; lower the learning rate."
                 )
+            t0 = time.perf_counter()
             next_obs, reward, terminated, truncated, info = env.step(actions)
+            parts["env"] += time.perf_counter() - t0
             if not torch.isfinite(reward).all():
                 raise NonFiniteLossError("the env returned a non-finite reward; stopping")
             final_values = torch.zeros_like(values)
             if truncated.any():
+                t0 = time.perf_counter()
                 final = {k: v[truncated] for k, v in info["final_obs"].items()}
                 final_obs = self._model_obs(final)
                 with torch_threads(threads):
                     final_values[truncated] = model.value(final_obs)
+                parts["encode"] += time.perf_counter() - t0  # (the final frames' features)
             storage.add(
                 obs, actions, log_probs, values, reward, terminated, truncated, final_values
             )
@@ -405,6 +417,18 @@ class Runner:
             for k, v in terms_sum.items()
         }
         stats["rollout_time"] = rollout_time
+        # The rollout by part: the frozen encoder, the policy's forward, the env's physics and
+        # wrist rendering (its own timers), the rest of env.step (observations, rewards, resets,
+        # transfers to and from the render processes), and everything else (storage, logging).
+        physics, render = env.time_parts["physics"], env.time_parts["render"]
+        stats |= {
+            "time/encode": parts["encode"],
+            "time/policy": parts["policy"],
+            "time/physics": physics,
+            "time/render": render,
+            "time/env_other": parts["env"] - physics - render,
+            "time/rollout_other": rollout_time - parts["encode"] - parts["policy"] - parts["env"],
+        }
         return stats
 
     def train_iteration(self) -> dict[str, float]:
@@ -429,6 +453,7 @@ class Runner:
         # Under torchrun: means over the ranks of what each measured on its own envs and
         # minibatches (reward terms included), in one all-reduce; the timings are rank 0's.
         rollout_time = stats.pop("rollout_time")
+        parts = {k: stats.pop(k) for k in list(stats) if k.startswith("time/")}
         row = {
             "iteration": self.iteration,
             "env_steps": self.env_steps,
@@ -437,6 +462,9 @@ class Runner:
             "update_time": update_time,
             "iteration_time": elapsed,
             "env_steps_per_s": steps / elapsed,
+            **parts,
+            # The previous iteration's metrics row and checkpoint (after its own row was made).
+            "time/log_and_checkpoint": self._log_time,
         }
         return row
 
@@ -456,7 +484,8 @@ class Runner:
         try:
             while self.iteration < cfg.total_iterations:
                 row = self.train_iteration()
-                self.train_time_s = before + time.perf_counter() - start
+                t_log = time.perf_counter()
+                self.train_time_s = before + t_log - start
                 if logger:
                     logger.log(row)
                 if bar:
@@ -469,6 +498,7 @@ class Runner:
                     or self.iteration == cfg.total_iterations
                 ):
                     self.save()
+                self._log_time = time.perf_counter() - t_log
         finally:
             if bar:
                 bar.close()
