@@ -18,6 +18,7 @@ import torch
 
 from mvp.bench.common import machine, peak_rss_mib, sync, write_result
 from mvp.envs import PixMCEnv
+from mvp.envs.core import IMAGE_SIZE
 from mvp.rl.config import TrainConfig, obs_keys
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.runner import Runner
@@ -40,7 +41,7 @@ class TrainBenchConfig:
     """Rollout length per iteration (the paper's 32); fewer keeps a 224 px ViT-S run short."""
     encoder: str = "vit_tiny_patch16.random"
     """Frozen encoder for pixels (a registered name or a checkpoint file)."""
-    image_size: int = 64
+    image_size: int = IMAGE_SIZE
     """Wrist-camera (and encoder input) side for pixels."""
     encoder_dtype: Literal["auto", "fp32", "bf16"] = "auto"
     """Frozen-encoder precision."""

@@ -8,6 +8,7 @@ import json
 from dataclasses import dataclass
 
 from mvp.cli.train import EvalConfig, main_eval
+from mvp.envs.core import IMAGE_SIZE
 from mvp.imitation.bc import BCConfig
 from mvp.runs.checks import check_numbers
 
@@ -29,7 +30,7 @@ class DemosConfig:
     """Task options as KEY=VALUE (see `mvp tasks --options`)."""
     pixels: bool = True
     """Record wrist-camera images (`--no-pixels`: proprio and oracle state only)."""
-    image_size: int = 64
+    image_size: int = IMAGE_SIZE
     """Wrist-camera image side."""
     num_envs: int = 16
     """Envs stepped together: one shard per batch."""

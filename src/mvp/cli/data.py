@@ -9,6 +9,7 @@ from typing import Literal
 
 import tyro
 
+from mvp.envs.core import IMAGE_SIZE
 from mvp.pretrain.data import FRAME_RATES, make_synthetic_images, sample_frames
 from mvp.runs.checks import check_numbers
 
@@ -85,7 +86,7 @@ class CollectConfig:
     """Tasks to render (none given: all eight, both robots)."""
     frames: int = 7680
     """Frames in all, split evenly over the tasks."""
-    image_size: int = 64
+    image_size: int = IMAGE_SIZE
     """Frame side in pixels."""
     seed: int = 0
     """Seed of the episodes (each task gets its own, from it)."""

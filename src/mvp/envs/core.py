@@ -89,6 +89,11 @@ class Latch:
         self.reached = reached.astype(bool)
 
 
+IMAGE_SIZE = 64
+"""The wrist frame's side in pixels, the benchmark's at CPU scale (the paper's is 224: pass
+`image_size=224`). Every command's `--image-size` defaults to it."""
+
+
 class PixMCEnv:
     """N envs of one PixMC task, stepped together; observations are torch tensors on `device`.
 
@@ -97,7 +102,7 @@ class PixMCEnv:
         num_envs: number of envs stepped together.
         obs: observation keys to return, a subset of ("pixels", "proprio", "state"). Pixels are
             rendered only when asked for.
-        image_size: side of the square wrist-camera image.
+        image_size: side of the square wrist-camera image (IMAGE_SIZE, 64, by default).
         device: torch device of the returned tensors.
         seed: seed of the reset randomisation (`reset(seed=...)` reseeds).
         visual: "fast" (decimated meshes, no shadows) or "full" (original meshes, shadows).
@@ -115,7 +120,7 @@ class PixMCEnv:
         task: str | Task,
         num_envs: int = 16,
         obs: Sequence[str] = ("proprio", "state"),
-        image_size: int = 224,
+        image_size: int = IMAGE_SIZE,
         device: str | torch.device = "cpu",
         seed: int = 0,
         visual: str = "fast",

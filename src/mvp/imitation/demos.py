@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from mvp.envs.core import IMAGE_SIZE
 from mvp.errors import UserError
 from mvp.files import write_atomic_path
 from mvp.runs.lock import FolderLock
@@ -260,7 +261,7 @@ def collect(
     version: int | None = None,
     options: Sequence[str] = (),
     pixels: bool = True,
-    image_size: int = 64,
+    image_size: int = IMAGE_SIZE,
     num_envs: int = 16,
     seed: int = 0,
     visual: str = "fast",
@@ -297,7 +298,7 @@ def _collect(
     version: int | None = None,
     options: Sequence[str] = (),
     pixels: bool = True,
-    image_size: int = 64,
+    image_size: int = IMAGE_SIZE,
     num_envs: int = 16,
     seed: int = 0,
     visual: str = "fast",

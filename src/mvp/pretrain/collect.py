@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from mvp.envs.core import IMAGE_SIZE
 from mvp.files import write_text_atomic
 from mvp.runs.lock import FolderLock
 
@@ -104,7 +105,7 @@ def collect_frames(
     out: str,
     tasks: Sequence[str],
     frames: int,
-    image_size: int = 64,
+    image_size: int = IMAGE_SIZE,
     seed: int = 0,
     num_envs: int = 16,
     every: int = 4,
@@ -136,7 +137,7 @@ def _collect_frames(
     out: str,
     tasks: Sequence[str],
     frames: int,
-    image_size: int = 64,
+    image_size: int = IMAGE_SIZE,
     seed: int = 0,
     num_envs: int = 16,
     every: int = 4,

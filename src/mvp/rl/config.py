@@ -7,6 +7,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from mvp.envs.core import IMAGE_SIZE
 from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.presets import preset_iterations, preset_learning_rate, preset_normalize_value
@@ -57,7 +58,7 @@ class TrainConfig:
     """Also log to TensorBoard (run_dir/tb)."""
     progress: bool = True
     """Show a progress bar with ETA."""
-    image_size: int = 64
+    image_size: int = IMAGE_SIZE
     """Wrist-camera image side for `--obs pixels`."""
     visual: str = "fast"
     """Visual mode of the env (`fast` or `full`)."""

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from mvp.envs import EpisodeQuota, PixMCEnv
+from mvp.envs.core import IMAGE_SIZE
 from mvp.envs.tasks import Task, make_task, parse_task_options
 from mvp.files import write_text_atomic
 from mvp.machine import machine_info
@@ -56,7 +57,7 @@ class TaskSetup:
     task: str
     task_version: int
     task_options: tuple[str, ...] = ()
-    image_size: int = 64
+    image_size: int = IMAGE_SIZE
     visual: str = "fast"
 
     @classmethod

@@ -59,6 +59,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from mvp.envs.core import IMAGE_SIZE
 from mvp.errors import UserError
 
 
@@ -141,7 +142,7 @@ class Study:
     seeds: tuple[int, ...] = (0,)
     learning_rates: tuple[float, ...] = ()
     iterations: int = 0
-    image_size: int = 64
+    image_size: int = IMAGE_SIZE
     eval_episodes: int = 200
     args: tuple[str, ...] = ()
     encoders: tuple[Encoder, ...] = ()
@@ -434,7 +435,7 @@ def parse_study(data: dict[str, Any], where: str = "study") -> Study:
     ints = {}
     for key, default, low in (
         ("iterations", 0, 0),
-        ("image_size", 64, 8),
+        ("image_size", IMAGE_SIZE, 8),
         ("eval_episodes", 200, 1),
     ):
         ints[key] = _typed(data.get(key, default), int, key)
