@@ -237,6 +237,15 @@ register_weights(
         description="our MAE (cpu_tiny_p16, 128 px, patch 16) on 7,680 PixMC wrist frames",
     ),
     WeightSpec(
+        "vit_patch8.mae_tinyimagenet_cpu_tiny",
+        "package",
+        _CPU_TINY,
+        input_size=64,
+        file_name="mae_tinyimagenet_cpu_tiny.safetensors",
+        sha256="0ff75e2d531b33c93e137fe651022a9e30fd6ad00555a0048d93e75f5008bf26",
+        description="our MAE (cpu_tiny, 64 px) on 50,500 real photographs (Tiny ImageNet)",
+    ),
+    WeightSpec(
         "vit_patch8.mae_synthetic_cpu_tiny",
         "package",
         _CPU_TINY,
