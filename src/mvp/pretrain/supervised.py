@@ -354,7 +354,7 @@ class SupervisedTrainer:
                     with self._autocast():
                         logits = self.model(imgs).float()
                     loss = F.cross_entropy(logits, labels, label_smoothing=cfg.label_smoothing)
-                    if not math.isfinite(float(loss)):
+                    if not math.isfinite(loss.item()):
                         raise NonFiniteLossError(
                             f"non-finite loss at step {self.step} (epoch {self.epoch}); the "
                             f"last finished epoch's checkpoint is intact ({cfg.run_dir}). Lower "
@@ -365,7 +365,7 @@ class SupervisedTrainer:
                     self.optimizer.step()
                     self.step += 1
                     steps += 1
-                    total += float(loss) * len(labels)
+                    total += loss.item() * len(labels)
                     seen += len(labels)
                     correct += int((logits.argmax(1) == labels).sum())
                 if steps == 0:

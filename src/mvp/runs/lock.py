@@ -53,7 +53,11 @@ class FolderLock:
     it go; a `with` block releases at its end."""
 
     def __init__(self, folder: str, what: str = "", name: str = LOCK):
+        # A folder made here for the lock alone is removed again when the lock is let go with
+        # nothing else written into it (a run refused before it started leaves no folder).
+        self.created = not os.path.isdir(folder)
         os.makedirs(folder, exist_ok=True)
+        self.folder = folder
         self.path = os.path.realpath(os.path.join(folder, name))
         self.released = False
         fd, holders = _HELD.get(self.path, (-1, 0))
@@ -112,6 +116,9 @@ class FolderLock:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(self.path)
             os.close(fd)  # closing the descriptor drops the flock
+            if self.created:
+                with contextlib.suppress(OSError):  # (not empty: something was written)
+                    os.rmdir(self.folder)
 
     def __enter__(self) -> FolderLock:
         return self
