@@ -43,7 +43,8 @@ def test_bench_train_writes_json(tmp_path, capsys, extra) -> None:
     parts = result["by_part_s"]
     assert {"encode", "policy", "physics", "render", "env_other", "update"} <= set(parts)
     assert all(v >= -1e-6 for v in parts.values())
-    assert sum(parts.values()) <= result["seconds_per_iteration"] * 1.001
+    # (each figure rounded: to 4 decimals the parts, to 3 the iteration)
+    assert sum(parts.values()) <= result["seconds_per_iteration"] + 0.0005 + 0.00005 * len(parts)
     assert (parts["render"] > 0) == pixels
 
 
