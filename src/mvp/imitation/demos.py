@@ -53,7 +53,7 @@ import numpy as np
 from mvp.envs.core import IMAGE_SIZE
 from mvp.errors import UserError
 from mvp.files import write_atomic_path
-from mvp.runs.lock import FolderLock
+from mvp.runs.lock import writes_folder
 
 SHARD = "demos-{:05d}.hdf5"
 IMAGE_KEY = "wrist_image"
@@ -253,6 +253,7 @@ def _describe(ident: tuple) -> str:
     return f"{task}-v{version}{opts} at {size} px" if size else f"{task}-v{version}{opts}"
 
 
+@writes_folder("out", "mvp demos collect")
 def collect(
     task: str,
     episodes: int,
@@ -273,39 +274,6 @@ def collect(
     missing ones, and one that holds demos of another setup or demonstrator is refused. Returns
     a summary (episodes, successes, seconds).
     One process writes the folder at a time (mvp.runs.lock)."""
-    with FolderLock(out, "mvp demos collect"):
-        return _collect(
-            task=task,
-            episodes=episodes,
-            out=out,
-            version=version,
-            options=options,
-            pixels=pixels,
-            image_size=image_size,
-            num_envs=num_envs,
-            seed=seed,
-            visual=visual,
-            progress=progress,
-            expert=expert,
-        )
-
-
-def _collect(
-    task: str,
-    episodes: int,
-    out: str,
-    *,
-    version: int | None = None,
-    options: Sequence[str] = (),
-    pixels: bool = True,
-    image_size: int = IMAGE_SIZE,
-    num_envs: int = 16,
-    seed: int = 0,
-    visual: str = "fast",
-    progress: bool = True,
-    expert: str | None = None,
-) -> dict[str, Any]:
-    """The work of `collect` (its folder locked)."""
     from mvp.envs import VERSION, PixMCEnv, make_task
     from mvp.envs.scripted import make_solver
     from mvp.envs.tasks import parse_task_options

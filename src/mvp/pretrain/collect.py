@@ -27,7 +27,7 @@ import numpy as np
 
 from mvp.envs.core import IMAGE_SIZE
 from mvp.files import write_text_atomic
-from mvp.runs.lock import FolderLock
+from mvp.runs.lock import writes_folder
 
 MANIFEST = "manifest.json"
 FORMAT = 1
@@ -101,6 +101,7 @@ def frame_stream(
             step += 1
 
 
+@writes_folder("out", "mvp data collect")
 def collect_frames(
     out: str,
     tasks: Sequence[str],
@@ -117,36 +118,6 @@ def collect_frames(
     """Render `frames` wrist frames split over `tasks` (empty: every task) into tar shards
     under `out`; returns the manifest (also written to out/manifest.json). See the module
     docstring. One process writes the folder at a time (mvp.runs.lock)."""
-    with FolderLock(out, "mvp data collect"):
-        return _collect_frames(
-            out=out,
-            tasks=tasks,
-            frames=frames,
-            image_size=image_size,
-            seed=seed,
-            num_envs=num_envs,
-            every=every,
-            scripted_fraction=scripted_fraction,
-            shard_size=shard_size,
-            version=version,
-            progress=progress,
-        )
-
-
-def _collect_frames(
-    out: str,
-    tasks: Sequence[str],
-    frames: int,
-    image_size: int = IMAGE_SIZE,
-    seed: int = 0,
-    num_envs: int = 16,
-    every: int = 4,
-    scripted_fraction: float = 0.5,
-    shard_size: int = 1024,
-    version: int | None = None,
-    progress: bool = True,
-) -> dict[str, Any]:
-    """The work of `collect_frames` (its folder locked)."""
     from mvp.envs import TASKS, VERSION
 
     tasks = list(tasks) or list(TASKS)

@@ -16,14 +16,19 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
+import inspect
 import json
 import os
 import socket
 import sys
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from mvp.runs.errors import RunFolderError
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 LOCK = ".mvp-lock"
 """The lock file of a folder's writer."""
@@ -134,3 +139,21 @@ class FolderLock:
 def lock_folder(folder: str, what: str = "", name: str = LOCK) -> FolderLock:
     """`FolderLock(folder, what, name)`."""
     return FolderLock(folder, what, name)
+
+
+def writes_folder(param: str, what: str) -> Callable[[F], F]:
+    """Decorate a function that writes the folder given as its argument `param`: it runs
+    holding that folder's lock (`FolderLock(folder, what)`)."""
+
+    def decorate(fn: F) -> F:
+        signature = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def locked(*args: Any, **kwargs: Any) -> Any:
+            folder = signature.bind(*args, **kwargs).arguments[param]
+            with FolderLock(folder, what):
+                return fn(*args, **kwargs)
+
+        return locked  # type: ignore[return-value]
+
+    return decorate

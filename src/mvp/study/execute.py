@@ -39,7 +39,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from mvp.files import write_text_atomic
-from mvp.runs.lock import FolderLock
+from mvp.runs.lock import writes_folder
 from mvp.study.spec import Run, Study, StudyError
 
 MANIFEST = "manifest.json"
@@ -398,6 +398,7 @@ def _comparable(cfg: Any) -> dict[str, Any]:
     return flat
 
 
+@writes_folder("study_dir", "mvp study run")
 def run_study(
     study: Study,
     study_dir: str,
@@ -414,26 +415,6 @@ def run_study(
     run that finishes here has its record written there at once: a study carried across
     machines whose run folders do not survive, the records kept (e.g. in a repository). One
     process writes the study folder at a time (mvp.runs.lock)."""
-    with FolderLock(study_dir, "mvp study run"):
-        return _run_study(
-            study=study,
-            study_dir=study_dir,
-            parallel=parallel,
-            executor=executor,
-            only=only,
-            records=records,
-        )
-
-
-def _run_study(
-    study: Study,
-    study_dir: str,
-    parallel: int | None = None,
-    executor: str | None = None,
-    only: Sequence[str] = (),
-    records: str | None = None,
-) -> dict[str, str]:
-    """The work of `run_study` (its folder locked)."""
     if records:
         records_for_ppo(study.method, f"study {study.name!r}")
     runs = prepare(study, study_dir)
