@@ -106,3 +106,30 @@ def test_bad_input_and_options_are_refused(pair):
         encoder(torch.zeros(1, 32, 32, 3, dtype=torch.uint8))
     with pytest.raises(ValueError, match="dtype must be"):
         FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="fp16")
+
+
+def test_a_compiled_encoder_gives_eager_features_and_stays_frozen():
+    eager = FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="fp32")
+    compiled = FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="fp32", compile=True)
+    images = random_images(6, 32)
+    torch.testing.assert_close(compiled(images), eager(images), rtol=1e-5, atol=1e-5)
+    assert compiled.compiled and compiled._compiled_features is not None
+    assert all(not p.requires_grad for p in compiled.parameters())
+    with pytest.raises(ValueError, match="without --encoder-compile"):
+        compiled.unfreeze()
+
+
+def test_a_compilation_that_fails_says_so_and_runs_eager(monkeypatch):
+    import torch._dynamo.exc
+
+    def fails(*args, **kwargs):
+        raise torch._dynamo.exc.BackendCompilerFailed(fails, RuntimeError("no C++ compiler"), None)
+
+    monkeypatch.setattr(torch, "compile", lambda fn, **kwargs: fails)
+    encoder = FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="fp32", compile=True)
+    eager = FrozenEncoder(make_timm_vit(), MEAN, STD, dtype="fp32")
+    images = random_images(3, 32)
+    with pytest.warns(RuntimeWarning, match="could not compile the encoder.*runs eager"):
+        features = encoder(images)
+    torch.testing.assert_close(features, eager(images), rtol=1e-5, atol=1e-5)
+    assert not encoder.compiled

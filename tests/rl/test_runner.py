@@ -540,6 +540,13 @@ def test_an_asymmetric_critic_reads_the_state_while_the_actor_reads_pixels(tmp_p
         Runner(small(str(tmp_path / "state"), ppo=ppo))
 
 
+def test_encoder_compile_is_refused_where_it_cannot_apply(tmp_path) -> None:
+    with pytest.raises(ValueError, match="--encoder-compile.*--unfreeze trains them"):
+        small(str(tmp_path), obs="pixels", encoder="x", unfreeze=True, encoder_compile=True)
+    with pytest.raises(ValueError, match="--encoder-compile is for pixel runs"):
+        Runner(small(str(tmp_path / "state"), encoder_compile=True))
+
+
 def test_a_pixel_runs_summary_names_its_encoders_weights_and_precision(tmp_path) -> None:
     cfg = small(
         str(tmp_path), obs="pixels", encoder="vit_tiny_patch16.random", image_size=32, num_envs=4

@@ -45,6 +45,8 @@ class TrainBenchConfig:
     """Wrist-camera (and encoder input) side for pixels."""
     encoder_dtype: Literal["auto", "fp32", "bf16"] = "auto"
     """Frozen-encoder precision."""
+    encoder_compile: bool = False
+    """The frozen encoder through `torch.compile` (`mvp train --encoder-compile`)."""
     unfreeze: bool = False
     """Train the encoder end to end (pixels only): the update runs the ViT forward and backward."""
     rollout_threads: int = 1
@@ -74,6 +76,7 @@ def _train_config(cfg: TrainBenchConfig, run_dir: str) -> TrainConfig:
         image_size=cfg.image_size,
         encoder=cfg.encoder if cfg.obs == "pixels" else "",
         encoder_dtype=cfg.encoder_dtype,
+        encoder_compile=cfg.encoder_compile,
         unfreeze=cfg.unfreeze,
         device=cfg.device,
         rollout_threads=cfg.rollout_threads,

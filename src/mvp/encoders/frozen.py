@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import os
+import warnings
 from collections.abc import Sequence
 from typing import Literal
 
@@ -50,6 +51,13 @@ class FrozenEncoder(nn.Module):
     Images are resized to `image_size` if needed, scaled to [0, 1], normalised with the weights'
     own mean/std, and run in chunks of `chunk_size` without gradients; with `dtype="auto"`, under
     bf16 autocast where the hardware has native bf16. Features are float32.
+
+    `compile=True` runs the ViT's blocks through `torch.compile` (inductor, the frozen weights
+    folded into the graph, attention as plain matrix products, which beat the fused kernel at
+    these token counts on a CPU): the same features as eager within float rounding (fp32:
+    a relative 1e-6, tests/encoders/test_frozen.py), faster once compiled (docs/benchmarks.md,
+    "The frozen encoder at its bound"), and each new chunk shape costs a compilation of some
+    seconds. Where compilation fails (no C++ compiler, say), it says so once and runs eager.
     """
 
     def __init__(
@@ -61,6 +69,7 @@ class FrozenEncoder(nn.Module):
         dtype: DType = "auto",
         name: str = "",
         load_report: LoadReport | None = None,
+        compile: bool = False,
     ):
         super().__init__()
         if dtype not in ("auto", "fp32", "bf16"):
@@ -80,6 +89,12 @@ class FrozenEncoder(nn.Module):
         self.register_buffer("std", torch.tensor(std, dtype=torch.float32).view(1, 3, 1, 1), False)
         self.requires_grad_(False)
         self.trainable = False
+        self.compiled = compile
+        self._compiled_features = None  # made on first use, on the encoder's final device
+        if compile:
+            for block in getattr(vit, "blocks", ()):
+                if hasattr(block.attn, "fused_attn"):
+                    block.attn.fused_attn = False
         self.eval()
 
     def unfreeze(self) -> FrozenEncoder:
@@ -87,6 +102,11 @@ class FrozenEncoder(nn.Module):
 
         Only the blocks: the final norm stays aside, as the policy trains its own copy.
         """
+        if self.compiled:
+            raise ValueError(
+                "a compiled encoder (--encoder-compile) is frozen into its graph: train end to "
+                "end (--unfreeze) without --encoder-compile"
+            )
         self.vit.requires_grad_(True)
         self.trainable = True
         return self
@@ -155,8 +175,34 @@ class FrozenEncoder(nn.Module):
             x = F.interpolate(x, (size, size), mode="bilinear", antialias=True, align_corners=False)
         x = (x / 255.0 - self.mean) / self.std
         with torch.autocast(self.device.type, torch.bfloat16, enabled=self.uses_bf16):
-            tokens = self.vit.forward_features(x)  # (n, prefix + L, D), before the final norm
+            tokens = self._blocks(x)  # (n, prefix + L, D), before the final norm
         return tokens[:, 0].float()  # (n, D): the CLS token
+
+    def _blocks(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.compiled or torch.is_grad_enabled():
+            return self.vit.forward_features(x)
+        from torch._dynamo.exc import BackendCompilerFailed
+        from torch._inductor.exc import InductorError
+
+        if self._compiled_features is None:
+            # Freezing folds the weights into the graph (constants, pre-packed for the matmul
+            # library): right for a frozen encoder, and why compiled encoders are never unfrozen.
+            self._compiled_features = torch.compile(
+                self.vit.forward_features, dynamic=False, options={"freezing": True}
+            )
+        try:
+            return self._compiled_features(x)
+        except (BackendCompilerFailed, InductorError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            warnings.warn(
+                f"torch.compile could not compile the encoder ({first}); it runs eager from "
+                "here on, with the same features, at eager speed (a C++ compiler on PATH, or "
+                "CXX naming one, lets inductor compile; or drop --encoder-compile)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            self.compiled = False
+            return self.vit.forward_features(x)
 
 
 def load_encoder(
@@ -170,6 +216,7 @@ def load_encoder(
     chunk_size: int | None = None,
     dtype: DType = "auto",
     device: str | torch.device = "cpu",
+    compile: bool = False,
 ) -> FrozenEncoder:
     """The frozen encoder of registered weights (`mvp encoders list`) or of a checkpoint file.
 
@@ -184,6 +231,7 @@ def load_encoder(
         chunk_size: images per forward pass; None: the device's (`DEFAULT_CHUNK`).
         dtype: `auto` (bf16 autocast where native), `fp32` or `bf16`.
         device: where the encoder runs.
+        compile: run the blocks through `torch.compile` (FrozenEncoder).
     """
     vit, spec, report = load_vit(
         name_or_path,
@@ -194,5 +242,12 @@ def load_encoder(
         random_weights=random_weights,
     )
     return FrozenEncoder(
-        vit, spec.mean, spec.std, chunk_size, dtype, name=spec.name, load_report=report
+        vit,
+        spec.mean,
+        spec.std,
+        chunk_size,
+        dtype,
+        name=spec.name,
+        load_report=report,
+        compile=compile,
     ).to(device)

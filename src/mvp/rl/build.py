@@ -31,6 +31,7 @@ def build_model(
             ("--unfreeze", cfg.unfreeze),
             ("--encoder-random", cfg.encoder_random),
             ("--ppo.critic-obs state", cfg.ppo.critic_obs == "state"),
+            ("--encoder-compile", cfg.encoder_compile),
         ):
             if on:
                 raise ValueError(f"{flag} is for pixel runs: it needs --obs pixels")
@@ -54,6 +55,7 @@ def build_model(
         path=cfg.encoder_path or None,
         dtype=cfg.encoder_dtype,
         device=device,
+        compile=cfg.encoder_compile,
         seed=cfg.seed,
         random_weights=cfg.encoder_random,
     )

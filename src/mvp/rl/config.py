@@ -72,6 +72,11 @@ class TrainConfig:
     random-weights ablation, e.g. for our own MAE's architecture."""
     encoder_dtype: str = "auto"
     """Frozen-encoder precision: `auto` (bf16 where the hardware has it), `fp32` or `bf16`."""
+    encoder_compile: bool = False
+    """Run the frozen encoder through `torch.compile` (inductor; its weights folded into the
+    graph): the same features within float rounding, faster after a compilation of some seconds
+    per batch shape (docs/benchmarks.md, "The frozen encoder at its bound"); needs a C++
+    compiler, else it says so and runs eager. Not with --unfreeze."""
     unfreeze: bool = False
     """Train the encoder end to end with the policy (the paper's ablation; pixels only). The
     rollout then stores uint8 images (T x N x 3 x H x W bytes: 1.2 GB for 256 envs at 224 px)
@@ -101,6 +106,11 @@ class TrainConfig:
             positive=("num_envs", "checkpoint_every", "image_size"),
             non_negative=("iterations", "learning_rate", "success_window", "rollout_threads"),
         )
+        if self.unfreeze and self.encoder_compile:
+            raise ValueError(
+                "--encoder-compile folds the frozen encoder's weights into its graph, and "
+                "--unfreeze trains them: choose one"
+            )
 
     @property
     def total_iterations(self) -> int:
