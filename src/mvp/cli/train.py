@@ -6,6 +6,7 @@ import json
 import os
 from dataclasses import dataclass
 
+import mvp.imitation.bc  # noqa: F401  (registers the `bc` checkpoint kind: `mvp eval` of BC runs)
 from mvp.rl.config import TrainConfig
 from mvp.rl.evaluate import evaluate
 from mvp.rl.runner import train

@@ -35,6 +35,8 @@ from torch import nn
 
 from mvp.imitation.demos import DemoError, DemoSet, read_demos, shard_frames
 from mvp.machine import machine_info
+from mvp.rl.build import restore_and_check_encoder
+from mvp.rl.evaluate import Actor, TaskSetup, register_actor_kind, test_options
 from mvp.runs.checkpoint import CheckpointError, save_checkpoint
 from mvp.runs.checks import check_numbers
 from mvp.runs.errors import NonFiniteLossError
@@ -408,13 +410,16 @@ def bc_config(ckpt: dict[str, Any]) -> BCConfig:
     return BCConfig(**{**ckpt["config"], "hidden": tuple(ckpt["config"]["hidden"])})
 
 
-def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Any:
-    """A BC run's policy as an evaluation Actor (mvp.rl.evaluate): the action mean, clipped."""
-    from mvp.rl.build import restore_and_check_encoder
-    from mvp.rl.evaluate import Actor, run_setup, test_options
+def bc_setup(ckpt: dict[str, Any]) -> TaskSetup:
+    """The env a BC run trained on (its checkpoint's `setup`)."""
+    setup = ckpt["setup"]
+    return TaskSetup(**{**setup, "task_options": tuple(setup["task_options"])})
 
+
+def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Actor:
+    """A BC run's policy as an evaluation Actor (mvp.rl.evaluate): the action mean, clipped."""
     cfg = bc_config(ckpt)
-    setup = run_setup(ckpt)
+    setup = bc_setup(ckpt)
     extra = test_options(setup, options)
     obs = ("state",) if cfg.obs == "state" else ("pixels", "proprio")
     env = setup.make_env(num_envs, seed, obs, extra)
@@ -448,3 +453,6 @@ def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[s
 
     progress = {"step": int(ckpt["step"]), "demos": int(ckpt["demos"]["train_episodes"])}
     return Actor(setup, env, act, progress, None if encoder is None else encoder.precision)
+
+
+register_actor_kind("bc", bc_setup, bc_actor)

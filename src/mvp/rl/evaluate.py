@@ -99,34 +99,39 @@ class Actor(NamedTuple):
     encoder), which `--encoder-dtype auto` resolves per machine."""
 
 
-ACTOR_LOADERS: dict[str, str] = {
-    "ppo": "mvp.rl.evaluate:ppo_actor",
-    "bc": "mvp.imitation.bc:bc_actor",
-}
-"""Checkpoint kind -> the function (module:name) that makes an Actor of such a run:
-f(checkpoint, num_envs, seed, test_options) -> Actor."""
+class ActorKind(NamedTuple):
+    """How an evaluation loads the runs of one checkpoint kind."""
+
+    setup: Callable[[dict[str, Any]], TaskSetup]
+    """checkpoint -> the env it trained on."""
+    actor: Callable[[dict[str, Any], int, int, Sequence[str]], Actor]
+    """(checkpoint, num_envs, seed, test-time options) -> its policy as an Actor."""
+
+
+ACTOR_KINDS: dict[str, ActorKind] = {}
+"""Checkpoint kind -> its loader, registered by the package that owns the kind (`ppo` here,
+`bc` by mvp.imitation.bc when it is imported; the command line imports both)."""
+
+
+def register_actor_kind(kind: str, setup: Callable, actor: Callable) -> None:
+    """Let evaluation load checkpoints of `kind` (see ACTOR_KINDS)."""
+    ACTOR_KINDS[kind] = ActorKind(setup, actor)
 
 
 def read_run(run_dir: str) -> dict[str, Any]:
     """A run folder's checkpoint, of any kind an evaluation knows."""
-    return read_checkpoint(run_dir, tuple(ACTOR_LOADERS))
+    return read_checkpoint(run_dir, tuple(ACTOR_KINDS))
 
 
 def run_setup(ckpt: dict[str, Any]) -> TaskSetup:
-    """The TaskSetup of a checkpoint of any kind in ACTOR_LOADERS."""
-    if ckpt["kind"] == "ppo":
-        return TaskSetup.of_config(config_from_dict(ckpt["config"]))
-    setup = ckpt["setup"]
-    return TaskSetup(**{**setup, "task_options": tuple(setup["task_options"])})
+    """The TaskSetup of a checkpoint of any kind in ACTOR_KINDS."""
+    return ACTOR_KINDS[ckpt["kind"]].setup(ckpt)
 
 
 def load_actor(run_dir: str, num_envs: int, seed: int, options: Sequence[str] = ()) -> Actor:
     """The run's policy as an Actor on a new env of `num_envs` (the caller closes `env`)."""
-    import importlib
-
     ckpt = read_run(run_dir)
-    module, name = ACTOR_LOADERS[ckpt["kind"]].split(":")
-    return getattr(importlib.import_module(module), name)(ckpt, num_envs, seed, options)
+    return ACTOR_KINDS[ckpt["kind"]].actor(ckpt, num_envs, seed, options)
 
 
 class Policy(NamedTuple):
@@ -200,6 +205,11 @@ def ppo_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[
     progress = {"iteration": ckpt["iteration"], "env_steps": ckpt["env_steps"]}
     precision = None if encoder is None else encoder.precision
     return Actor(TaskSetup.of_config(cfg), env, act, progress, precision)
+
+
+register_actor_kind(
+    "ppo", lambda ckpt: TaskSetup.of_config(config_from_dict(ckpt["config"])), ppo_actor
+)
 
 
 @torch.no_grad()
