@@ -327,7 +327,9 @@ def test_report_splits_success_by_whether_the_goal_began_in_view(tmp_path) -> No
     assert report(str(records), str(tmp_path / "r2"), reps=50)["table"][0]["by_view"] == {}
 
 
-def test_the_projects_study_files_parse() -> None:
+def test_the_projects_study_files_parse_and_their_flags_too(tmp_path) -> None:
+    from mvp.cli.study import check_flags
+
     for path in sorted((REPO / "studies").glob("*.toml")):
         try:
             study = load_study(str(path))
@@ -335,6 +337,7 @@ def test_the_projects_study_files_parse() -> None:
             assert "nor a file here" in str(err) or "not a run folder" in str(err), (path, err)
             continue
         assert study.runs(), path
+        check_flags(study, str(tmp_path / study.name))
 
 
 def test_study_file_errors_name_the_file(tmp_path) -> None:
@@ -625,3 +628,22 @@ def test_a_corrupt_study_manifest_is_named(tmp_path) -> None:
     (tmp_path / "manifest.json").write_text('{"runs": [{"name": "cut sho')
     with pytest.raises(StudyError, match=r"manifest.json is not a readable study manifest"):
         load_manifest(str(tmp_path))
+
+
+def test_every_runs_flags_are_checked_before_the_first_run_starts(tmp_path, capsys) -> None:
+    from mvp.cli import main as cli_main
+
+    out = tmp_path / "study"
+    args = ["--num-envs", "2", "--bogus-flag", "3"]
+    bad = write(tmp_path / "bad.toml", tiny(args=args))
+    with pytest.raises(SystemExit) as stop:
+        cli_main(["study", "run", bad, "--out", str(out)])
+    assert stop.value.code == 1
+    err = capsys.readouterr().err
+    assert "Unrecognized options: --bogus-flag" in err and "nothing was run" in err
+    assert "(8 of 8 runs: FrankaReach-" in err
+    assert not out.exists()  # nothing written: the fixed file runs into this folder
+    typo = write(tmp_path / "typo.toml", tiny(args=["--num-envs", "two"]))
+    with pytest.raises(SystemExit):
+        cli_main(["study", "run", typo, "--out", str(out)])
+    assert "Error parsing --num-envs" in capsys.readouterr().err and not out.exists()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import faulthandler
 import importlib
+import io
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -144,6 +145,45 @@ def _usage(prog: str, table: dict[str, Any]) -> str:
         doc = entry[3] if isinstance(entry, tuple) else "subcommands: " + ", ".join(entry)
         lines.append(f"  {name:<10} {doc}")
     return "\n".join(lines)
+
+
+def _command(args: list[str]) -> tuple[str, Any]:
+    """Pop the command words off `args`: (prog, its COMMANDS entry or the sub-table reached)."""
+    table: Any = COMMANDS
+    prog = "mvp"
+    while isinstance(table, dict) and args and args[0] in table:
+        name = args.pop(0)
+        prog, table = f"{prog} {name}", table[name]
+    return prog, table
+
+
+def flag_error(argv: Sequence[str]) -> str | None:
+    """What `mvp ARGV` would refuse on reading its command and flags (an unknown command or
+    flag, a value of the wrong type, settings its config refuses together), without running
+    it; None where it would start. How `mvp study run` checks every run before the first."""
+    args = list(argv)
+    prog, table = _command(args)
+    if isinstance(table, dict):
+        return f"{prog}: no such command {args[:1]}; choose one of: {', '.join(table)}"
+    module_name, config_name, _, doc = table
+    module = importlib.import_module(f"mvp.cli.{module_name}")
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(out), contextlib.redirect_stdout(out):
+            tyro.cli(getattr(module, config_name), args=args, prog=prog, description=doc)
+    except SystemExit:
+        # tyro's message, without its box, its heading, the flag's help and the help pointer
+        lines = []
+        for line in out.getvalue().splitlines():
+            line = line.strip(" │╭╮╰╯─━-|\t")
+            if line.startswith(("Argument helptext", "For full helptext")):
+                break
+            if line and line not in ("Unrecognized options", "Value error", "Parsing error"):
+                lines.append(line)
+        return f"{prog}: " + " ".join(lines)
+    except (UserError, ValueError, OSError) as err:
+        return f"{prog}: {err}"
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> None:

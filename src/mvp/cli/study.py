@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 import sys
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from tyro.conf import Positional
 
@@ -57,6 +57,35 @@ class StudyRunConfig:
             )
 
 
+def check_flags(study: Any, study_dir: str) -> None:
+    """Refuse a study any of whose runs' commands would be refused on its flags (an unknown
+    flag in `args`, a value of the wrong type), before the first run starts and before the
+    study folder is written: the fixed file then runs into the same folder."""
+    from mvp.cli import flag_error
+    from mvp.study.execute import demos_dir, run_dir
+    from mvp.study.spec import StudyError
+
+    errors: dict[str, list[str]] = {}
+    runs = study.runs()
+    for r in runs:
+        folder = run_dir(study_dir, r)
+        for argv in (r.train_argv(folder, demos_dir(study_dir, r)), r.eval_argv(folder)):
+            error = flag_error(argv)
+            if error:
+                errors.setdefault(error, []).append(r.name)
+    if errors:
+        lines = [
+            f"{error} ({len(names)} of {len(runs)} runs: {', '.join(names[:3])}"
+            + (", ..." if len(names) > 3 else "")
+            + ")"
+            for error, names in errors.items()
+        ]
+        raise StudyError(
+            f"study {study.name!r}: its runs' commands would be refused; nothing was run. "
+            + " | ".join(lines)
+        )
+
+
 def main_run(cfg: StudyRunConfig) -> None:
     import dataclasses
 
@@ -80,6 +109,7 @@ def main_run(cfg: StudyRunConfig) -> None:
         )
         study = dataclasses.replace(study, executor=executor)
     out = cfg.out or _default_dir(cfg.study)
+    check_flags(study, out)
     states = run_study(
         study, out, cfg.parallel or None, cfg.executor or None, cfg.only, cfg.records or None
     )
