@@ -398,7 +398,12 @@ def test_unknown_task_lists_registered_names() -> None:
 )
 def test_bad_constructor_arguments(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        PixMCEnv(ALL_TASKS[0], **kwargs)
+        PixMCEnv(ALL_TASKS[0], **{"obs": ("pixels", "proprio"), **kwargs})
+
+
+def test_a_state_env_takes_any_image_size_as_it_renders_nothing() -> None:
+    with PixMCEnv(ALL_TASKS[0], 1, obs=("state",), image_size=7) as env:
+        assert env.reset(seed=0)["state"].shape[0] == 1
 
 
 @pytest.mark.parametrize("task", ALL_TASKS)

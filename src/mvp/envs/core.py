@@ -149,7 +149,7 @@ class PixMCEnv:
             )
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
-        if image_size < 8:
+        if "pixels" in obs and image_size < 8:  # (a state-only env renders nothing)
             raise ValueError(f"image_size must be at least 8 pixels, got {image_size}")
         self.obs_keys = tuple(k for k in OBS_KEYS if k in obs)
         self.num_envs = num_envs
