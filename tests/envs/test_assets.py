@@ -278,6 +278,26 @@ def test_env_without_models_names_menagerie_root(monkeypatch, tmp_path, task: st
     assert str(tmp_path) in str(err.value)
 
 
+def test_a_damaged_mesh_file_is_named(monkeypatch, tmp_path) -> None:
+    import os
+
+    from mvp.envs.assets import ModelCompileError
+
+    source = pathlib.Path(os.environ["MENAGERIE_ROOT"]) / "franka_emika_panda"
+    robot = tmp_path / "franka_emika_panda"
+    (robot / "assets").mkdir(parents=True)
+    for f in source.rglob("*"):  # links to every file, one mesh replaced by junk
+        if f.is_file():
+            (robot / f.relative_to(source)).symlink_to(f)
+    damaged = robot / "assets" / "finger_0.obj"
+    damaged.unlink()
+    damaged.write_bytes(bytes(range(256)))
+    monkeypatch.setenv("MENAGERIE_ROOT", str(tmp_path))
+    with pytest.raises(ModelCompileError, match="mesh 'finger_0'") as err:
+        PixMCEnv("FrankaReach", num_envs=1, obs=("state",))
+    assert str(damaged) in str(err.value) and f"MENAGERIE_ROOT={tmp_path}" in str(err.value)
+
+
 def test_missing_models_are_one_line_from_the_command(monkeypatch, tmp_path, capsys) -> None:
     from mvp.cli import main
 

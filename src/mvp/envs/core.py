@@ -40,6 +40,7 @@ import numpy as np
 import torch
 
 from mvp._frustum import FrustumCuller
+from mvp.envs.assets import compile_spec
 from mvp.envs.render import WorkerPool, gl_info, make_renderer, note_gl_info, render_workers
 from mvp.envs.scene import SensorLayout, build_scene
 from mvp.envs.tasks import Readings, Task, make_task
@@ -162,7 +163,7 @@ class PixMCEnv:
 
         spec = build_scene(robot, visual, table=self.task.table)
         self.task.build(spec)
-        self.model = model = spec.compile()
+        self.model = model = compile_spec(spec)
         self.substeps = round(POLICY_DT / model.opt.timestep)
         self.layout = SensorLayout.from_model(model, robot)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import os
 import pathlib
+import re
 
 import mujoco
 import numpy as np
@@ -44,6 +45,36 @@ def menagerie_spec(robot: str, entry: str) -> mujoco.MjSpec:
             f"robot model '{robot}/{entry}' is unavailable: {where} ({err}). Without network, set "
             f"MENAGERIE_ROOT to a folder holding one sub-folder per Menagerie robot "
             f"(franka_emika_panda, kuka_iiwa_14, wonik_allegro)."
+        ) from err
+
+
+class ModelCompileError(UserError, ValueError):
+    """A robot or scene model MuJoCo cannot compile (a damaged mesh file, say)."""
+
+
+def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """`spec.compile()`, whose error names the file behind the element MuJoCo names (MuJoCo's
+    own says "Element name 'finger_0'", not which file on disk is damaged)."""
+    try:
+        return spec.compile()
+    except ValueError as err:
+        message = " ".join(str(err).split())
+        named = re.search(r"Element name '([^']+)'", message)
+        meshes = [m for m in spec.meshes if named and m.name == named[1] and m.file]
+        if not meshes:
+            raise
+        mesh = meshes[0]
+        path = os.path.join(spec.modelfiledir, spec.meshdir, mesh.file)
+        where = path if os.path.isfile(path) else mesh.file
+        root = os.environ.get("MENAGERIE_ROOT")
+        fix = (
+            f"restore it from the Menagerie (it is read from MENAGERIE_ROOT={root})"
+            if root
+            else "remove the robot's cached download to fetch it again"
+        )
+        raise ModelCompileError(
+            f"MuJoCo cannot read the mesh '{mesh.name}' of the robot model ({where}): {message}; "
+            f"the file is damaged or not a mesh: {fix}"
         ) from err
 
 
@@ -95,7 +126,7 @@ def decimate_visual_meshes(spec: mujoco.MjSpec, face_fraction: float, min_faces:
     Each mesh keeps `face_fraction` of its faces (at least `min_faces`). A mesh used only by visual
     geoms is replaced; one shared with a collision geom keeps its original for physics.
     """
-    model = spec.compile()
+    model = compile_spec(spec)
     # Some models (the Allegro hand) take link masses from their visual meshes; freeze every body's
     # inertia as compiled from the original meshes, so that decimation never changes the physics.
     for body in spec.bodies[1:]:
