@@ -11,3 +11,7 @@ from __future__ import annotations
 class UserError(Exception):
     """An error in the input (a name, a file, a run folder, a setting), with a message that
     names it and says what to do."""
+
+
+class CheckpointError(UserError, RuntimeError):
+    """A checkpoint is missing, unreadable, or belongs to another task or setup."""

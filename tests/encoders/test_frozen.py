@@ -133,3 +133,102 @@ def test_a_compilation_that_fails_says_so_and_runs_eager(monkeypatch):
         features = encoder(images)
     torch.testing.assert_close(features, eager(images), rtol=1e-5, atol=1e-5)
     assert not encoder.compiled
+
+
+# -- other backbones, through a declared readout ---------------------------------------------------
+def test_a_timm_resnet_is_frozen_through_its_pooled_feature_map(tmp_path):
+    """Any timm backbone: a small ResNet at 64 px, its weights from a state dict file (its
+    classifier ignored), read out as the spatial mean of its last feature map; the policy's input
+    layer gets a LayerNorm of its own, since a ResNet has no final norm."""
+    import safetensors.torch
+    import timm
+
+    from mvp.encoders import load_encoder
+    from mvp.rl.pixel_input import PixelInput
+
+    torch.manual_seed(3)
+    reference = timm.create_model("resnet10t", pretrained=False, num_classes=5).eval()
+    path = tmp_path / "resnet10t.safetensors"
+    safetensors.torch.save_file(reference.state_dict(), str(path))
+    encoder = load_encoder("timm:resnet10t", image_size=64, path=str(path), dtype="fp32")
+    assert (encoder.readout, encoder.out_dim, encoder.image_size) == ("pool", 512, 64)
+    images = random_images(3, 64)
+    cfg = reference.pretrained_cfg
+    with torch.no_grad():
+        x = normalise(images, cfg["mean"], cfg["std"])
+        expected = reference.forward_head(reference.forward_features(x), pre_logits=True)
+    torch.testing.assert_close(encoder(images), expected, rtol=1e-5, atol=1e-5)
+    assert sorted(encoder.load_report.ignored) == ["fc.bias", "fc.weight"]
+    assert not any(p.requires_grad for p in encoder.parameters())
+    norm = encoder.trainable_norm()
+    assert norm.normalized_shape == (512,) and norm.weight.requires_grad
+    head = PixelInput.from_encoder(encoder, proprio_dim=7)
+    out = head({"features": encoder(images), "proprio": torch.zeros(3, 7)})
+    assert out.shape == (3, head.out_dim)
+
+
+def test_random_timm_backbones_are_seeded_and_weights_are_never_downloaded():
+    from mvp.encoders import EncoderWeightsError, load_encoder
+
+    a = load_encoder("timm:resnet10t", image_size=64, random_weights=True, seed=1)
+    b = load_encoder("timm:resnet10t", image_size=64, random_weights=True, seed=1)
+    c = load_encoder("timm:resnet10t", image_size=64, random_weights=True, seed=2)
+    assert a.fingerprint() == b.fingerprint() != c.fingerprint()
+    with pytest.raises(EncoderWeightsError, match="--encoder-path FILE.*--encoder-random"):
+        load_encoder("timm:resnet10t", image_size=64)
+    with pytest.raises(EncoderWeightsError, match="timm has no model 'resnet_nosuch'"):
+        load_encoder("timm:resnet_nosuch", random_weights=True)
+
+
+def test_a_global_pool_vit_checkpoint_loads_with_its_fc_norm_and_the_token_mean(tmp_path):
+    """MAE's global-pool variants hold `fc_norm` (after the patch tokens' mean) and no `norm`:
+    such a file loads, reads the mean of the patch tokens, and the policy's LayerNorm starts as
+    that fc_norm, so LayerNorm(features) is what timm's own pooled head computes."""
+    import timm
+
+    from mvp.encoders import load_encoder
+
+    torch.manual_seed(4)
+    kwargs = dict(patch_size=8, embed_dim=48, depth=2, num_heads=3, img_size=32)
+    vit = timm.create_model(
+        "vit_tiny_patch16_224",
+        pretrained=False,
+        global_pool="avg",
+        fc_norm=True,
+        num_classes=0,
+        **kwargs,
+    ).eval()
+    assert "fc_norm.weight" in vit.state_dict() and "norm.weight" not in vit.state_dict()
+    path = tmp_path / "globalpool.pth"
+    torch.save({"model": vit.state_dict()}, path)
+    encoder = load_encoder(str(path), image_size=32, num_heads=3, dtype="fp32")
+    assert encoder.readout == "mean" and encoder.load_report.norm_from == "fc_norm"
+    assert "fc_norm" in encoder.load_report.summary()
+    images = random_images(2, 32)
+    mean, std = encoder.mean.flatten().tolist(), encoder.std.flatten().tolist()
+    with torch.no_grad():
+        expected = vit.forward_head(vit.forward_features(normalise(images, mean, std)), True)
+        got = encoder.trainable_norm()(encoder(images))
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_readouts_that_do_not_fit_the_backbone_are_refused():
+    from mvp.encoders import load_encoder
+
+    with pytest.raises(ValueError, match="unknown readout 'max'.*auto, cls, mean, pool"):
+        FrozenEncoder(make_timm_vit(), MEAN, STD, readout="max")
+    with pytest.raises(ValueError, match="read by `cls` or `mean`, not `pool`"):
+        FrozenEncoder(make_timm_vit(), MEAN, STD, readout="pool")
+    with pytest.raises(ValueError, match="feature map, read by `pool`"):
+        load_encoder("timm:resnet10t", image_size=64, random_weights=True, readout="cls")
+
+
+def test_the_mean_readout_of_a_vit_averages_its_patch_tokens():
+    vit, reference = make_timm_vit(), make_timm_vit()
+    encoder = FrozenEncoder(vit, MEAN, STD, dtype="fp32", readout="mean")
+    images = random_images(2, 32)
+    with torch.no_grad():
+        reference.norm = torch.nn.Identity()
+        tokens = reference.forward_features(normalise(images, MEAN, STD))
+    expected = tokens[:, reference.num_prefix_tokens :].mean(1)
+    torch.testing.assert_close(encoder(images), expected, rtol=1e-5, atol=1e-5)

@@ -400,6 +400,23 @@ def test_random_weights_are_seeded_and_keep_the_global_rng():
     assert not torch.equal(a.blocks[0].attn.qkv.weight, c.blocks[0].attn.qkv.weight)
 
 
+def test_random_weights_of_a_registered_name_read_no_file(monkeypatch, tmp_path):
+    """--encoder-random builds the named weights' architecture without looking for the weights
+    file, reading it or downloading it (none is here: the weights folder is empty)."""
+    import mvp.encoders.loading as loading
+
+    def no_reading(*args, **kwargs):
+        raise AssertionError("random weights read a file")
+
+    monkeypatch.setenv("MVP_WEIGHTS_DIR", str(tmp_path))
+    monkeypatch.setattr(loading, "read_checkpoint", no_reading)
+    monkeypatch.setattr(loading, "hub_download", no_reading)
+    vit, spec, report = load_vit("vit_small_patch16.mae_hoi", image_size=32, random_weights=True)
+    assert (spec.name, report.format, vit.embed_dim) == ("vit_small_patch16.mae_hoi", "random", 384)
+    with pytest.raises(EncoderWeightsError, match="needs the weights file"):
+        load_vit("vit_small_patch16.mae_hoi", image_size=32)  # looked for otherwise
+
+
 def _tiny_spec():
     from mvp.encoders import WeightSpec
 

@@ -653,7 +653,7 @@ def test_random_encoder_weights_travel_in_the_checkpoint(tmp_path, another_rando
 
 def test_loaded_encoder_weights_are_not_copied_into_the_checkpoint(tmp_path) -> None:
     from mvp.encoders import load_encoder
-    from mvp.rl.build import random_encoder_weights
+    from mvp.encoders.identity import random_encoder_weights
 
     assert random_encoder_weights(load_encoder("vit_patch8.mae_pixmc_cpu_tiny")) is None
     drawn = load_encoder("vit_patch8.mae_pixmc_cpu_tiny", random_weights=True)

@@ -1,9 +1,15 @@
-"""The frozen encoder: uint8 images → the CLS token of the last ViT block, before the final norm.
+"""The frozen encoder: uint8 images → one feature vector per image, read out of a backbone.
 
 MVP (docs/encoders.md) feeds the policy the CLS token *before* the ViT's final LayerNorm and puts a
 trainable LayerNorm, initialised from that final norm, in front of the policy's first Linear. So
 the encoder keeps its final norm aside (`norm`, frozen) for the policy to copy
 (`trainable_norm()`), and runs the blocks only.
+
+Other backbones are frozen the same way through a declared readout (`READOUTS`): a ViT's CLS
+token (`cls`, MVP's), its patch tokens averaged (`mean`: MAE's global-pool variants, whose
+checkpoints hold `fc_norm`, the norm that follows the pooling), or any timm model's last feature
+map averaged over space (`pool`: a ResNet, a ConvNeXt); a backbone without a final norm gives the
+policy a fresh LayerNorm.
 """
 
 from __future__ import annotations
@@ -20,10 +26,22 @@ import torch.nn.functional as F
 from timm.models.vision_transformer import VisionTransformer
 from torch import nn
 
-from mvp.encoders.loading import LoadReport, load_vit
+from mvp.encoders.loading import (
+    TIMM_IMAGE_SIZE,
+    TIMM_PREFIX,
+    LoadReport,
+    load_timm_backbone,
+    load_vit,
+)
 from mvp.machine import cpu_flags
 
 DType = Literal["auto", "fp32", "bf16"]
+Readout = Literal["auto", "cls", "mean", "pool"]
+READOUTS = ("auto", "cls", "mean", "pool")
+"""How features are read out of the backbone's last layer (before any final norm): `cls`, a
+ViT's class token; `mean`, a ViT's patch tokens averaged; `pool`, a feature map (N, C, h, w)
+averaged over space; `auto`, `cls` for a ViT (`mean` where its weights hold `fc_norm`), `pool`
+for any other backbone."""
 
 
 def bf16_native(device: torch.device) -> bool:
@@ -46,13 +64,15 @@ bitwise the same features (docs/benchmarks.md, "Pixel PPO without native bf16").
 
 
 class FrozenEncoder(nn.Module):
-    """A frozen ViT that turns uint8 images (N, 3, H, W) into features (N, D).
+    """A frozen backbone that turns uint8 images (N, 3, H, W) into features (N, D).
 
     Images are resized to `image_size` if needed, scaled to [0, 1], normalised with the weights'
     own mean/std, and run in chunks of `chunk_size` without gradients; with `dtype="auto"`, under
-    bf16 autocast where the hardware has native bf16. Features are float32.
+    bf16 autocast where the hardware has native bf16. Features are float32, read out by
+    `readout` (`READOUTS`). `backbone` is a timm VisionTransformer, or any timm model whose
+    `forward_features` returns a feature map (then `image_size` names its input side).
 
-    `compile=True` runs the ViT's blocks through `torch.compile` (inductor, the frozen weights
+    `compile=True` runs the backbone through `torch.compile` (inductor, the frozen weights
     folded into the graph, attention as plain matrix products, which beat the fused kernel at
     these token counts on a CPU): the same features as eager within float rounding (fp32:
     a relative 1e-6, tests/encoders/test_frozen.py), faster once compiled (docs/benchmarks.md,
@@ -62,7 +82,7 @@ class FrozenEncoder(nn.Module):
 
     def __init__(
         self,
-        vit: VisionTransformer,
+        vit: nn.Module,
         mean: Sequence[float],
         std: Sequence[float],
         chunk_size: int | None = None,
@@ -70,6 +90,8 @@ class FrozenEncoder(nn.Module):
         name: str = "",
         load_report: LoadReport | None = None,
         compile: bool = False,
+        readout: Readout = "auto",
+        image_size: int | None = None,
     ):
         super().__init__()
         if dtype not in ("auto", "fp32", "bf16"):
@@ -80,8 +102,23 @@ class FrozenEncoder(nn.Module):
         self.chunk_size = chunk_size
         self.dtype_mode = dtype
         self.load_report = load_report
-        self.norm = vit.norm  # the final LayerNorm: frozen here, copied trainable by the policy
-        vit.norm = nn.Identity()  # so forward_features ends at the last block (docs/encoders.md)
+        self.readout = _resolve_readout(vit, readout, load_report, name)
+        if isinstance(vit, VisionTransformer):
+            # The final norm (fc_norm after pooling in global-pool ViTs): frozen here, copied
+            # trainable by the policy; replaced so forward_features ends at the last block.
+            if self.readout == "mean" and not isinstance(vit.fc_norm, nn.Identity):
+                self.norm, vit.fc_norm = vit.fc_norm, nn.Identity()
+            else:
+                self.norm = vit.norm
+            vit.norm = nn.Identity()
+            self._side = vit.patch_embed.img_size[0]
+            self._dim = vit.embed_dim
+        else:
+            if image_size is None:
+                raise ValueError(f"{name or type(vit).__name__}: give its input image_size")
+            self.norm = None  # no final norm: the policy starts a LayerNorm of its own
+            self._side = image_size
+            self._dim = vit.num_features
         self.vit = vit
         self.register_buffer(
             "mean", torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1), False
@@ -98,9 +135,9 @@ class FrozenEncoder(nn.Module):
         self.eval()
 
     def unfreeze(self) -> FrozenEncoder:
-        """Let gradients reach the ViT's blocks (end-to-end training, the paper's ablation).
+        """Let gradients reach the backbone (end-to-end training, the paper's ablation).
 
-        Only the blocks: the final norm stays aside, as the policy trains its own copy.
+        Not the final norm: it stays aside, as the policy trains its own copy.
         """
         if self.compiled:
             raise ValueError(
@@ -122,11 +159,11 @@ class FrozenEncoder(nn.Module):
 
     @property
     def out_dim(self) -> int:
-        return self.vit.embed_dim
+        return self._dim
 
     @property
     def image_size(self) -> int:
-        return self.vit.patch_embed.img_size[0]
+        return self._side
 
     @property
     def device(self) -> torch.device:
@@ -148,7 +185,10 @@ class FrozenEncoder(nn.Module):
         return super().train(False)
 
     def trainable_norm(self) -> nn.LayerNorm:
-        """A trainable copy of the ViT's final LayerNorm (for the policy's input layer)."""
+        """A trainable copy of the backbone's final LayerNorm (for the policy's input layer); a
+        fresh LayerNorm where the backbone has none."""
+        if self.norm is None:
+            return nn.LayerNorm(self.out_dim)
         return copy.deepcopy(self.norm).requires_grad_(True)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
@@ -175,8 +215,12 @@ class FrozenEncoder(nn.Module):
             x = F.interpolate(x, (size, size), mode="bilinear", antialias=True, align_corners=False)
         x = (x / 255.0 - self.mean) / self.std
         with torch.autocast(self.device.type, torch.bfloat16, enabled=self.uses_bf16):
-            tokens = self._blocks(x)  # (n, prefix + L, D), before the final norm
-        return tokens[:, 0].float()  # (n, D): the CLS token
+            out = self._blocks(x)  # ViT: (n, prefix + L, D) before the final norm; else a map
+        if self.readout == "cls":
+            return out[:, 0].float()  # (n, D): the class token
+        if self.readout == "mean":
+            return out[:, self.vit.num_prefix_tokens :].float().mean(1)  # the patch tokens
+        return out.float().mean((-2, -1))  # (n, C, h, w) → (n, C)
 
     def _blocks(self, x: torch.Tensor) -> torch.Tensor:
         if not self.compiled or torch.is_grad_enabled():
@@ -205,6 +249,28 @@ class FrozenEncoder(nn.Module):
             return self.vit.forward_features(x)
 
 
+def _resolve_readout(
+    backbone: nn.Module, readout: str, report: LoadReport | None, name: str
+) -> str:
+    if readout not in READOUTS:
+        raise ValueError(f"unknown readout {readout!r}; choose one of {', '.join(READOUTS)}")
+    vit = isinstance(backbone, VisionTransformer)
+    if readout == "auto":
+        if not vit:
+            return "pool"
+        return "mean" if report is not None and report.norm_from == "fc_norm" else "cls"
+    if vit and readout == "pool":
+        raise ValueError(f"{name}: a ViT's tokens are read by `cls` or `mean`, not `pool`")
+    if not vit and readout != "pool":
+        raise ValueError(
+            f"{name}: {type(backbone).__name__} gives a feature map, read by `pool` "
+            f"(not `{readout}`)"
+        )
+    if vit and readout == "cls" and not getattr(backbone, "num_prefix_tokens", 1):
+        raise ValueError(f"{name} has no class token: read it by `mean`")
+    return readout
+
+
 def load_encoder(
     name_or_path: str | os.PathLike,
     image_size: int | None = None,
@@ -217,6 +283,7 @@ def load_encoder(
     dtype: DType = "auto",
     device: str | torch.device = "cpu",
     compile: bool = False,
+    readout: Readout = "auto",
 ) -> FrozenEncoder:
     """The frozen encoder of registered weights (`mvp encoders list`) or of a checkpoint file.
 
@@ -232,7 +299,29 @@ def load_encoder(
         dtype: `auto` (bf16 autocast where native), `fp32` or `bf16`.
         device: where the encoder runs.
         compile: run the blocks through `torch.compile` (FrozenEncoder).
+        readout: how features are read out (`READOUTS`).
+
+    `timm:MODEL` names any timm backbone (e.g. `timm:resnet18`), with its weights from `path`
+    (a state dict: .safetensors, or a .pth read with weights_only) or random from `seed`;
+    nothing is downloaded.
     """
+    if os.fspath(name_or_path).startswith(TIMM_PREFIX):
+        model, mean, std, report = load_timm_backbone(
+            os.fspath(name_or_path), path=path, seed=seed, random_weights=random_weights
+        )
+        side = image_size or TIMM_IMAGE_SIZE
+        return FrozenEncoder(
+            model,
+            mean,
+            std,
+            chunk_size,
+            dtype,
+            os.fspath(name_or_path),
+            report,
+            compile,
+            readout,
+            image_size=side,
+        ).to(device)
     vit, spec, report = load_vit(
         name_or_path,
         image_size,
@@ -250,4 +339,5 @@ def load_encoder(
         name=spec.name,
         load_report=report,
         compile=compile,
+        readout=readout,
     ).to(device)

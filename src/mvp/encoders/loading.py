@@ -40,6 +40,7 @@ from typing import Any
 import safetensors
 import safetensors.torch
 import torch
+from timm.data import IMAGENET_DEFAULT_MEAN, IMAGENET_DEFAULT_STD
 from timm.layers import resample_abs_pos_embed
 from timm.models.vision_transformer import VisionTransformer
 
@@ -112,6 +113,9 @@ class LoadReport:
     loaded: int
     ignored: list[str] = field(default_factory=list)
     pos_embed_resampled: tuple[tuple[int, int], tuple[int, int]] | None = None
+    norm_from: str = "norm"
+    """The checkpoint's final norm: `norm`, or `fc_norm` (a global-pool ViT: the norm follows
+    the patch tokens' mean, so the frozen encoder reads that mean)."""
 
     def summary(self) -> str:
         text = f"loaded {self.loaded} tensors from {self.source} ({self.format})"
@@ -121,6 +125,8 @@ class LoadReport:
         if self.pos_embed_resampled:
             (a, b), (c, d) = self.pos_embed_resampled
             text += f"; position embedding resampled {a}x{b} -> {c}x{d}"
+        if self.norm_from != "norm":
+            text += f"; final norm from {self.norm_from} (features: the mean of the patch tokens)"
         return text
 
 
@@ -289,6 +295,11 @@ def fit_state_dict(
     Works for a meta-device `vit` too (only shapes are read from it).
     """
     state, expected = ckpt.state, vit.state_dict()
+    norm_from = "norm"
+    if "norm.weight" in expected and "norm.weight" not in state and "fc_norm.weight" in state:
+        # A global-pool ViT (MAE's fine-tuning variant): its final norm follows the pooling.
+        norm_from = "fc_norm"
+        state = {("norm" + k[7:] if k.startswith("fc_norm.") else k): v for k, v in state.items()}
     try:
         facts = arch_facts(state)
     except ValueError as err:
@@ -332,7 +343,7 @@ def fit_state_dict(
     if wrong:
         raise EncoderWeightsError(f"{ckpt.path} does not fit {arch_text}: {_listing(wrong)}")
     ignored = ckpt.dropped + [k for k in state if k not in expected]
-    report = LoadReport(ckpt.path, ckpt.format, len(fitted), ignored, resampled)
+    report = LoadReport(ckpt.path, ckpt.format, len(fitted), ignored, resampled, norm_from)
     return fitted, report
 
 
@@ -560,8 +571,13 @@ def resolve_weights(
     path: str | os.PathLike | None = None,
     num_heads: int | None = None,
     trust: bool = False,
+    read: bool = True,
 ) -> tuple[WeightSpec, Checkpoint | None]:
-    """(spec, checkpoint read from its file; None for random weights) for a name or a path."""
+    """(spec, checkpoint read from its file; None for random weights) for a name or a path.
+
+    `read=False` (random weights of the same architecture): a registered name's file is not
+    looked for, read or downloaded; a file of no registered name is still read, since only it
+    says what its architecture is."""
     text = os.fspath(name_or_path)
     spec = find_weights(text)
     if spec is None:
@@ -573,7 +589,7 @@ def resolve_weights(
             return _spec_from_checkpoint(ckpt, num_heads), ckpt
     if num_heads and num_heads != spec.num_heads:
         raise ValueError(f"{spec.name} has {spec.num_heads} heads; num_heads={num_heads} given")
-    if spec.source == "random":
+    if spec.source == "random" or not read:
         return spec, None
     file = _local_file(spec, path) or _hub_file(spec)
     ckpt = read_checkpoint(file, trust)
@@ -602,7 +618,7 @@ def load_vit(
     initialises it at random from `seed` (timm's init): the paper's random-encoder ablation for
     any encoder, e.g. our own MAE's small architecture.
     """
-    spec, ckpt = resolve_weights(name_or_path, path, num_heads)
+    spec, ckpt = resolve_weights(name_or_path, path, num_heads, read=not random_weights)
     if random_weights:
         ckpt = None
     if ckpt is None:
@@ -623,6 +639,63 @@ def load_vit(
     vit.load_state_dict(fitted, strict=True)
     log.info("%s: %s", spec.name, report.summary())
     return vit, spec, report
+
+
+# -- any timm backbone ----------------------------------------------------------------------------
+TIMM_PREFIX = "timm:"
+"""`timm:MODEL` names a timm backbone of any family (`timm.list_models()`), e.g. `timm:resnet18`."""
+TIMM_IMAGE_SIZE = 224
+"""Input side of a `timm:` backbone where the caller names none."""
+
+
+def load_timm_backbone(
+    name: str,
+    *,
+    path: str | os.PathLike | None = None,
+    seed: int = 0,
+    random_weights: bool = False,
+) -> tuple[torch.nn.Module, tuple[float, ...], tuple[float, ...], LoadReport]:
+    """(model without its classifier, mean, std, report) of `timm:MODEL`: weights from `path` (a
+    state dict; a classifier in it is ignored) or, with `random_weights`, timm's init from
+    `seed`. Nothing is downloaded: give the file."""
+    import timm  # the model registry; timm.models (imported above) is its ViT part only
+
+    model_name = name[len(TIMM_PREFIX) :]
+    if not timm.is_model(model_name):
+        raise EncoderWeightsError(
+            f"{name}: timm has no model {model_name!r} (see timm.list_models(), e.g. "
+            f"{', '.join(timm.list_models('resnet1*')[:3])})"
+        )
+    if not random_weights and not path:
+        raise EncoderWeightsError(
+            f"{name}: give its weights file (--encoder-path FILE: a state dict, .safetensors or "
+            ".pth) or ask for random weights (--encoder-random); timm backbones are not "
+            "downloaded"
+        )
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = timm.create_model(model_name, pretrained=False, num_classes=0)
+    cfg = model.pretrained_cfg or {}
+    mean = tuple(cfg.get("mean", IMAGENET_DEFAULT_MEAN))
+    std = tuple(cfg.get("std", IMAGENET_DEFAULT_STD))
+    if random_weights:
+        return model, mean, std, LoadReport(f"random (seed {seed})", "random", 0)
+    ckpt = read_checkpoint(path)
+    expected = model.state_dict()
+    state = {k: v for k, v in ckpt.state.items() if k in expected}
+    missing = [k for k in expected if k not in state]
+    if missing:
+        raise EncoderWeightsError(f"{ckpt.path} does not fit {name}: missing {_listing(missing)}")
+    wrong = [
+        f"{k} {tuple(state[k].shape)} (expected {tuple(v.shape)})"
+        for k, v in expected.items()
+        if state[k].shape != v.shape
+    ]
+    if wrong:
+        raise EncoderWeightsError(f"{ckpt.path} does not fit {name}: {_listing(wrong)}")
+    model.load_state_dict(state, strict=True)
+    ignored = ckpt.dropped + [k for k in ckpt.state if k not in expected]
+    return model, mean, std, LoadReport(ckpt.path, ckpt.format, len(state), ignored)
 
 
 # -- writing --------------------------------------------------------------------------------------

@@ -33,9 +33,14 @@ import numpy as np
 import torch
 from torch import nn
 
+from mvp.encoders.identity import (
+    encoder_identity,
+    random_encoder_weights,
+    restore_and_check_encoder,
+)
+from mvp.encoders.settings import EncoderSettings
 from mvp.imitation.demos import DemoError, DemoSet, read_demos, shard_frames
 from mvp.machine import machine_info
-from mvp.rl.build import restore_and_check_encoder
 from mvp.rl.evaluate import Actor, TaskSetup, register_actor_kind, test_options
 from mvp.runs.checkpoint import CheckpointError, save_checkpoint
 from mvp.runs.checks import check_numbers
@@ -54,23 +59,14 @@ from mvp.runs.metrics import MetricsLog
 
 
 @dataclass
-class BCConfig:
-    """Train a behaviour-cloning policy on demonstrations (`mvp demos collect`)."""
+class BCConfig(EncoderSettings):
+    """Train a behaviour-cloning policy on demonstrations (`mvp demos collect`). The encoder's
+    precision, as it resolves, is part of the feature cache's key."""
 
     demos: str
     """Demo folder (`mvp demos collect --out DIR`)."""
     obs: Literal["pixels", "state"] = "pixels"
     """`pixels` through a frozen encoder (plus proprio), or the oracle `state` (the ceiling)."""
-    encoder: str = ""
-    """Frozen encoder for `--obs pixels`: a registered name (`mvp encoders list`) or a file."""
-    encoder_path: str = ""
-    """Local weights file of a registered encoder name."""
-    encoder_random: bool = False
-    """--encoder's architecture with random weights (seeded by --seed)."""
-    encoder_dtype: str = "auto"
-    """Frozen-encoder precision (`auto`: bf16 where the hardware computes it natively, as PPO's
-    `--encoder-dtype`; `fp32`, `bf16`); the precision it resolves to is part of the feature
-    cache's key."""
     episodes: int = 0
     """Successful demonstrations to train on, the folder's first (0: all but the held-out)."""
     val_episodes: int = 5
@@ -97,19 +93,15 @@ class BCConfig:
     """torch threads (0: torch's default)."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         check_numbers(
             self,
             positive=("steps", "batch_size", "learning_rate", "eval_every"),
             non_negative=("episodes", "val_episodes", "weight_decay", "threads"),
         )
-        if self.obs == "state" and (self.encoder or self.encoder_random):
-            raise ValueError("--encoder is for --obs pixels; --obs state uses the oracle state")
-        if self.obs == "pixels" and not self.encoder:
-            raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
-        for name in ("encoder", "encoder_path", "demos"):
-            value = getattr(self, name)
-            if value and os.path.exists(value):
-                setattr(self, name, os.path.abspath(value))
+        self.check_encoder_obs(self.obs)
+        if self.demos and os.path.exists(self.demos):
+            self.demos = os.path.abspath(self.demos)
         if not self.hidden or any(h <= 0 for h in self.hidden):
             raise ValueError(f"--hidden must be positive layer sizes, got {self.hidden!r}")
 
@@ -169,17 +161,8 @@ def build_policy(
 
 
 def _load_encoder(cfg: BCConfig, image_size: int) -> Any:
-    from mvp.encoders import load_encoder
-
     try:
-        return load_encoder(
-            cfg.encoder,
-            image_size=image_size,
-            path=cfg.encoder_path or None,
-            dtype=cfg.encoder_dtype,
-            seed=cfg.seed,
-            random_weights=cfg.encoder_random,
-        )
+        return cfg.load_encoder(image_size, cfg.seed)
     except ValueError as err:
         raise DemoError(
             f"--encoder {cfg.encoder} cannot take these demos' images: {err}; collect demos at "
@@ -287,8 +270,6 @@ def train(cfg: BCConfig) -> dict[str, Any]:
         identity = weights = None
         if encoder is not None:
             features = cached_features(demos, encoder)
-            from mvp.rl.build import encoder_identity, random_encoder_weights
-
             identity = encoder_identity(encoder)
             weights = random_encoder_weights(encoder)
         data = _tensors(demos, train_ids, features, cfg.obs)

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from mvp.encoders.settings import EncoderSettings
 from mvp.envs.core import IMAGE_SIZE
 from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
 from mvp.rl.ppo import PPOConfig
@@ -16,7 +16,7 @@ from mvp.runs.checks import check_numbers
 
 
 @dataclass
-class TrainConfig:
+class TrainConfig(EncoderSettings):
     """Train a PPO controller on a PixMC task."""
 
     task: str = "FrankaReach"
@@ -62,21 +62,6 @@ class TrainConfig:
     """Wrist-camera image side for `--obs pixels`."""
     visual: str = "fast"
     """Visual mode of the env (`fast` or `full`)."""
-    encoder: str = ""
-    """Frozen encoder for `--obs pixels`: a registered name (`mvp encoders list`) or a checkpoint
-    file (MVP .pth, MoCo-v3, our MAE .safetensors)."""
-    encoder_path: str = ""
-    """Local weights file of a registered encoder name (else $MVP_WEIGHTS_DIR, else the hub)."""
-    encoder_random: bool = False
-    """Keep --encoder's architecture but initialise it at random (seeded by --seed): the paper's
-    random-weights ablation, e.g. for our own MAE's architecture."""
-    encoder_dtype: str = "auto"
-    """Frozen-encoder precision: `auto` (bf16 where the hardware has it), `fp32` or `bf16`."""
-    encoder_compile: bool = False
-    """Run the frozen encoder through `torch.compile` (inductor; its weights folded into the
-    graph): the same features within float rounding, faster after a compilation of some seconds
-    per batch shape (docs/benchmarks.md, "The frozen encoder at its bound"); needs a C++
-    compiler, else it says so and runs eager. Not with --unfreeze."""
     unfreeze: bool = False
     """Train the encoder end to end with the policy (the paper's ablation; pixels only). The
     rollout then stores uint8 images (T x N x 3 x H x W bytes: 1.2 GB for 256 envs at 224 px)
@@ -92,12 +77,7 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
-        # An encoder file named relative to here: stored absolute, so that `mvp eval` and
-        # --resume from another folder find it (registered names are left as they are).
-        for name in ("encoder", "encoder_path"):
-            value = getattr(self, name)
-            if value and os.path.isfile(value):
-                setattr(self, name, os.path.abspath(value))
+        super().__post_init__()
         if self.ppo.normalize_value is None:  # the preset's, chosen once, kept in the config
             value = preset_normalize_value(self.task, self.task_version)
             self.ppo = dataclasses.replace(self.ppo, normalize_value=value)

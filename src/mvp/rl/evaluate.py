@@ -21,12 +21,13 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from mvp.encoders.identity import restore_and_check_encoder
 from mvp.envs import EpisodeQuota, PixMCEnv
 from mvp.envs.core import IMAGE_SIZE
 from mvp.envs.tasks import Task, make_task, parse_task_options
 from mvp.files import write_text_atomic
 from mvp.machine import machine_info
-from mvp.rl.build import build_model, make_run_env, model_obs, restore_and_check_encoder
+from mvp.rl.build import build_model, make_run_env, model_obs
 from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.networks import ActorCritic
 from mvp.runs.checkpoint import CheckpointError

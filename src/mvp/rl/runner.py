@@ -13,16 +13,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from mvp.machine import machine_info
-from mvp.rl.build import (
-    build_model,
+from mvp.encoders.identity import (
     check_encoder,
     encoder_identity,
-    make_run_env,
-    model_obs,
     random_encoder_weights,
     restore_random_encoder,
 )
+from mvp.machine import machine_info
+from mvp.rl.build import build_model, make_run_env, model_obs
 from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.gae import compute_gae
 from mvp.rl.ppo import PPO

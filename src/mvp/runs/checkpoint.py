@@ -13,12 +13,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from mvp.errors import UserError
+from mvp.errors import CheckpointError
 from mvp.files import torch_load_weights_only, write_atomic
-
-
-class CheckpointError(UserError, RuntimeError):
-    """A checkpoint is missing, unreadable, or belongs to another task or setup."""
 
 
 def _to_torch(x: Any) -> Any:
