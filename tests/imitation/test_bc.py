@@ -234,6 +234,9 @@ def test_feature_cache_is_keyed_by_the_encoders_weights(reach_demos: str, monkey
     # The same weights in another precision: another entry, named by the resolved precision.
     bf16 = load_encoder(ENCODER, image_size=32, dtype="bf16")
     assert encoder_key(bf16, 32) == encoder_key(enc, 32).replace("-fp32-", "-bf16-")
+    # Another readout of the same weights: another entry (the CLS token keeps the plain key).
+    mean = load_encoder(ENCODER, image_size=32, dtype="fp32", readout="mean")
+    assert encoder_key(mean, 32) == encoder_key(enc, 32) + "-mean"
 
 
 def test_collect_train_eval_loop_from_pixels(reach_demos: str, tmp_path, capsys) -> None:

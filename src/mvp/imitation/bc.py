@@ -10,7 +10,7 @@ negative log-likelihood of a Gaussian with a learned state-independent standard 
 evaluation acts with the mean.
 
 The frozen features are computed once per frame and cached beside the demos, in
-`DEMOS/features/<sha256 of the encoder's weights, 16 hex>-<dtype>-<size>px/<shard>.<uid>.npy`:
+`DEMOS/features/<weights sha256, 16 hex>-<dtype>-<size>px[-<readout>]/<shard>.<uid>.npy`:
 another encoder, other weights under the same name, another precision or a re-collected shard
 gets its own file, and a cached file is reused only for the exact weights and shard.
 
@@ -173,8 +173,10 @@ def _load_encoder(cfg: BCConfig, image_size: int) -> Any:
 def encoder_key(encoder: Any, image_size: int) -> str:
     """The feature cache's folder name for an encoder (see the module docstring): its weights'
     hash and the precision it computes in (`auto` resolved, so that a cache made under bf16 is
-    not read by an fp32 run on other hardware)."""
-    return f"{encoder.fingerprint()[:16]}-{encoder.precision}-{image_size}px"
+    not read by an fp32 run on other hardware), and its readout where it is not the CLS token."""
+    key = f"{encoder.fingerprint()[:16]}-{encoder.precision}-{image_size}px"
+    readout = getattr(encoder, "readout", "cls")
+    return key if readout == "cls" else f"{key}-{readout}"  # MVP's CLS token: the old key
 
 
 @torch.no_grad()
