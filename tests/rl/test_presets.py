@@ -3,6 +3,7 @@ returns, chosen once when a run's config is made and kept in it."""
 
 from __future__ import annotations
 
+import pytest
 import tyro
 
 from mvp.rl.config import TrainConfig, config_from_dict
@@ -43,3 +44,32 @@ def test_the_preset_reaches_the_model(make_env) -> None:
     assert model.value_norm is not None
     plain, _ = build_model(TrainConfig(task="FrankaMove", task_version=0), env)
     assert plain.value_norm is None
+
+
+def test_a_task_registered_from_outside_is_one_class_and_one_call(monkeypatch) -> None:
+    """Adding a task: its class (here a Reach with other presets) and register_task; mvp train
+    takes its presets, make_task makes it. One without a preset for its robot is refused where
+    a preset is needed, naming it."""
+    from mvp.envs import tasks
+    from mvp.envs.robots import FRANKA
+    from mvp.envs.tasks import MissingPresetError, TrainingPreset, register_task
+    from mvp.envs.tasks.reach import Reach
+
+    class LongReach(Reach):
+        presets = {"franka": TrainingPreset(70, 2e-4, normalize_value=True)}
+
+    class NoPresetReach(Reach):
+        presets = {}
+
+    monkeypatch.setattr(tasks, "TASKS", dict(tasks.TASKS))  # registered for this test only
+    register_task("LongReach", LongReach, FRANKA)
+    register_task("NoPresetReach", NoPresetReach, FRANKA)
+    cfg = tyro.cli(TrainConfig, args=["--task", "LongReach"])
+    assert (cfg.total_iterations, cfg.lr, cfg.ppo.normalize_value) == (70, 2e-4, True)
+    assert isinstance(tasks.make_task("LongReach"), LongReach)
+    with pytest.raises(MissingPresetError, match="'NoPresetReach' has no PPO preset.*--iterations"):
+        _ = TrainConfig(task="NoPresetReach").total_iterations
+    given = TrainConfig(task="NoPresetReach", iterations=3, learning_rate=1e-3)
+    assert (given.total_iterations, given.lr, given.ppo.normalize_value) == (3, 1e-3, False)
+    with pytest.raises(ValueError, match="registered already"):
+        register_task("LongReach", LongReach, FRANKA)

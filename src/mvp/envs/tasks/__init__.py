@@ -6,7 +6,9 @@
     PixMCEnv(make_task("KukaMove", object="can.stl"), num_envs=64)
     make_task("KukaCabinet", **parse_task_options("KukaCabinet", ["pull=true"]))  # from a CLI
 
-A registry entry is a constructor that takes the rule version and the task options as keywords.
+A registry entry is a constructor that takes the rule version and the task options as keywords;
+`register_task(name, TaskClass, robot)` adds one (a task of your own: its file, with its rewards,
+success, options and `presets`, and this one call).
 """
 
 from __future__ import annotations
@@ -18,8 +20,8 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-from mvp.envs.robots import FRANKA, KUKA
-from mvp.envs.tasks.base import VERSION, VERSIONS, Readings, Task, check_version
+from mvp.envs.robots import FRANKA, KUKA, Robot
+from mvp.envs.tasks.base import VERSION, VERSIONS, Readings, Task, TrainingPreset, check_version
 from mvp.envs.tasks.cabinet import Cabinet
 from mvp.envs.tasks.move import Move
 from mvp.envs.tasks.pick import Pick
@@ -36,6 +38,42 @@ TASKS: dict[str, Callable[..., Task]] = {
     "FrankaMove": partial(Move, FRANKA),
     "KukaMove": partial(Move, KUKA),
 }
+
+
+def register_task(name: str, task_class: type[Task], robot: Robot) -> None:
+    """Register `task_class` for `robot` under `name` (`make_task(name)` makes
+    `task_class(robot, version=..., **options)`); `task_class.presets[robot.name]` gives
+    `mvp train` its defaults. A name already registered is refused."""
+    if name in TASKS:
+        raise ValueError(f"task '{name}' is registered already")
+    if not (isinstance(task_class, type) and issubclass(task_class, Task)):
+        raise TypeError(f"{task_class!r} is not a Task subclass")
+    TASKS[name] = partial(task_class, robot)
+
+
+class MissingPresetError(UserError, KeyError):
+    """A registered task has no PPO preset for its robot."""
+
+    def __str__(self) -> str:  # (KeyError's str() is the repr of its message)
+        return str(self.args[0])
+
+
+def task_preset(name: str) -> TrainingPreset:
+    """The PPO defaults of a registered task (its class's `presets` for its robot); a task
+    without one is a MissingPresetError that names it and what to give instead."""
+    if name not in TASKS:
+        raise UnknownTaskError(f"unknown task '{name}'; registered tasks: {', '.join(TASKS)}")
+    entry = TASKS[name]
+    task_class = entry.func if isinstance(entry, partial) else entry
+    robot = entry.args[0] if isinstance(entry, partial) and entry.args else None
+    preset = getattr(task_class, "presets", {}).get(getattr(robot, "name", None))
+    if preset is None:
+        raise MissingPresetError(
+            f"task '{name}' has no PPO preset for its robot: give --iterations and "
+            f"--learning-rate, or set {task_class.__name__}.presets"
+            f"[{getattr(robot, 'name', 'ROBOT')!r}] = TrainingPreset(...)"
+        )
+    return preset
 
 
 class UnknownTaskError(UserError, KeyError):
@@ -166,6 +204,10 @@ def make_task(name: str, version: int = VERSION, **options: Any) -> Task:
 
 __all__ = [
     "TASKS",
+    "MissingPresetError",
+    "TrainingPreset",
+    "register_task",
+    "task_preset",
     "VERSION",
     "VERSIONS",
     "Readings",

@@ -22,6 +22,22 @@ from mvp.envs.robots import Robot
 ACTION_PENALTY = 0.01
 """Every reward includes `-ACTION_PENALTY * sum(a^2)` over the clipped actions."""
 
+
+@dataclass(frozen=True)
+class TrainingPreset:
+    """A task's PPO defaults for one robot (docs/tasks.md, "Presets"), taken by `mvp train`
+    where the run names none and kept in the run's config."""
+
+    iterations: int
+    """PPO iterations of 256 envs x 32 steps (500: 4.1 M env steps)."""
+    learning_rate: float
+    """The paper's best learning rate for pixels with the MVP encoder (its protocol searches
+    {5e-4, 1e-3, 1.5e-3}); used for every observation type unless overridden."""
+    normalize_value: bool = False
+    """From rules version 1 on, the critic fits standardised returns (`--ppo.normalize-value`);
+    version 0 keeps the paper's learner."""
+
+
 VERSIONS = (0, 1)
 """The versions of the task rules; the last is the benchmark (docs/tasks.md, "Versions")."""
 VERSION = VERSIONS[-1]
@@ -88,6 +104,9 @@ class Task:
     (the paper's generalisation tests, section 6.2)."""
     variants: dict[str, tuple[str, ...]] = {}
     """Named sets of test-time options, `mvp eval --variants paper`: variant name -> options."""
+    presets: dict[str, TrainingPreset] = {}
+    """robot name -> the task's PPO defaults (`TrainingPreset`); a task registered without one
+    for its robot cannot be trained without --iterations and --learning-rate."""
     criteria_names: tuple[str, ...] = ()
     """Other success criteria the env reports beside `success` (`criteria`), e.g. the original
     PixMC code's where it differs from the spec's."""

@@ -37,7 +37,7 @@ import numpy as np
 from mvp.envs.assets.cabinet import OPEN_MAX, PROP_CENTER, PROP_SPACING, add_cabinet
 from mvp.envs.robots import Robot
 from mvp.envs.scene import add_task_sensor
-from mvp.envs.tasks.base import Readings, Task, check_flag
+from mvp.envs.tasks.base import Readings, Task, TrainingPreset, check_flag
 from mvp.envs.tasks.fingers import (
     finger_distances,
     finger_feature_dim,
@@ -106,6 +106,12 @@ HOLD_DIST = 0.04
 class Cabinet(Task):
     table = False
     episode_length = 500
+    # The critic on standardised returns: returns reach the thousands, where the paper's value
+    # clip (0.1 per update) leaves the critic's error large (docs/notes/oracle-v1.md).
+    presets = {
+        "franka": TrainingPreset(1000, 1e-3, normalize_value=True),
+        "kuka": TrainingPreset(1000, 5e-4, normalize_value=True),
+    }
     criteria_names = ("opened",)
     robot_weights = WEIGHTS
     """`opened`: open >= SUCCESS_OPEN wherever the hand is, the original PixMC code's success

@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from mvp.envs.robots import Robot
-from mvp.envs.tasks.base import Readings, check_flag
+from mvp.envs.tasks.base import Readings, TrainingPreset, check_flag
 from mvp.envs.tasks.goal import GoalSphere
 from mvp.envs.tasks.pick import WEIGHTS as PICK_WEIGHTS
 from mvp.envs.tasks.pick import Pick, PickWeights, in_hand
@@ -58,6 +58,12 @@ class Move(GoalSphere, Pick):
     """Bring the object to the goal sphere. Options as Pick, and `carry_reward`."""
 
     state_arrays = ("goal", "object_start", "start_distance")
+    # The critic on standardised returns, as Cabinet's (why, and what it changed:
+    # docs/notes/move-shaping.md); the Kuka's by analogy with the Franka's.
+    presets = {
+        "franka": TrainingPreset(2000, 1.5e-3, normalize_value=True),
+        "kuka": TrainingPreset(2000, 5e-4, normalize_value=True),
+    }
     robot_weights = WEIGHTS
     success_dist = SUCCESS_DIST
     goal_bonus_dist = GOAL_BONUS_DIST

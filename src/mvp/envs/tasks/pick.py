@@ -53,7 +53,7 @@ import numpy as np
 
 from mvp.envs.robots import Robot
 from mvp.envs.scene import TABLE_TOP, add_task_sensor
-from mvp.envs.tasks.base import Readings, Task, check_flag, inverse_distance
+from mvp.envs.tasks.base import Readings, Task, TrainingPreset, check_flag, inverse_distance
 from mvp.envs.tasks.fingers import (
     finger_distances,
     finger_feature_dim,
@@ -143,6 +143,7 @@ class Pick(Task):
     `held_reward`."""
 
     episode_length = 500
+    presets = {"franka": TrainingPreset(2000, 1e-3), "kuka": TrainingPreset(2000, 5e-4)}
     state_arrays = ("object_start",)
     robot_weights = WEIGHTS
     test_time_options = ("object", "distractor", "mesh_scale")

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from mvp.envs.tasks.base import Readings, Task, inverse_distance
+from mvp.envs.tasks.base import Readings, Task, TrainingPreset, inverse_distance
 from mvp.envs.tasks.goal import GoalSphere
 
 GOAL_CENTER = {"franka": (0.55, 0.0, 0.7), "kuka": (0.45, 0.0, 0.65)}
@@ -47,6 +47,7 @@ their objects are larger in the image and already in view."""
 
 class Reach(GoalSphere, Task):
     episode_length = 200
+    presets = {"franka": TrainingPreset(500, 1e-3), "kuka": TrainingPreset(500, 1.5e-3)}
     lookout_pose = LOOKOUT_POSE
     feature_dim = 9  # p, goal, goal - p
     state_arrays = ("goal",)
