@@ -70,3 +70,26 @@ def test_a_task_without_a_solver_is_a_clear_error() -> None:
         env.task = Custom()  # a task registered by a user: no scripted solver
         with pytest.raises(NotImplementedError, match="MyTask.*eight PixMC tasks"):
             make_solver(env)
+
+
+def test_a_task_of_ones_own_can_register_its_solver(monkeypatch) -> None:
+    """make_solver finds solvers through a registry: a new task gets one by register_solver
+    (a subclass's wins over its base's), and a task with none is a clear error."""
+    from types import SimpleNamespace
+
+    from mvp.envs import scripted
+    from mvp.envs.robots import FRANKA
+    from mvp.envs.tasks.reach import Reach
+
+    class LongReach(Reach):
+        pass
+
+    assert (Reach, "franka", scripted.ReachSolver) in scripted.SOLVERS
+    monkeypatch.setattr(scripted, "SOLVERS", [(Reach, "franka", lambda env: "reach")])
+    env = SimpleNamespace(robot=FRANKA, task=LongReach(FRANKA))
+    assert scripted.make_solver(env) == "reach"  # its base's, until it has its own
+    scripted.register_solver(LongReach, "franka", lambda env: "long")
+    assert scripted.make_solver(env) == "long"
+    monkeypatch.setattr(scripted, "SOLVERS", [])
+    with pytest.raises(NotImplementedError, match="register_solver"):
+        scripted.make_solver(env)

@@ -20,12 +20,17 @@ object, the opposed thumb on the other); KukaCabinet hooks curled fingers behind
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from mvp.envs.core import POLICY_DT, PixMCEnv
+from mvp.envs.tasks.cabinet import Cabinet
+from mvp.envs.tasks.move import Move
+from mvp.envs.tasks.pick import Pick
+from mvp.envs.tasks.reach import Reach
 
 IK_DAMPING = 0.05
 """Damping lambda of the least-squares solve: dq = J^T (J J^T + lambda^2 I)^-1 e."""
@@ -423,24 +428,41 @@ class CabinetSolver(Solver):
         return Command(hold[i], front, CLOSE, PULL)
 
 
-def make_solver(env: PixMCEnv) -> Solver:
-    """The scripted solver for the env's task (all eight tasks; a task registered later may
-    have none)."""
-    from mvp.envs.tasks.cabinet import Cabinet
-    from mvp.envs.tasks.move import Move
-    from mvp.envs.tasks.pick import Pick
-    from mvp.envs.tasks.reach import Reach
+SOLVERS: list[tuple[type, str, Callable[[PixMCEnv], Solver]]] = []
+"""(task class, robot name, solver class): `make_solver` takes the first entry whose task class
+the env's task is an instance of, for the env's robot; `register_solver` adds one (checked
+first, so a subclass's solver wins over its base's)."""
 
-    if isinstance(env.task, Reach):
-        return ReachSolver(env)
-    solvers = {
-        "franka": ((Move, MoveSolver), (Pick, PickSolver), (Cabinet, CabinetSolver)),
-        "kuka": ((Move, KukaMoveSolver), (Pick, KukaPickSolver), (Cabinet, KukaCabinetSolver)),
-    }
-    for kind, solver in solvers[env.robot.name]:
-        if isinstance(env.task, kind):
+
+def register_solver(task_class: type, robot: str, solver: Callable[[PixMCEnv], Solver]) -> None:
+    """The scripted solver of a task of your own (`mvp.envs.tasks.register_task`) for `robot`
+    ("franka", "kuka")."""
+    SOLVERS.insert(0, (task_class, robot, solver))
+
+
+def make_solver(env: PixMCEnv) -> Solver:
+    """The scripted solver for the env's task (all eight tasks; a task registered later has
+    one only where `register_solver` gave it one)."""
+    for task_class, robot, solver in SOLVERS:
+        if robot == env.robot.name and isinstance(env.task, task_class):
             return solver(env)
     raise NotImplementedError(
         f"no scripted solver for task {env.task.name!r}: scripted solvers exist for the eight "
-        "PixMC tasks (Reach, Cabinet, Pick, Move for the Franka and the Kuka)"
+        "PixMC tasks (Reach, Cabinet, Pick, Move for the Franka and the Kuka) and for tasks "
+        "given one by mvp.envs.scripted.register_solver"
     )
+
+
+def _register_the_eight() -> None:
+    # Move before Pick: a Move is a Pick.
+    for task_class, franka, kuka in (
+        (Reach, ReachSolver, ReachSolver),
+        (Move, MoveSolver, KukaMoveSolver),
+        (Pick, PickSolver, KukaPickSolver),
+        (Cabinet, CabinetSolver, KukaCabinetSolver),
+    ):
+        SOLVERS.append((task_class, "franka", franka))
+        SOLVERS.append((task_class, "kuka", kuka))
+
+
+_register_the_eight()
