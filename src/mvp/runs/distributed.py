@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import os
 from dataclasses import dataclass
 
@@ -29,9 +30,18 @@ def init_distributed(device: str) -> Dist:
     backend = "nccl" if device.startswith("cuda") else "gloo"
     if not dist.is_initialized():
         dist.init_process_group(backend=backend)
+        # Left to the interpreter's teardown, the group's C++ threads (gloo's, the store's) can
+        # be destroyed while still joinable, which aborts the process at exit ("terminate
+        # called without an active exception"): end the group first.
+        atexit.register(_end_process_group)
     if device.startswith("cuda"):
         torch.cuda.set_device(local)
     return Dist(rank, world, local)
+
+
+def _end_process_group() -> None:
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
 
 
 def broadcast_parameters(module: torch.nn.Module) -> None:
