@@ -4,6 +4,7 @@ well under a second and holds no torch. Its protocol is described in mvp.envs.re
 
 from __future__ import annotations
 
+import faulthandler
 import mmap
 import pickle
 import sys
@@ -12,9 +13,10 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
+from mvp._frustum import FrustumCuller
+
 
 def _child(argv: list[str]) -> None:
-    import faulthandler
 
     faulthandler.enable()
     inbox_fd, outbox_fd, state_fd, frames_fd = map(int, argv)
@@ -33,8 +35,6 @@ def _child(argv: list[str]) -> None:
         renderer = mujoco.Renderer(model, h, w)
         culler = None
         if setup.get("cull", True):
-            from mvp._frustum import FrustumCuller
-
             culler = FrustumCuller(model, setup["camera"], h, w)  # this process's own model
         info = gl_strings()
     except Exception as err:

@@ -11,7 +11,7 @@ import numpy as np
 
 from mvp.bench.common import machine, write_result
 from mvp.envs import TASKS, PixMCEnv
-from mvp.envs.render import gl_info
+from mvp.envs.render import gl_info, make_renderer
 from mvp.runs.checks import check_numbers
 
 
@@ -67,7 +67,6 @@ def _reference_fps(env: PixMCEnv, seconds: float) -> float:
     frames = np.zeros((env.num_envs, env.image_size, env.image_size, 3), np.uint8)
 
     def loop(local: dict, ids: np.ndarray) -> None:
-        from mvp.envs.render import make_renderer
 
         r = local.get("ref") or local.setdefault(
             "ref", make_renderer(env.model, env.image_size, env.image_size)

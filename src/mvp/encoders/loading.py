@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import collections
 import difflib
+import hashlib
 import inspect
 import json
 import logging
@@ -453,7 +454,6 @@ def _local_file(spec: WeightSpec, path: str | os.PathLike | None) -> str | None:
 
 def _package_file(spec: WeightSpec) -> str:
     """The shipped file of a `package` spec, after checking its SHA-256."""
-    import hashlib
 
     file = os.path.join(RELEASED_DIR, spec.file_name)
     rebuild = "rebuild it with `bash benchmarks/release_mae_pixmc.sh` (docs/encoders.md)"

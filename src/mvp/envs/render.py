@@ -10,12 +10,15 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import importlib
 import os
 import queue
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from mvp._render_worker import gl_strings
 from mvp.errors import UserError
 
 GL_PACKAGES = (
@@ -128,8 +131,6 @@ def render_workers() -> str:
 def _read_gl_info() -> None:
     """Read the GL strings once, with a fresh context current on this thread."""
     if not _GL_INFO:
-        from mvp._render_worker import gl_strings
-
         note_gl_info(gl_strings())
 
 
@@ -142,8 +143,6 @@ def note_gl_info(info: dict[str, str]) -> None:
     renderer = _GL_INFO.get("renderer", "")
     software = "llvmpipe" in renderer or "softpipe" in renderer
     if software and os.path.exists("/proc/driver/nvidia/version"):
-        import warnings
-
         warnings.warn(
             f"this machine has an NVIDIA driver but OpenGL renders on the CPU "
             f"({renderer}): glvnd found no NVIDIA EGL vendor file. Point "
@@ -237,8 +236,6 @@ def _bind_backend(backend: str) -> None:
     module = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa"}.get(backend)
     current = getattr(gl_context, "GLContext", None)
     if module and (current is None or not current.__module__.startswith(module)):
-        import importlib
-
         gl_context.GLContext = importlib.import_module(module).GLContext
 
 

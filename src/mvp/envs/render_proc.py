@@ -35,11 +35,14 @@ import os
 import pickle
 import subprocess
 import sys
+import tempfile
 from collections.abc import Sequence
 from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
+
+from mvp.envs.render import GL_PACKAGES, RenderBackendError, check_backend
 
 
 def _shared(nbytes: int) -> tuple[int, mmap.mmap]:
@@ -49,8 +52,6 @@ def _shared(nbytes: int) -> tuple[int, mmap.mmap]:
     if hasattr(os, "memfd_create"):
         fd = os.memfd_create("mvp-render", 0)
     else:  # pragma: no cover - not Linux
-        import tempfile
-
         fd, path = tempfile.mkstemp(prefix="mvp-render-")
         os.unlink(path)
     os.ftruncate(fd, nbytes)
@@ -71,7 +72,6 @@ class RenderProcesses:
         workers: int,
         cull: bool = True,
     ):
-        from mvp.envs.render import check_backend
 
         check_backend(os.environ.get("MUJOCO_GL"))  # (a process that cannot render: said now)
         self.nq, self.nmocap = model.nq, model.nmocap
@@ -131,7 +131,6 @@ class RenderProcesses:
         return proc, outbox, inbox
 
     def _reply(self, proc: subprocess.Popen, inbox: Connection, what: str) -> Any:
-        from mvp.envs.render import RenderBackendError
 
         try:
             kind, payload = pickle.loads(inbox.recv_bytes())
@@ -143,8 +142,6 @@ class RenderProcesses:
             ) from None
         if kind == "error":
             if what == "start":
-                from mvp.envs.render import GL_PACKAGES
-
                 payload += (
                     f". Install {GL_PACKAGES}, or choose the other backend with MUJOCO_GL=egl / "
                     "MUJOCO_GL=osmesa."

@@ -39,9 +39,13 @@ from mvp.encoders.identity import (
     restore_and_check_encoder,
 )
 from mvp.encoders.settings import EncoderSettings
+from mvp.envs import make_task
+from mvp.files import write_atomic
 from mvp.imitation.demos import DemoError, DemoSet, read_demos, shard_frames
 from mvp.machine import machine_info
 from mvp.rl.evaluate import Actor, TaskSetup, register_actor_kind, test_options
+from mvp.rl.networks import StateInput, mlp
+from mvp.rl.pixel_input import PixelInput
 from mvp.runs.checkpoint import CheckpointError, save_checkpoint
 from mvp.runs.checks import check_numbers
 from mvp.runs.errors import NonFiniteLossError
@@ -118,7 +122,6 @@ class BCPolicy(nn.Module):
         gaussian: bool,
     ):
         super().__init__()
-        from mvp.rl.networks import mlp
 
         self.input = input_module
         self.head = mlp(input_module.out_dim, hidden, action_dim, out_gain=0.01)
@@ -140,7 +143,6 @@ def build_policy(
 ) -> tuple[BCPolicy, Any]:
     """The policy for `cfg.obs` and the frozen encoder for `image_size` images (None for
     state)."""
-    from mvp.rl.networks import StateInput
 
     gaussian = cfg.loss == "gaussian"
     if cfg.obs == "state":
@@ -150,7 +152,6 @@ def build_policy(
                 StateInput(state_dim, normalize=True), action_dim, cfg.hidden, gaussian
             ), None
     encoder = _load_encoder(cfg, image_size)
-    from mvp.rl.pixel_input import PixelInput
 
     with torch_threads(1):
         torch.manual_seed(cfg.seed)
@@ -182,7 +183,6 @@ def encoder_key(encoder: Any, image_size: int) -> str:
 @torch.no_grad()
 def cached_features(demos: DemoSet, encoder: Any) -> list[np.ndarray]:
     """(T, D) float32 frozen features of every episode, from the cache or computed (and cached)."""
-    from mvp.files import write_atomic
 
     folder = os.path.join(demos.folder, "features", encoder_key(encoder, demos.image_size))
     features: list[np.ndarray] = []
@@ -245,7 +245,6 @@ def _tensors(demos: DemoSet, ids: list[int], features: list[np.ndarray] | None, 
 
 def train(cfg: BCConfig) -> dict[str, Any]:
     """Train a BC policy; writes the run folder (config, metrics, checkpoint, summary)."""
-    from mvp.envs import make_task
 
     # The frames stay on disk: the feature cache reads a shard's frames only to encode them.
     demos = read_demos(cfg.demos, keys=("state",) if cfg.obs == "state" else ("proprio",))

@@ -50,9 +50,16 @@ from typing import Any
 
 import numpy as np
 
+from mvp.envs import VERSION, PixMCEnv, make_task
 from mvp.envs.core import IMAGE_SIZE
+from mvp.envs.scripted import make_solver
+from mvp.envs.tasks import parse_task_options
 from mvp.errors import UserError
 from mvp.files import write_atomic_path
+from mvp.rl.build import build_model, model_obs
+from mvp.rl.config import config_from_dict
+from mvp.runs.checkpoint import CheckpointError
+from mvp.runs.folder import read_checkpoint
 from mvp.runs.lock import writes_folder
 
 SHARD = "demos-{:05d}.hdf5"
@@ -274,9 +281,6 @@ def collect(
     missing ones, and one that holds demos of another setup or demonstrator is refused. Returns
     a summary (episodes, successes, seconds).
     One process writes the folder at a time (mvp.runs.lock)."""
-    from mvp.envs import VERSION, PixMCEnv, make_task
-    from mvp.envs.scripted import make_solver
-    from mvp.envs.tasks import parse_task_options
 
     version = VERSION if version is None else version
     task_obj = make_task(task, version, **parse_task_options(task, options))
@@ -358,9 +362,6 @@ class Expert:
     """A trained oracle-state PPO run as a demonstrator: its deterministic (mean) action."""
 
     def __init__(self, run_dir: str, task: str, version: int, options: Sequence[str]):
-        from mvp.rl.config import config_from_dict
-        from mvp.runs.checkpoint import CheckpointError
-        from mvp.runs.folder import read_checkpoint
 
         try:
             self.ckpt = read_checkpoint(run_dir, "ppo")
@@ -388,8 +389,6 @@ class Expert:
     def actor(self, env: Any) -> Any:
         """(obs -> (N, A) actions) on `env`, whose observations hold the oracle state."""
         import torch
-
-        from mvp.rl.build import build_model, model_obs
 
         model, _ = build_model(self.cfg, env)
         model.load_state_dict(self.ckpt["model"])

@@ -25,7 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from mvp.envs import TASKS, VERSION, PixMCEnv, make_task
 from mvp.envs.core import IMAGE_SIZE
+from mvp.envs.scripted import make_solver
 from mvp.files import write_text_atomic
 from mvp.runs.lock import writes_folder
 
@@ -70,8 +72,6 @@ def frame_stream(
     version: int | None = None,
 ):
     """Yields (N, H, W, 3) uint8 batches of one task's wrist frames until `frames` are given."""
-    from mvp.envs import VERSION, PixMCEnv, make_task
-    from mvp.envs.scripted import make_solver
 
     rng = np.random.default_rng(seed)
     env = PixMCEnv(
@@ -118,7 +118,6 @@ def collect_frames(
     """Render `frames` wrist frames split over `tasks` (empty: every task) into tar shards
     under `out`; returns the manifest (also written to out/manifest.json). See the module
     docstring. One process writes the folder at a time (mvp.runs.lock)."""
-    from mvp.envs import TASKS, VERSION
 
     tasks = list(tasks) or list(TASKS)
     unknown = [t for t in tasks if t not in TASKS]

@@ -10,6 +10,7 @@ crops as an uninterrupted one whatever the worker count.
 
 from __future__ import annotations
 
+import csv
 import glob
 import io
 import math
@@ -400,7 +401,6 @@ class Labels:
     `class` column (an integer, 0 to num_classes - 1), e.g. Tiny ImageNet's labels.tsv."""
 
     def __init__(self, path: str | os.PathLike):
-        import csv
 
         path = os.fspath(path)
         try:

@@ -11,6 +11,7 @@ import torch
 from mvp.envs import PixMCEnv
 from mvp.rl.config import TrainConfig, obs_keys, run_task
 from mvp.rl.networks import ActorCritic, StateInput
+from mvp.rl.pixel_input import EncoderPixelInput, PixelInput
 from mvp.runs.folder import torch_threads
 
 
@@ -44,7 +45,6 @@ def build_model(
             "--ppo.normalize-obs standardises the oracle state: it needs --obs state (the pixel "
             "features go through their own trainable LayerNorm)"
         )
-    from mvp.rl.pixel_input import EncoderPixelInput, PixelInput
 
     encoder = cfg.load_encoder(cfg.image_size, cfg.seed, device)
     with torch_threads(1):  # as above: the same networks whatever the thread count

@@ -12,6 +12,7 @@ from mvp.envs.tasks import VERSION, Task, make_task, parse_task_options
 from mvp.rl.ppo import PPOConfig
 from mvp.rl.presets import preset_iterations, preset_learning_rate, preset_normalize_value
 from mvp.rl.records import config_version
+from mvp.runs.checkpoint import CheckpointError
 from mvp.runs.checks import check_numbers
 
 
@@ -113,8 +114,6 @@ def config_from_dict(d: dict[str, Any], where: str = "the run") -> TrainConfig:
     try:
         return TrainConfig(**d, ppo=PPOConfig(**ppo))
     except TypeError as err:
-        from mvp.runs.checkpoint import CheckpointError
-
         raise CheckpointError(
             f"{where}: its config has settings this mvp does not know ({err}); it was written "
             "by an earlier mvp: train the run afresh"

@@ -16,6 +16,8 @@ import contextlib
 import dataclasses
 import json
 import os
+import shutil
+import sys
 import tempfile
 import time
 from collections.abc import Iterable
@@ -24,7 +26,7 @@ from typing import Any
 import torch
 
 from mvp.files import write_text_atomic
-from mvp.runs.checkpoint import load_checkpoint
+from mvp.runs.checkpoint import CheckpointError, load_checkpoint
 from mvp.runs.checks import flag
 from mvp.runs.distributed import Dist, init_distributed
 from mvp.runs.errors import RunFolderError
@@ -64,9 +66,6 @@ def check_new_run_dir(run_dir: str, resume_flag: str | None = "--resume") -> Non
         )
         raise RunFolderError(f"{run_dir} already holds a run ({', '.join(held)}); {advice}")
     if held:
-        import shutil
-        import sys
-
         for name in STALE_LOGS:
             with contextlib.suppress(FileNotFoundError):
                 os.remove(os.path.join(run_dir, name))
@@ -137,8 +136,6 @@ def read_checkpoint(run_dir: str, kind: str | tuple[str, ...]) -> dict[str, Any]
     its first one: the error says how to start it over."""
     path = os.path.join(run_dir, CHECKPOINT)
     if not os.path.exists(path) and os.path.exists(os.path.join(run_dir, JSONL)):
-        from mvp.runs.checkpoint import CheckpointError
-
         raise CheckpointError(
             f"no checkpoint at {path}: the run in {run_dir} stopped before its first one, so "
             "there is nothing to resume; start it again with its command without --resume (it "

@@ -26,6 +26,7 @@ record there: a study carried across machines by its records (`recorded`).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import fnmatch
 import json
 import os
@@ -36,9 +37,13 @@ import sys
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
 from typing import Any
 
 from mvp.files import write_text_atomic
+from mvp.imitation.demos import DemoError, held_episodes
+from mvp.rl.config import TrainConfig, config_from_dict
+from mvp.rl.records import load_record, write_record
 from mvp.runs.lock import writes_folder
 from mvp.study.spec import Run, Study, StudyError
 
@@ -181,7 +186,6 @@ def _mvp(jobs: Sequence[Job]) -> int:
 def _locked(path: str) -> Iterator[None]:
     """An exclusive lock on `path` (fcntl), e.g. so that one job collects a task's demos while
     the others wait for them."""
-    import fcntl
 
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, "a") as f:
@@ -267,7 +271,6 @@ def _demos_complete(folder: str, episodes: int) -> bool:
     """Whether a task's demo folder holds its episodes already (read from the shards' headers
     here: no `mvp demos collect` process per run once they are there). The folder is the
     study's own, so its setup is the study's (the manifest's hash guards the definition)."""
-    from mvp.imitation.demos import DemoError, held_episodes
 
     try:
         return held_episodes(folder) >= episodes
@@ -354,9 +357,6 @@ def finished_record(
     never made."""
     import tyro
 
-    from mvp.rl.config import TrainConfig, config_from_dict
-    from mvp.rl.records import load_record
-
     path = record_path(records_dir, name)
     if not os.path.exists(path):
         return None
@@ -388,7 +388,6 @@ how it logged (none changes what was learned)."""
 
 def _comparable(cfg: Any) -> dict[str, Any]:
     """A TrainConfig as flat settings (ppo.* flattened), encoder files by their file names."""
-    from dataclasses import asdict
 
     flat = {k: v for k, v in asdict(cfg).items() if k not in _UNCHECKED and k != "ppo"}
     flat |= {f"ppo.{k}": v for k, v in asdict(cfg.ppo).items()}
@@ -459,7 +458,6 @@ def record_path(records: str, name: str) -> str:
 
 
 def _write_record(study_dir: str, run: Run, records: str) -> None:
-    from mvp.rl.records import write_record
 
     os.makedirs(records, exist_ok=True)
     write_record(run_dir(study_dir, run), record_path(records, run.name))

@@ -23,9 +23,24 @@ from typing import Any
 
 import numpy as np
 
+from mvp.envs.tasks import VERSION
 from mvp.files import write_text_atomic
+from mvp.imitation.bc import BCConfig
 from mvp.machine import machine_label
-from mvp.study.spec import StudyError
+from mvp.rl.config import config_from_dict
+from mvp.rl.plots import plot_panels
+from mvp.rl.presets import preset_learning_rate, preset_normalize_value
+from mvp.rl.records import (
+    RecordError,
+    json_or_none,
+    load_record,
+    read_metrics,
+    record_rows,
+    write_record,
+)
+from mvp.runs.checkpoint import CheckpointError
+from mvp.study.execute import finished, finished_record, load_manifest, record_path, records_for_ppo
+from mvp.study.spec import StudyError, load_study
 
 
 @dataclass
@@ -94,7 +109,6 @@ def split_results(results: list[Result], split_by: Sequence[str]) -> list[Result
 
 
 def _rows(path: str) -> list[dict[str, Any]]:
-    from mvp.rl.records import read_metrics
 
     try:
         return read_metrics(path)
@@ -104,10 +118,6 @@ def _rows(path: str) -> list[dict[str, Any]]:
 
 def study_results(study_dir: str) -> list[Result]:
     """The runs of a study folder (evaluated or not)."""
-    from mvp.imitation.bc import BCConfig
-    from mvp.rl.presets import preset_learning_rate
-    from mvp.rl.records import json_or_none
-    from mvp.study.execute import load_manifest
 
     manifest = load_manifest(study_dir)
     out = []
@@ -147,8 +157,6 @@ def record_results(records_dir: str) -> list[Result]:
 
 def _record_result(path: str) -> Result | None:
     """A PPO run record's file as a Result (None: the file is not one)."""
-    from mvp.rl.records import RecordError, load_record
-    from mvp.runs.checkpoint import CheckpointError
 
     try:
         return _result_of_record(load_record(path), path)
@@ -158,8 +166,6 @@ def _record_result(path: str) -> Result | None:
 
 def _result_of_record(record: dict[str, Any], path: str) -> Result:
     """A loaded PPO run record (from the file `path`) as a Result."""
-    from mvp.rl.config import config_from_dict
-    from mvp.rl.records import record_rows
 
     cfg = config_from_dict(record["config"])
     ev = record.get("eval")
@@ -184,8 +190,6 @@ def study_record_results(study: str, records_dir: str) -> list[Result]:
     records of (<run name>.json, checked against the run's command as `mvp study run
     --records` checks them): the whole study's report where its runs were made on several
     machines, and no other run of the folder in it."""
-    from mvp.study.execute import finished_record, load_manifest, record_path, records_for_ppo
-    from mvp.study.spec import load_study
 
     if os.path.isfile(os.path.join(study, "manifest.json")):
         manifest = load_manifest(study)
@@ -212,8 +216,6 @@ def write_study_records(study_dir: str, records_dir: str) -> list[str]:
     `records_dir` as <run name>.json, and returns their paths: records outlive the run
     folders, so the parts of a study run on several machines (`mvp study run --only`) can be
     reported together from one records folder."""
-    from mvp.rl.records import write_record
-    from mvp.study.execute import finished, load_manifest, record_path
 
     manifest = load_manifest(study_dir)
     if manifest["definition"]["method"] != "ppo":
@@ -242,7 +244,6 @@ def _encoder_label(cfg: Any) -> str:
             label += " (random)"
     if cfg.task_options:
         label += " " + " ".join(cfg.task_options)
-    from mvp.rl.presets import preset_normalize_value
 
     if cfg.ppo.normalize_value != preset_normalize_value(cfg.task, cfg.task_version):
         label += f" normalize-value={cfg.ppo.normalize_value}"
@@ -275,7 +276,6 @@ def report(
     """Write the report of `source` (a study folder or a folder of records) into `out`; with
     `records`, of the study `source` (its folder or its file) from its runs' records there.
     `split_by`: SPLITS keys (machine, precision, commit, ...) whose values split the rows."""
-    from mvp.envs.tasks import VERSION
 
     if reps < 1:
         raise StudyError(f"--reps must be at least 1 bootstrap resample, not {reps}")
@@ -430,7 +430,6 @@ def _aggregates(best: dict[tuple, list[Result]], reps: int) -> list[dict[str, An
 
 
 def _curves(best: dict[tuple, list[Result]], path: str, version: int) -> str | None:
-    from mvp.rl.plots import plot_panels
 
     tasks = sorted({task for task, _, _ in best})
     panels = []

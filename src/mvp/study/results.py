@@ -35,6 +35,8 @@ import tomllib
 
 from mvp.files import write_text_atomic
 from mvp.machine import machine_label
+from mvp.rl.records import RecordError, load_record, record_rows
+from mvp.study.report import bootstrap_interval
 from mvp.study.spec import StudyError
 
 COLUMNS: dict[str, str] = {
@@ -133,7 +135,6 @@ class _Run:
     """What the cells need of one record."""
 
     def __init__(self, name: str, record: dict[str, Any]):
-        from mvp.rl.records import record_rows
 
         self.name = name
         self.config = record.get("config", {})
@@ -156,7 +157,6 @@ class _Run:
 
 
 def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
-    from mvp.study.report import bootstrap_interval
 
     runs = sorted(runs, key=lambda r: r.seed)
     cfg = runs[0].config
@@ -234,7 +234,6 @@ def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
 
 def table_markdown(table: Table, records_dir: str) -> str:
     """The table's markdown from the records."""
-    from mvp.rl.records import RecordError, load_record
 
     lines = [
         "| " + " | ".join(COLUMNS[c] for c in table.columns) + " |",

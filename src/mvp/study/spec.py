@@ -59,7 +59,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from mvp.encoders.weights import find_weights
 from mvp.envs.core import IMAGE_SIZE
+from mvp.envs.tasks import TASKS, VERSION, VERSIONS, parse_task_options
 from mvp.errors import UserError
 
 
@@ -167,7 +169,6 @@ class Study:
 
     def runs(self) -> list[Run]:
         """Every run of the grid, seed-major (a stopped study still holds complete seeds)."""
-        from mvp.envs.tasks import VERSION
 
         version = VERSION if self.task_version == -1 else self.task_version
         encoders: Sequence[Encoder | None] = self.encoders if self.obs == "pixels" else (None,)
@@ -401,7 +402,6 @@ def load_study(path: str) -> Study:
 
 
 def parse_study(data: dict[str, Any], where: str = "study") -> Study:
-    from mvp.envs.tasks import TASKS, VERSIONS
 
     _check_keys(data, _TOP, where)
     for key in ("name", "tasks"):
@@ -463,8 +463,6 @@ def parse_study(data: dict[str, Any], where: str = "study") -> Study:
         executor=_executor(data.get("executor", {})),
     )
     for task in tasks:  # the options of each task, checked now, not in the first run
-        from mvp.envs.tasks import parse_task_options
-
         try:
             parse_task_options(task, study.task_options)
         except ValueError as err:
@@ -535,7 +533,6 @@ def _check_runs(study: Study) -> None:
 
 
 def _encoders(table: Any, obs: str) -> tuple[Encoder, ...]:
-    from mvp.encoders.weights import find_weights
 
     _typed(table, dict, "encoders")
     if obs == "pixels" and not table:
