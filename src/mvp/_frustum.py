@@ -40,6 +40,7 @@ class FrustumCuller:
     rendered at `height` x `width` pixels (`cull(data)` before `update_scene`)."""
 
     def __init__(self, model: Any, camera: str, height: int, width: int):
+        # the render worker's process imports this module before its GL backend is set
         import mujoco
 
         self.model = model

@@ -24,7 +24,7 @@ def _child(argv: list[str]) -> None:
     outbox = Connection(outbox_fd, readable=False)
     try:
         setup = pickle.loads(inbox.recv_bytes())
-        import mujoco
+        import mujoco  # after the parent's setup arrives: MUJOCO_GL is set by then
 
         model, n = setup["model"], setup["num_envs"]
         h, w = setup["height"], setup["width"]
@@ -76,7 +76,7 @@ def gl_strings() -> dict[str, str]:
     """The current context's OpenGL vendor, renderer and version (also read by mvp.envs.render
     in the env's own process)."""
     try:
-        from OpenGL import GL
+        from OpenGL import GL  # PyOpenGL binds to the context current when first asked
 
         return {
             key: (GL.glGetString(name) or b"").decode(errors="replace")

@@ -77,7 +77,7 @@ def torch_load_weights_only(path: str | os.PathLike, **kwargs: Any) -> Any:
     """`torch.load(path, weights_only=True, **kwargs)` without torch's warning about a pickle
     protocol it did not write (it asks the reader to file an issue with torch): a file that has
     one is foreign or corrupt, and the caller's own error, raised on what torch raises, says so."""
-    import torch
+    import torch  # mvp.files is the bottom layer, imported where torch is not needed
 
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)

@@ -95,9 +95,9 @@ def _mujoco_version() -> str | None:
 def machine_info(device: Any = None, **extra: Any) -> dict[str, Any]:
     """What a record says of where it ran, plus `extra` (a caller's own facts, e.g. the feature
     precision a run used). `device`: the torch device the work ran on (its GPU is named)."""
-    import torch
+    import torch  # machine facts are read where torch is not loaded (the env's processes)
 
-    from mvp import __version__
+    from mvp import __version__  # the package's __init__ imports more than this needs
 
     gpu = None
     if device is not None and torch.device(device).type == "cuda":

@@ -19,7 +19,7 @@ def machine(**extra: Any) -> dict[str, Any]:
 def sync(device: Any) -> None:
     """Wait for the device's queued work (CUDA runs asynchronously), so that a timer is true."""
     if device.type == "cuda":
-        import torch
+        import torch  # this module is imported by benches that hold no torch (the env's)
 
         torch.cuda.synchronize(device)
 

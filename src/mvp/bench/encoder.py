@@ -144,6 +144,7 @@ def matmul_bound(
 
 
 def run(cfg: EncoderBenchConfig) -> dict:
+    # torch and timm only when the bench runs, not for its --help
     from mvp.encoders import bf16_native, load_encoder
 
     if cfg.threads:

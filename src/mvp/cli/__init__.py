@@ -1,4 +1,9 @@
-"""The `mvp` command line: one subcommand per file, each a typed config and a main()."""
+"""The `mvp` command line: one subcommand per file, each a typed config and a main().
+
+The command modules import what a command runs inside its main(), not at their top: parsing
+`mvp X --help` or running one command must not load (or crash in) what the others need (torch,
+timm, MuJoCo, matplotlib). That is the one reason for every function-local import under cli/.
+"""
 
 from __future__ import annotations
 

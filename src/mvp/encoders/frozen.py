@@ -225,8 +225,9 @@ class FrozenEncoder(nn.Module):
     def _blocks(self, x: torch.Tensor) -> torch.Tensor:
         if not self.compiled or torch.is_grad_enabled():
             return self.vit.forward_features(x)
+        # torch's compiler stack only once compilation is asked for
         from torch._dynamo.exc import BackendCompilerFailed
-        from torch._inductor.exc import InductorError
+        from torch._inductor.exc import InductorError  # as above
 
         if self._compiled_features is None:
             # Freezing folds the weights into the graph (constants, pre-packed for the matmul

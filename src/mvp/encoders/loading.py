@@ -421,7 +421,7 @@ def spec_from_metadata(meta: Mapping[str, Any], tag: str, file_name: str) -> Wei
 # -- resolving names and files --------------------------------------------------------------------
 def hub_download(repo_id: str, filename: str) -> str:
     """Path of the hub file in the local Hugging Face cache, downloading it if needed."""
-    from huggingface_hub import hf_hub_download
+    from huggingface_hub import hf_hub_download  # only when a hub file is fetched
 
     return hf_hub_download(repo_id, filename)
 

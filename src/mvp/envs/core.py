@@ -574,6 +574,7 @@ class PixMCEnv:
             self._pool.run(self._render, chunks)
             return
         if self._render_procs is None:
+            # the render processes only when pixels are first rendered
             from mvp.envs.render_proc import RenderProcesses
 
             size, k = self.image_size, len(self._chunks)

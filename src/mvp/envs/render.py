@@ -202,7 +202,7 @@ class Renderer:
 
 def make_renderer(model: Any, height: int, width: int) -> Renderer:
     """A `Renderer`, or a RenderBackendError that names the system packages to install."""
-    import mujoco
+    import mujoco  # after MUJOCO_GL is checked: MuJoCo binds its GL backend at import
 
     backend = os.environ.get("MUJOCO_GL")
     check_backend(backend)

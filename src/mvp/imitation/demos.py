@@ -73,7 +73,7 @@ class DemoError(UserError, ValueError):
 
 def _h5py() -> Any:
     try:
-        import h5py
+        import h5py  # optional at import time; only the shards need it
     except ImportError as err:  # a dependency; only a broken install lacks it
         raise DemoError("demos need h5py: pip install h5py") from err
     return h5py
@@ -314,7 +314,7 @@ def collect(
     start, successes, collected = time.perf_counter(), 0, 0
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # only with a progress bar
 
         bar = tqdm(total=episodes, initial=min(have, episodes), unit="episode", desc=task_obj.id)
     obs_keys = ("pixels", "proprio", "state") if pixels else ("proprio", "state")
@@ -388,7 +388,7 @@ class Expert:
 
     def actor(self, env: Any) -> Any:
         """(obs -> (N, A) actions) on `env`, whose observations hold the oracle state."""
-        import torch
+        import torch  # only when the demonstrator is a PPO checkpoint
 
         model, _ = build_model(self.cfg, env)
         model.load_state_dict(self.ckpt["model"])

@@ -38,7 +38,7 @@ RANDOM_SMOOTHING = 0.9
 
 
 def _png(image: np.ndarray) -> bytes:
-    from PIL import Image
+    from PIL import Image  # only when frames are written
 
     buf = io.BytesIO()
     Image.fromarray(image).save(buf, format="PNG", compress_level=1)
@@ -161,7 +161,7 @@ def collect_frames(
     have = {s for s in shards if os.path.exists(os.path.join(out, s))}
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # only with a progress bar
 
         bar = tqdm(total=frames, desc="frames", unit="frame")
     members: list[tuple[str, bytes]] = []

@@ -528,7 +528,7 @@ def find_videos(root: str | os.PathLike) -> list[str]:
 def video_frames(path: str, fps: float) -> Iterator[Image.Image]:
     """Decoded frames at times 0, 1/fps, 2/fps, ... from the first frame (the first frame at or
     after each time)."""
-    import av
+    import av  # optional: only video sources need it
 
     with av.open(path) as container:
         stream = container.streams.video[0]
@@ -559,7 +559,7 @@ def sample_frames(
     can be rerun and continues with the videos not yet done. Unreadable videos are skipped and
     counted. max_side > 0 shrinks frames so their longer side is at most that.
     """
-    import av
+    import av  # optional: only video sources need it
 
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")

@@ -356,7 +356,7 @@ def _evaluate(
     }
     write_text_atomic(stem + ".json", json.dumps(result, indent=2) + "\n")
     if frames:
-        import imageio.v3 as iio
+        import imageio.v3 as iio  # only when a video is written
 
         iio.imwrite(stem + ".mp4", np.stack(frames), fps=30, codec="libx264")
     if lock is not None:
@@ -408,10 +408,10 @@ def variant_frames(
 ) -> None:
     """A PNG with one row per variant, labelled with its name and test-time options: the wrist
     and third-person views of env 0 at reset."""
-    import matplotlib
+    import matplotlib  # only for the figure
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after the backend is chosen
 
     rows = []
     for options in variants.values():

@@ -24,7 +24,7 @@ _CRITERION_STYLES = ("--", ":", "-.")
 def _colours(labels: Sequence[str]) -> dict[str, tuple]:
     """One colour per label, the same in every panel: the default cycle's 10 colours, and past
     10 labels tab20's 20, which keep them apart (its dark shades first, then its light ones)."""
-    import matplotlib
+    import matplotlib  # heavy: only when a figure is drawn
 
     unique = list(dict.fromkeys(labels))
     if len(unique) > 10:
@@ -37,7 +37,7 @@ def _colours(labels: Sequence[str]) -> dict[str, tuple]:
 def _draw(
     ax, runs: Sequence[tuple[str, Run]], key: str, title: str, colours: dict[str, tuple]
 ) -> list[str]:
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # as above
 
     groups: dict[str, list[list[dict]]] = collections.defaultdict(list)
     for label, run in runs:
@@ -104,10 +104,10 @@ def plot_panels(
     if len(versions) > 1:
         named = ", ".join(f"{path} (v{v})" for v, path in sorted(versions.items()))
         raise ValueError(f"a figure never mixes task versions: {named}; draw each on its own")
-    import matplotlib
+    import matplotlib  # heavy: only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after the backend is chosen
 
     cols = min(ncols or len(panels), len(panels))
     rows = -(-len(panels) // cols)

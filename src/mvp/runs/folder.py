@@ -191,7 +191,7 @@ def progress_bar(enabled: bool, total: int, initial: int, unit: str, desc: str) 
     """A tqdm bar with ETA, or None when disabled (not rank 0, or `--no-progress`)."""
     if not enabled:
         return None
-    from tqdm import tqdm
+    from tqdm import tqdm  # only with a progress bar
 
     return tqdm(total=total, initial=initial, unit=unit, desc=desc)
 

@@ -45,7 +45,7 @@ class MetricsLog:
         self.tb: Any = None
         if tensorboard:
             try:
-                from torch.utils.tensorboard import SummaryWriter
+                from torch.utils.tensorboard import SummaryWriter  # heavy: only with --tensorboard
 
                 purge = None if resume_from is None else int(resume_from[1]) + 1
                 self.tb = SummaryWriter(os.path.join(run_dir, "tb"), purge_step=purge)

@@ -355,7 +355,7 @@ def finished_record(
     run (any setting but where it ran and how it logged, _UNCHECKED; an encoder file by its
     name, the folder being the machine's) is refused: it would stand in for a run that was
     never made."""
-    import tyro
+    import tyro  # the command-line parser only to compare a record's config
 
     path = record_path(records_dir, name)
     if not os.path.exists(path):
@@ -516,7 +516,7 @@ class SlurmJob:
         return _loop(self.study_dir, self.run)
 
     def checkpoint(self) -> Any:  # submitit's hook: requeue the same job
-        import submitit
+        import submitit  # optional: the SLURM executor only
 
         return submitit.helpers.DelayedSubmission(SlurmJob(self.study_dir, self.run))
 
@@ -525,7 +525,7 @@ def slurm_executor(study: Study, study_dir: str, cluster: str | None = None) -> 
     """submitit's executor for the study (`cluster`: submitit's "slurm", "local" or "debug";
     None: slurm where sbatch exists)."""
     try:
-        import submitit
+        import submitit  # optional: the SLURM executor only
     except ImportError as err:
         raise StudyError("the slurm executor needs submitit: pip install 'mvp[study]'") from err
     s = study.executor.slurm

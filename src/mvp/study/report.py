@@ -396,8 +396,8 @@ def _aggregates(best: dict[tuple, list[Result]], reps: int) -> list[dict[str, An
     if not scores:
         return []
     try:
-        from rliable import library as rly
-        from rliable import metrics
+        from rliable import library as rly  # optional: the aggregates only
+        from rliable import metrics  # as above
     except ImportError as err:
         raise StudyError("aggregate scores need rliable: pip install 'mvp[study]'") from err
 
@@ -453,11 +453,11 @@ def _profiles(best: dict[tuple, list[Result]], path: str, reps: int) -> str | No
     scores = _score_matrix(best)
     if not scores:
         return None
-    import matplotlib
-    from rliable import library as rly
+    import matplotlib  # heavy: only when a figure is drawn
+    from rliable import library as rly  # optional: the aggregates only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after the backend is chosen
 
     taus = np.linspace(0.0, 1.0, 51)
     np.random.seed(0)

@@ -388,7 +388,7 @@ def _list(value: Any, kind: type | tuple[type, ...], name: str) -> tuple:
 def load_study(path: str) -> Study:
     """Read and check a study file (see the module docstring)."""
     try:
-        import tomllib
+        import tomllib  # Python 3.11+; the fallback below
     except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib  # type: ignore[no-redef]
     if not os.path.isfile(path):

@@ -30,7 +30,7 @@ class ModelNotFoundError(UserError, RuntimeError):
 
 def menagerie_spec(robot: str, entry: str) -> mujoco.MjSpec:
     """The editable spec of one Menagerie model entry (e.g. `franka_emika_panda`, `panda`)."""
-    import mujoco_menagerie
+    import mujoco_menagerie  # only when a robot model is built
 
     try:
         return mujoco_menagerie.get(robot).spec(entry)
@@ -95,7 +95,7 @@ def _merge_vertices(vert: np.ndarray, face: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def _decimate(vert: np.ndarray, face: np.ndarray, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
-    import fast_simplification
+    import fast_simplification  # only when a mesh is decimated (then cached)
 
     vert, face = _merge_vertices(vert, face)
     if len(face) <= max_faces:
