@@ -80,3 +80,22 @@ def test_a_table_is_written_between_its_markers_and_checked(tmp_path, capsys) ->
     manifest.write_text('[[table]]\nid = "t"\ncolumns = ["colour"]\n')
     with pytest.raises(StudyError, match="unknown columns \\['colour'\\]; choose among task"):
         write_results(str(manifest))
+
+
+def test_the_in_view_column_splits_each_seed_by_where_the_goal_began(tmp_path) -> None:
+    from mvp.study.results import Row, Table, table_markdown
+
+    _record(tmp_path / "a-s0.json", 0, 0.5)
+    _record(tmp_path / "a-s1.json", 1, 0.7)
+    record = json.loads((tmp_path / "a-s1.json").read_text())
+    record["eval"]["in_view_at_reset"] = {
+        "goal": {
+            "share": 0.9,
+            "in_view": {"episodes": 180, "success_rate": 0.75, "ci95": [0.6, 0.8]},
+            "out_of_view": {"episodes": 20, "success_rate": 0.25, "ci95": [0.1, 0.5]},
+        }
+    }
+    (tmp_path / "a-s1.json").write_text(json.dumps(record))
+    table = Table("t", ["seeds", "in_view"], [Row("", ["a-s0", "a-s1"])])
+    row = table_markdown(table, str(tmp_path)).splitlines()[2]
+    assert row == "| 2 (seeds 0, 1) | not recorded; goal 0.750 of 180 / 0.250 of 20 |"

@@ -47,6 +47,7 @@ COLUMNS: dict[str, str] = {
     "success": "eval success per seed (95 % CI)",
     "mean": "mean (95 % CI over seeds)",
     "criteria": "criteria (mean)",
+    "in_view": "success with the point of interest in view at reset / out of view (episodes)",
     "train_success": "train success, last 10 iterations (mean)",
     "env_steps": "env steps",
     "wall_clock": "wall-clock per run",
@@ -156,6 +157,23 @@ class _Run:
         return statistics.median(times) if times else None
 
 
+def _in_view(run: _Run) -> str:
+    """A run's eval success split by whether each point of interest began in the wrist image,
+    e.g. "goal 0.428 of 180 / 0.050 of 20"."""
+    split = (run.eval or {}).get("in_view_at_reset")
+    if not split:
+        return "not recorded"
+    parts = []
+    for point, s in split.items():
+        a, b = s.get("in_view", {}), s.get("out_of_view", {})
+        side = [
+            f"{x['success_rate']:.3f} of {x['episodes']}" if x.get("episodes") else "none"
+            for x in (a, b)
+        ]
+        parts.append(f"{point} {side[0]} / {side[1]}")
+    return ", ".join(parts)
+
+
 def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
 
     runs = sorted(runs, key=lambda r: r.seed)
@@ -197,6 +215,7 @@ def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
         ]
         crit.append(f"{name} {statistics.fmean(values):.3f}")
     cells["criteria"] = ", ".join(crit) or "–"
+    cells["in_view"] = "; ".join(_in_view(r) for r in runs)
     train = []
     for r in runs:
         last = [x["success_rate"] for x in r.rows[-10:] if "success_rate" in x]
