@@ -260,4 +260,4 @@ def test_raw_and_weighted_terms_both_reported(make_env, name: str) -> None:
     for k, v in raw.items():
         np.testing.assert_allclose(weighted[k].numpy(), weights[k] * v.numpy(), rtol=1e-6)
     np.testing.assert_allclose(sum(weighted.values()).numpy(), reward.numpy(), rtol=1e-5)
-    assert type(env.task).robot_weights.keys() == {"franka", "kuka"}
+    assert type(env.task).robots.keys() == {"franka", "kuka"}

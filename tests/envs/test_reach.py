@@ -190,7 +190,7 @@ def test_reach_starts_from_its_lookout_pose_and_sees_the_goal(make_env, name: st
     env = make_env(name, num_envs=64)
     env.reset(seed=0)
     k = env.robot.arm_actions
-    np.testing.assert_allclose(env.default_q[:k], Reach.lookout_pose[env.robot.name])
+    np.testing.assert_allclose(env.default_q[:k], Reach.robots[env.robot.name].lookout_pose)
     other = make_env(name.replace("Reach", "Pick"), num_envs=1)
     np.testing.assert_allclose(other.default_q[:k], env.robot.default_q[:k])
     np.testing.assert_allclose(env.default_q[k:], other.default_q[k:])  # hand / gripper

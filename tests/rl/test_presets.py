@@ -3,6 +3,8 @@ returns, chosen once when a run's config is made and kept in it."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import tyro
 
@@ -47,7 +49,7 @@ def test_the_preset_reaches_the_model(make_env) -> None:
 
 
 def test_a_task_registered_from_outside_is_one_class_and_one_call(monkeypatch) -> None:
-    """Adding a task: its class (here a Reach with other presets) and register_task; mvp train
+    """Adding a task: its class (here a Reach with another preset) and register_task; mvp train
     takes its presets, make_task makes it. One without a preset for its robot is refused where
     a preset is needed, naming it."""
     from mvp.envs import tasks
@@ -56,10 +58,14 @@ def test_a_task_registered_from_outside_is_one_class_and_one_call(monkeypatch) -
     from mvp.envs.tasks.reach import Reach
 
     class LongReach(Reach):
-        presets = {"franka": TrainingPreset(70, 2e-4, normalize_value=True)}
+        robots = {
+            "franka": replace(
+                Reach.robots["franka"], preset=TrainingPreset(70, 2e-4, normalize_value=True)
+            )
+        }
 
     class NoPresetReach(Reach):
-        presets = {}
+        robots = {"franka": replace(Reach.robots["franka"], preset=None)}
 
     monkeypatch.setattr(tasks, "TASKS", dict(tasks.TASKS))  # registered for this test only
     register_task("LongReach", LongReach, FRANKA)

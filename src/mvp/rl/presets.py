@@ -1,6 +1,7 @@
-"""Per-task PPO presets, as each task's file declares them (`Task.presets`, a `TrainingPreset`
-per robot: the paper's iteration budgets and learning rates, and the critic on standardised
-returns of the v1 Cabinet and Move tasks), read by the run config where a run names none."""
+"""Per-task PPO presets, as each task's file declares them (the `TrainingPreset` of each robot's
+`Task.robots` entry: the paper's iteration budgets and learning rates, and the critic on
+standardised returns of the v1 Cabinet and Move tasks), read by the run config where a run names
+none."""
 
 from __future__ import annotations
 

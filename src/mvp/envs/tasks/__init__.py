@@ -8,7 +8,7 @@
 
 A registry entry is a constructor that takes the rule version and the task options as keywords;
 `register_task(name, TaskClass, robot)` adds one (a task of your own: its file, with its rewards,
-success, options and `presets`, and this one call).
+success, options and per-robot `robots`, and this one call).
 """
 
 from __future__ import annotations
@@ -21,7 +21,15 @@ from functools import partial
 from typing import Any
 
 from mvp.envs.robots import FRANKA, KUKA, Robot
-from mvp.envs.tasks.base import VERSION, VERSIONS, Readings, Task, TrainingPreset, check_version
+from mvp.envs.tasks.base import (
+    VERSION,
+    VERSIONS,
+    Readings,
+    RobotSetup,
+    Task,
+    TrainingPreset,
+    check_version,
+)
 from mvp.envs.tasks.cabinet import Cabinet
 from mvp.envs.tasks.move import Move
 from mvp.envs.tasks.pick import Pick
@@ -42,8 +50,8 @@ TASKS: dict[str, Callable[..., Task]] = {
 
 def register_task(name: str, task_class: type[Task], robot: Robot) -> None:
     """Register `task_class` for `robot` under `name` (`make_task(name)` makes
-    `task_class(robot, version=..., **options)`); `task_class.presets[robot.name]` gives
-    `mvp train` its defaults. A name already registered is refused."""
+    `task_class(robot, version=..., **options)`); the preset of `task_class.robots[robot.name]`
+    gives `mvp train` its defaults. A name already registered is refused."""
     if name in TASKS:
         raise ValueError(f"task '{name}' is registered already")
     if not (isinstance(task_class, type) and issubclass(task_class, Task)):
@@ -59,19 +67,20 @@ class MissingPresetError(UserError, KeyError):
 
 
 def task_preset(name: str) -> TrainingPreset:
-    """The PPO defaults of a registered task (its class's `presets` for its robot); a task
+    """The PPO defaults of a registered task (its class's `robots` entry for its robot); a task
     without one is a MissingPresetError that names it and what to give instead."""
     if name not in TASKS:
         raise UnknownTaskError(f"unknown task '{name}'; registered tasks: {', '.join(TASKS)}")
     entry = TASKS[name]
     task_class = entry.func if isinstance(entry, partial) else entry
     robot = entry.args[0] if isinstance(entry, partial) and entry.args else None
-    preset = getattr(task_class, "presets", {}).get(getattr(robot, "name", None))
+    setup = getattr(task_class, "robots", {}).get(getattr(robot, "name", None))
+    preset = getattr(setup, "preset", None)
     if preset is None:
         raise MissingPresetError(
             f"task '{name}' has no PPO preset for its robot: give --iterations and "
-            f"--learning-rate, or set {task_class.__name__}.presets"
-            f"[{getattr(robot, 'name', 'ROBOT')!r}] = TrainingPreset(...)"
+            f"--learning-rate, or set the preset of {task_class.__name__}.robots"
+            f"[{getattr(robot, 'name', 'ROBOT')!r}] (a RobotSetup)"
         )
     return preset
 
@@ -205,6 +214,7 @@ def make_task(name: str, version: int = VERSION, **options: Any) -> Task:
 __all__ = [
     "TASKS",
     "MissingPresetError",
+    "RobotSetup",
     "TrainingPreset",
     "register_task",
     "task_preset",

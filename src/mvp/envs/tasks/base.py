@@ -38,6 +38,21 @@ class TrainingPreset:
     version 0 keeps the paper's learner."""
 
 
+@dataclass(frozen=True)
+class RobotSetup:
+    """What a task sets for one robot (`Task.robots`): its PPO defaults, its reward weights, its
+    start pose; a task's subclass adds its own per-robot numbers (distances, sizes)."""
+
+    preset: TrainingPreset | None = None
+    """The task's PPO defaults for this robot; None: a run gives --iterations and
+    --learning-rate."""
+    weights: Any = None
+    """The reward weights: a frozen dataclass whose `terms()` maps each term to its weight."""
+    lookout_pose: tuple[float, ...] | None = None
+    """Arm joints of a start pose replacing the robot's default arm pose from rules version 1
+    (the hand and gripper keep theirs); None: the robot's default."""
+
+
 VERSIONS = (0, 1)
 """The versions of the task rules; the last is the benchmark (docs/tasks.md, "Versions")."""
 VERSION = VERSIONS[-1]
@@ -95,18 +110,15 @@ class Task:
     """Length of the oracle task features appended to proprio in `state`."""
     state_arrays: tuple[str, ...] = ()
     """Names of the per-env numpy arrays of task state (saved in env checkpoints)."""
-    lookout_pose: dict[str, tuple[float, ...]] = {}
-    """robot name -> arm joints of a start pose that replaces the robot's default arm pose for
-    this task from version 1 (the hand and gripper keep theirs); empty: the robot's default."""
     test_time_options: tuple[str, ...] = ()
     """Options that may differ at evaluation from training (`mvp eval --task-options`): they
     change what the scene holds, not the observation or action spaces, the robot or the rules
     (the paper's generalisation tests, section 6.2)."""
     variants: dict[str, tuple[str, ...]] = {}
     """Named sets of test-time options, `mvp eval --variants paper`: variant name -> options."""
-    presets: dict[str, TrainingPreset] = {}
-    """robot name -> the task's PPO defaults (`TrainingPreset`); a task registered without one
-    for its robot cannot be trained without --iterations and --learning-rate."""
+    robots: dict[str, RobotSetup] = {}
+    """robot name -> what the task sets for that robot (`RobotSetup`, or the task's subclass of
+    it): the task's data per robot, in one place."""
     criteria_names: tuple[str, ...] = ()
     """Other success criteria the env reports beside `success` (`criteria`), e.g. the original
     PixMC code's where it differs from the spec's."""
@@ -132,7 +144,8 @@ class Task:
     @property
     def start_arm_pose(self) -> tuple[float, ...] | None:
         """The arm joints the episodes start from, if not the robot's default pose (v1 only)."""
-        return self.lookout_pose.get(self.robot.name) if self.version >= 1 else None
+        setup = self.robots.get(self.robot.name)
+        return setup.lookout_pose if setup is not None and self.version >= 1 else None
 
     @property
     def id(self) -> str:
@@ -158,14 +171,21 @@ class Task:
         """(N, feature_dim) oracle task features (world-frame positions)."""
         raise NotImplementedError
 
-    robot_weights: dict[str, Any] = {}
-    """robot name -> the task's reward weights for that robot (a frozen dataclass whose
-    `terms()` maps each reward term to its weight)."""
+    @property
+    def setup(self) -> Any:
+        """What the task sets for this robot (`robots`)."""
+        try:
+            return self.robots[self.robot.name]
+        except KeyError:
+            raise ValueError(
+                f"{type(self).__name__} has no setup for the robot {self.robot.name!r} "
+                f"(its `robots` has {', '.join(self.robots) or 'none'})"
+            ) from None
 
     @property
     def weights(self) -> Any:
-        """This robot's reward weights (see `robot_weights`)."""
-        return self.robot_weights[self.robot.name]
+        """This robot's reward weights (`RobotSetup.weights`)."""
+        return self.setup.weights
 
     def raw_terms(self, r: Readings) -> dict[str, np.ndarray]:
         """Named unweighted reward terms (N,) each: an inverse distance, an indicator, an

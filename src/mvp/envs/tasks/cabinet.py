@@ -37,7 +37,7 @@ import numpy as np
 from mvp.envs.assets.cabinet import OPEN_MAX, PROP_CENTER, PROP_SPACING, add_cabinet
 from mvp.envs.robots import Robot
 from mvp.envs.scene import add_task_sensor
-from mvp.envs.tasks.base import Readings, Task, TrainingPreset, check_flag
+from mvp.envs.tasks.base import Readings, RobotSetup, Task, TrainingPreset, check_flag
 from mvp.envs.tasks.fingers import (
     finger_distances,
     finger_feature_dim,
@@ -50,9 +50,8 @@ from mvp.envs.tasks.fingers import (
 ROOT_CENTER = (0.05, 0.0, 0.45)
 ROOT_RANGE = (0.075, 0.075, 0.05)
 """Cabinet root reset: centre + U(-range, range) per axis."""
-FINGER_EPS = {"franka": 0.016, "kuka": 0.04}
 FINGER_DMIN = 0.008
-"""Finger terms: weight / (FINGER_EPS + max(d, FINGER_DMIN))."""
+"""Finger terms: weight / (finger_eps + max(d, FINGER_DMIN)), finger_eps per robot."""
 OPENED = 0.01
 LEAVE_DIST = 0.04  # Franka: the fingers "leave" the handle when either is this far from it
 GOAL_DIST = 0.1
@@ -91,11 +90,31 @@ class CabinetWeights:
         }
 
 
-WEIGHTS = {
-    "franka": CabinetWeights({"lf": 0.06, "rf": 0.06}, pull=3.0, around=0.5),
-    "kuka": CabinetWeights({"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08}, pull=6.0),
+@dataclass(frozen=True)
+class CabinetRobot(RobotSetup):
+    """Cabinet's setup for one robot."""
+
+    finger_eps: float = 0.04
+    """Finger terms: weight / (finger_eps + max(d, FINGER_DMIN))."""
+
+
+# The critic on standardised returns: returns reach the thousands, where the paper's value clip
+# (0.1 per update) leaves the critic's error large (docs/notes/oracle-v1.md).
+ROBOTS = {
+    "franka": CabinetRobot(
+        preset=TrainingPreset(1000, 1e-3, normalize_value=True),
+        weights=CabinetWeights({"lf": 0.06, "rf": 0.06}, pull=3.0, around=0.5),
+        finger_eps=0.016,
+    ),
+    "kuka": CabinetRobot(
+        preset=TrainingPreset(1000, 5e-4, normalize_value=True),
+        # The thumb counts double: it opposes the three fingers.
+        weights=CabinetWeights(
+            {"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08}, pull=6.0
+        ),
+        finger_eps=0.04,
+    ),
 }
-"""The thumb counts double: it opposes the three fingers."""
 
 SUCCESS_OPEN = 0.32
 """Success: open >= SUCCESS_OPEN with the hand on the handle (Franka: neither finger leaves;
@@ -106,14 +125,8 @@ HOLD_DIST = 0.04
 class Cabinet(Task):
     table = False
     episode_length = 500
-    # The critic on standardised returns: returns reach the thousands, where the paper's value
-    # clip (0.1 per update) leaves the critic's error large (docs/notes/oracle-v1.md).
-    presets = {
-        "franka": TrainingPreset(1000, 1e-3, normalize_value=True),
-        "kuka": TrainingPreset(1000, 5e-4, normalize_value=True),
-    }
+    robots = ROBOTS
     criteria_names = ("opened",)
-    robot_weights = WEIGHTS
     """`opened`: open >= SUCCESS_OPEN wherever the hand is, the original PixMC code's success
     (it dropped the hand condition), so that runs can be compared with the paper's curves."""
 
@@ -196,7 +209,7 @@ class Cabinet(Task):
     def raw_terms(self, r: Readings) -> dict[str, np.ndarray]:
         h, open_ = self.handle(r), self.opening(r)
         dist = finger_distances(self.robot, r, h)
-        terms = finger_raw_terms(dist, FINGER_EPS[self.robot.name], FINGER_DMIN)
+        terms = finger_raw_terms(dist, self.setup.finger_eps, FINGER_DMIN)
         if self.weights.around:
             terms["around"] = self._around(r, h).astype(np.float64)
         terms["opened_bonus"] = (open_ > OPENED).astype(np.float64)

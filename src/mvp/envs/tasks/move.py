@@ -20,7 +20,7 @@ on); `carry_reward=true` / `false` sets it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import mujoco
@@ -29,14 +29,12 @@ import numpy as np
 from mvp.envs.robots import Robot
 from mvp.envs.tasks.base import Readings, TrainingPreset, check_flag
 from mvp.envs.tasks.goal import GoalSphere
-from mvp.envs.tasks.pick import WEIGHTS as PICK_WEIGHTS
+from mvp.envs.tasks.pick import ROBOTS as PICK_ROBOTS
 from mvp.envs.tasks.pick import Pick, PickWeights, in_hand
 
 GOAL_CENTER = (0.5, 0.0, 0.7)
 GOAL_RANGE = (0.1, 0.2, 0.1)
 """Goal reset: centre + U(-range, range) per axis."""
-GOAL_BONUS_DIST = {"franka": 0.04, "kuka": 0.06}  # goal bonus within this distance
-SUCCESS_DIST = {"franka": 0.04, "kuka": 0.0675}
 
 
 @dataclass(frozen=True)
@@ -51,22 +49,31 @@ class MoveWeights(PickWeights):
         return super().terms() | {"carry": self.carry}
 
 
-WEIGHTS = {robot: MoveWeights(w.fingers) for robot, w in PICK_WEIGHTS.items()}
+# Pick's setup with Move's weights, goal distances and critic on standardised returns (why, and
+# what it changed: docs/notes/move-shaping.md; the Kuka's by analogy with the Franka's).
+ROBOTS = {
+    "franka": replace(
+        PICK_ROBOTS["franka"],
+        preset=TrainingPreset(2000, 1.5e-3, normalize_value=True),
+        weights=MoveWeights(PICK_ROBOTS["franka"].weights.fingers),
+        goal_bonus_dist=0.04,
+        success_dist=0.04,
+    ),
+    "kuka": replace(
+        PICK_ROBOTS["kuka"],
+        preset=TrainingPreset(2000, 5e-4, normalize_value=True),
+        weights=MoveWeights(PICK_ROBOTS["kuka"].weights.fingers),
+        goal_bonus_dist=0.06,
+        success_dist=0.0675,
+    ),
+}
 
 
 class Move(GoalSphere, Pick):
     """Bring the object to the goal sphere. Options as Pick, and `carry_reward`."""
 
     state_arrays = ("goal", "object_start", "start_distance")
-    # The critic on standardised returns, as Cabinet's (why, and what it changed:
-    # docs/notes/move-shaping.md); the Kuka's by analogy with the Franka's.
-    presets = {
-        "franka": TrainingPreset(2000, 1.5e-3, normalize_value=True),
-        "kuka": TrainingPreset(2000, 5e-4, normalize_value=True),
-    }
-    robot_weights = WEIGHTS
-    success_dist = SUCCESS_DIST
-    goal_bonus_dist = GOAL_BONUS_DIST
+    robots = ROBOTS
     goal_feature_dim = 6  # goal, goal - obj (in place of Pick's height to go): Franka 21, Kuka 36
 
     def __init__(self, robot: Robot, carry_reward: bool | None = None, **options: Any):

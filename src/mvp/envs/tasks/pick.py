@@ -53,7 +53,14 @@ import numpy as np
 
 from mvp.envs.robots import Robot
 from mvp.envs.scene import TABLE_TOP, add_task_sensor
-from mvp.envs.tasks.base import Readings, Task, TrainingPreset, check_flag, inverse_distance
+from mvp.envs.tasks.base import (
+    Readings,
+    RobotSetup,
+    Task,
+    TrainingPreset,
+    check_flag,
+    inverse_distance,
+)
 from mvp.envs.tasks.fingers import (
     finger_distances,
     finger_feature_dim,
@@ -63,7 +70,6 @@ from mvp.envs.tasks.fingers import (
     use_grasp_friction,
 )
 
-OBJECT_SIDE = {"franka": 0.045, "kuka": 0.06}
 OBJECT_DENSITY = 1000.0
 OBJECT_RGBA = (0.0, 0.447, 0.741, 1.0)
 OBJECT_X = 0.5
@@ -87,14 +93,8 @@ OBJECT_SOLREF = (0.01, 1.0)
 OBJECT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 
 GOAL_HEIGHT = 0.8
-ABOVE = {"franka": 0.015, "kuka": 0.02}
-"""The object counts as lifted when its height exceeds the start height by this much."""
-DROP = {"franka": 0.04, "kuka": 0.06}
-"""Terminated when the object is this far below its start height."""
-
 FINGER_EPS = 0.04
-FINGER_DMIN = {"franka": 0.02, "kuka": 0.03}
-"""Finger terms: weight / (FINGER_EPS + max(d, FINGER_DMIN))."""
+"""Finger terms: weight / (FINGER_EPS + max(d, finger_dmin)), finger_dmin per robot."""
 GOAL_DIST_EPS = 0.04
 
 
@@ -120,14 +120,47 @@ class PickWeights:
         }
 
 
-WEIGHTS = {
-    "franka": PickWeights({"lf": 0.08, "rf": 0.08}),
-    "kuka": PickWeights({"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08}),
+@dataclass(frozen=True)
+class PickRobot(RobotSetup):
+    """Pick's (and Move's) setup for one robot."""
+
+    object_side: float = 0.05
+    """The object's side (box), diameter (sphere, cylinder) or mesh scale reference, in metres."""
+    above: float = 0.02
+    """The object counts as lifted when its height exceeds the start height by this much."""
+    drop: float = 0.05
+    """Terminated when the object is this far below its start height."""
+    finger_dmin: float = 0.02
+    """Finger terms: weight / (FINGER_EPS + max(d, finger_dmin))."""
+    goal_bonus_dist: float = 0.04
+    """The goal bonus within this distance of the goal."""
+    success_dist: float = 0.1
+    """Success: og_d <= success_dist (Pick: the object at least 0.7 m high)."""
+
+
+ROBOTS = {
+    "franka": PickRobot(
+        preset=TrainingPreset(2000, 1e-3),
+        weights=PickWeights({"lf": 0.08, "rf": 0.08}),
+        object_side=0.045,
+        above=0.015,
+        drop=0.04,
+        finger_dmin=0.02,
+        goal_bonus_dist=0.04,
+        success_dist=0.1,
+    ),
+    "kuka": PickRobot(
+        preset=TrainingPreset(2000, 5e-4),
+        # The thumb counts double: it opposes the three fingers.
+        weights=PickWeights({"index": 0.04, "middle": 0.04, "ring": 0.04, "thumb": 0.08}),
+        object_side=0.06,
+        above=0.02,
+        drop=0.06,
+        finger_dmin=0.03,
+        goal_bonus_dist=0.06,
+        success_dist=0.1,
+    ),
 }
-"""The thumb counts double: it opposes the three fingers."""
-GOAL_BONUS_DIST = {"franka": 0.04, "kuka": 0.06}
-SUCCESS_DIST = {"franka": 0.1, "kuka": 0.1}
-"""Success: og_d <= SUCCESS_DIST (the object at least 0.7 m high)."""
 HELD_DIST = 0.08
 """Criterion `held`: the success condition with a finger point within this distance of the
 object's centre (a grasp holds it at 2-5 cm)."""
@@ -143,9 +176,8 @@ class Pick(Task):
     `held_reward`."""
 
     episode_length = 500
-    presets = {"franka": TrainingPreset(2000, 1e-3), "kuka": TrainingPreset(2000, 5e-4)}
     state_arrays = ("object_start",)
-    robot_weights = WEIGHTS
+    robots = ROBOTS
     test_time_options = ("object", "distractor", "mesh_scale")
     variants = {
         "none": (),
@@ -162,8 +194,6 @@ class Pick(Task):
     10 steps like success. The spec's success asks only where the object is, so an object batted
     into the air that passes the goal region slowly enough meets it; oracle-state PPO on KukaPick
     learns to do that early in training (docs/results.md). `held` tells the two apart."""
-    success_dist = SUCCESS_DIST
-    goal_bonus_dist = GOAL_BONUS_DIST
     goal_feature_dim = 1  # the height to go: Franka 16, Kuka 31
 
     def __init__(
@@ -177,7 +207,7 @@ class Pick(Task):
     ):
         super().__init__(robot, **rules)
         self.name = f"{robot.name.title()}{type(self).__name__}"
-        self.side = OBJECT_SIDE[robot.name]
+        self.side = self.robots[robot.name].object_side
         if isinstance(object, str | os.PathLike) and str(object).lower().endswith(MESH_SUFFIXES):
             path = pathlib.Path(object).expanduser().resolve()
             if not path.is_file():
@@ -309,7 +339,7 @@ class Pick(Task):
         return (GOAL_HEIGHT - self.object_pos(r)[:, 2])[:, None]
 
     def lifted(self, r: Readings) -> np.ndarray:
-        return self.object_pos(r)[:, 2] - self.start_height > ABOVE[self.robot.name]
+        return self.object_pos(r)[:, 2] - self.start_height > self.setup.above
 
     def features(self, r: Readings) -> np.ndarray:
         obj = self.object_pos(r)
@@ -319,10 +349,10 @@ class Pick(Task):
 
     def raw_terms(self, r: Readings) -> dict[str, np.ndarray]:
         dist = finger_distances(self.robot, r, self.object_pos(r))
-        terms = finger_raw_terms(dist, FINGER_EPS, FINGER_DMIN[self.robot.name])
+        terms = finger_raw_terms(dist, FINGER_EPS, self.setup.finger_dmin)
         above = self.lifted(r)
         og_d = self.goal_distance(r)
-        bonus = og_d <= self.goal_bonus_dist[self.robot.name]
+        bonus = og_d <= self.setup.goal_bonus_dist
         if self.held_reward:
             hand = _nearest(dist) <= HELD_DIST
             above, bonus = above & hand, bonus & hand
@@ -332,7 +362,7 @@ class Pick(Task):
         return terms
 
     def success(self, r: Readings) -> np.ndarray:
-        return self.goal_distance(r) <= self.success_dist[self.robot.name]
+        return self.goal_distance(r) <= self.setup.success_dist
 
     def nearest_finger(self, r: Readings) -> np.ndarray:
         """(N,) distance from the object's centre to the nearest finger point."""
@@ -346,7 +376,7 @@ class Pick(Task):
         return {"held": self.success(r) & (_nearest(dist) <= HELD_DIST)}
 
     def terminated(self, r: Readings) -> np.ndarray:
-        return self.object_pos(r)[:, 2] < self.start_height - DROP[self.robot.name]
+        return self.object_pos(r)[:, 2] < self.start_height - self.setup.drop
 
 
 def _nearest(dist: dict[str, np.ndarray]) -> np.ndarray:
