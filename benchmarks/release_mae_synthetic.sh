@@ -6,7 +6,7 @@
 # Usage: bash benchmarks/release_mae_synthetic.sh OUT_DIR
 set -euo pipefail
 out=$1
-mvp data synthetic --out "$out/synthetic64" --count 7680 --size 64 --seed 0
+mvp data synthetic --out "$out/synthetic64" --count 7680 --image-size 64 --seed 0
 mvp pretrain train --data "$out/synthetic64" --model cpu_tiny --batch-size 64 --steps 1500 \
   --warmup-epochs 1 --blr 4e-3 --run-dir "$out/mae-cpu_tiny-synthetic" --seed 0
 sha256sum "$out/mae-cpu_tiny-synthetic/encoder.safetensors"

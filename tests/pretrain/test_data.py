@@ -233,7 +233,9 @@ def test_frames_and_synthetic_commands(tmp_path, capsys) -> None:
     main(["data", "frames", str(videos), "--out", str(tmp_path / "f"), "--fps", "1"])
     assert "2 frames at 1 fps" in capsys.readouterr().out
     assert len(list((tmp_path / "f" / "clip").glob("*.jpg"))) == 2
-    main(["data", "synthetic", "--out", str(tmp_path / "syn"), "--count", "3", "--size", "40"])
+    main(
+        ["data", "synthetic", "--out", str(tmp_path / "syn"), "--count", "3", "--image-size", "40"]
+    )
     assert len(find_images(tmp_path / "syn")) == 3
 
 

@@ -185,7 +185,7 @@ def test_numeric_settings_are_checked_when_parsed(capsys) -> None:
         (["pretrain", "visualize", "--run", "r", "--images", "i", "--columns", "0"], "--columns"),
         (["bench", "env", "--num-envs", "0", "16"], "--num-envs must be positive numbers"),
         (["bench", "train", "--iterations", "0"], "--iterations must be positive"),
-        (["data", "synthetic", "--size", "2"], "--size must be in [16, 4096]"),
+        (["data", "synthetic", "--image-size", "2"], "--image-size must be in [16, 4096]"),
     ):
         with pytest.raises(SystemExit) as exit_info:
             main(argv)

@@ -61,18 +61,19 @@ class SyntheticConfig:
     """Output folder (gets a SYNTHETIC.txt saying what the images are)."""
     count: int = 2000
     """Number of images."""
-    size: int = 64
+    image_size: int = IMAGE_SIZE
     """Image side in pixels."""
     seed: int = 0
     """Seed of the generator."""
 
     def __post_init__(self) -> None:
-        check_numbers(self, positive=("count",), ranges={"size": (16, 4096)})
+        check_numbers(self, positive=("count",), ranges={"image_size": (16, 4096)})
 
 
 def main_synthetic(cfg: SyntheticConfig) -> None:
-    paths = make_synthetic_images(cfg.out, cfg.count, cfg.size, cfg.seed)
-    print(f"wrote {len(paths)} synthetic {cfg.size}x{cfg.size} images to {cfg.out}")
+    paths = make_synthetic_images(cfg.out, cfg.count, cfg.image_size, cfg.seed)
+    size = cfg.image_size
+    print(f"wrote {len(paths)} synthetic {size}x{size} images to {cfg.out}")
 
 
 @dataclass
