@@ -55,7 +55,7 @@ def main() -> None:
     if not 0 < args.tail < steps - 1:
         env.close()
         ap.error(f"--tail must be between 1 and {steps - 2} (the episode has {steps} steps)")
-    near = task.success_dist[env.robot.name]
+    near = task.setup.success_dist
     dist, finger = np.full((steps, n), np.nan), np.full((steps, n), np.nan)
     k = env.robot.arm_actions
     arm, pos = np.full((steps, n, k), np.nan), np.full((steps, n, 3), np.nan)

@@ -232,3 +232,31 @@ def test_the_mean_readout_of_a_vit_averages_its_patch_tokens():
         tokens = reference.forward_features(normalise(images, MEAN, STD))
     expected = tokens[:, reference.num_prefix_tokens :].mean(1)
     torch.testing.assert_close(encoder(images), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_a_vit_without_a_class_token_is_read_by_its_token_mean(tmp_path) -> None:
+    """`auto` reads a ViT that has no class token (or a global-pool head) by the mean of its
+    tokens, and refuses `cls` for it; a random draw of a global-pool file keeps that readout."""
+    import timm
+
+    from mvp.encoders import load_encoder
+
+    kwargs = dict(patch_size=8, embed_dim=48, depth=2, num_heads=3, img_size=32, num_classes=0)
+    no_cls = timm.create_model(
+        "vit_tiny_patch16_224", class_token=False, global_pool="avg", **kwargs
+    )
+    assert FrozenEncoder(no_cls, MEAN, STD).readout == "mean"
+    with pytest.raises(ValueError, match="has no class token: read it by `mean`"):
+        FrozenEncoder(
+            timm.create_model(
+                "vit_tiny_patch16_224", class_token=False, global_pool="avg", **kwargs
+            ),
+            MEAN,
+            STD,
+            readout="cls",
+        )
+    pooled = timm.create_model("vit_tiny_patch16_224", global_pool="avg", fc_norm=True, **kwargs)
+    path = tmp_path / "globalpool.pth"
+    torch.save({"model": pooled.state_dict()}, path)
+    drawn = load_encoder(str(path), image_size=32, num_heads=3, random_weights=True)
+    assert drawn.readout == "mean" and drawn.load_report.format == "random"

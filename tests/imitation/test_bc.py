@@ -369,3 +369,12 @@ def test_bc_flags_checked_before_anything_runs() -> None:
         BCConfig(demos="d", obs="state", encoder=ENCODER)
     with pytest.raises(ValueError, match="steps"):
         BCConfig(demos="d", obs="state", steps=0)
+
+
+def test_encoder_flags_on_a_state_run_are_refused() -> None:
+    for flags, name in (
+        ({"encoder_compile": True}, "--encoder-compile"),
+        ({"encoder_readout": "mean"}, "--encoder-readout"),
+    ):
+        with pytest.raises(ValueError, match=f"{name} is for pixel runs"):
+            BCConfig(demos="demos", obs="state", **flags)

@@ -545,6 +545,8 @@ def test_encoder_compile_is_refused_where_it_cannot_apply(tmp_path) -> None:
         small(str(tmp_path), obs="pixels", encoder="x", unfreeze=True, encoder_compile=True)
     with pytest.raises(ValueError, match="--encoder-compile is for pixel runs"):
         Runner(small(str(tmp_path / "state"), encoder_compile=True))
+    with pytest.raises(ValueError, match="--obs pixels needs --encoder NAME_OR_PATH"):
+        Runner(small(str(tmp_path / "pixels"), obs="pixels"))
 
 
 def test_a_pixel_runs_summary_names_its_encoders_weights_and_precision(tmp_path) -> None:

@@ -220,7 +220,9 @@ class FrozenEncoder(nn.Module):
             return out[:, 0].float()  # (n, D): the class token
         if self.readout == "mean":
             return out[:, self.vit.num_prefix_tokens :].float().mean(1)  # the patch tokens
-        return out.float().mean((-2, -1))  # (n, C, h, w) → (n, C)
+        # timm's own pooling of the model's last features (a spatial mean for CNNs, whatever
+        # its layout), before any classifier.
+        return self.vit.forward_head(out.float(), pre_logits=True)
 
     def _blocks(self, x: torch.Tensor) -> torch.Tensor:
         if not self.compiled or torch.is_grad_enabled():
@@ -259,7 +261,10 @@ def _resolve_readout(
     if readout == "auto":
         if not vit:
             return "pool"
-        return "mean" if report is not None and report.norm_from == "fc_norm" else "cls"
+        pooled = (report is not None and report.norm_from == "fc_norm") or not isinstance(
+            backbone.fc_norm, nn.Identity
+        )  # a global-pool ViT: its final norm follows the tokens' mean
+        return "cls" if backbone.has_class_token and not pooled else "mean"
     if vit and readout == "pool":
         raise ValueError(f"{name}: a ViT's tokens are read by `cls` or `mean`, not `pool`")
     if not vit and readout != "pool":
@@ -267,7 +272,7 @@ def _resolve_readout(
             f"{name}: {type(backbone).__name__} gives a feature map, read by `pool` "
             f"(not `{readout}`)"
         )
-    if vit and readout == "cls" and not getattr(backbone, "num_prefix_tokens", 1):
+    if vit and readout == "cls" and not backbone.has_class_token:
         raise ValueError(f"{name} has no class token: read it by `mean`")
     return readout
 

@@ -619,6 +619,9 @@ def load_vit(
     any encoder, e.g. our own MAE's small architecture.
     """
     spec, ckpt = resolve_weights(name_or_path, path, num_heads, read=not random_weights)
+    norm_from = "norm"  # a random draw of a global-pool file keeps its readout (see fit_state_dict)
+    if ckpt is not None and "fc_norm.weight" in ckpt.state and "norm.weight" not in ckpt.state:
+        norm_from = "fc_norm"
     if random_weights:
         ckpt = None
     if ckpt is None:
@@ -626,7 +629,7 @@ def load_vit(
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             vit = build_for_spec(spec, image_size)
-        return vit, spec, LoadReport(f"random (seed {seed})", "random", 0)
+        return vit, spec, LoadReport(f"random (seed {seed})", "random", 0, norm_from=norm_from)
     # Built on the meta device and given storage only once the checkpoint fits: no random init
     # (seconds for a ViT-L) for weights about to be overwritten. A strict load fills every
     # tensor (the ViT has parameters only, no buffers).

@@ -61,6 +61,12 @@ class EncoderSettings:
         """Refuse encoder flags on a state run, and a pixel run without an encoder."""
         if obs != "pixels" and (self.encoder or self.encoder_random):
             raise ValueError("--encoder is for --obs pixels; --obs state uses the oracle state")
+        for flag, on in (
+            ("--encoder-compile", self.encoder_compile),
+            ("--encoder-readout", self.encoder_readout != "auto"),
+        ):
+            if obs != "pixels" and on:
+                raise ValueError(f"{flag} is for pixel runs: it needs --obs pixels")
         if obs == "pixels" and not self.encoder:
             raise ValueError("--obs pixels needs --encoder NAME_OR_PATH (see `mvp encoders list`)")
 

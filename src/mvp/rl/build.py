@@ -46,6 +46,7 @@ def build_model(
             "features go through their own trainable LayerNorm)"
         )
 
+    cfg.check_encoder_obs(cfg.obs)  # (not at config time: a --resume starts from a bare one)
     encoder = cfg.load_encoder(cfg.image_size, cfg.seed, device)
     with torch_threads(1):  # as above: the same networks whatever the thread count
         if cfg.unfreeze:

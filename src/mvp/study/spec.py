@@ -59,6 +59,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from mvp.encoders.loading import TIMM_PREFIX
 from mvp.encoders.weights import find_weights
 from mvp.envs.core import IMAGE_SIZE
 from mvp.envs.tasks import TASKS, VERSION, VERSIONS, parse_task_options
@@ -572,10 +573,12 @@ def _encoders(table: Any, obs: str) -> tuple[Encoder, ...]:
         if enc.is_state:
             out.append(enc)
             continue
-        if find_weights(enc.encoder) is None and not os.path.isfile(enc.encoder):
+        named = find_weights(enc.encoder) is not None or enc.encoder.startswith(TIMM_PREFIX)
+        if not named and not os.path.isfile(enc.encoder):
             raise StudyError(
                 f"encoders.{label}: {enc.encoder!r} is neither a registered encoder (see `mvp "
-                f"encoders list`), nor a file here, nor {STATE!r} (the oracle state)"
+                f"encoders list`), nor `{TIMM_PREFIX}MODEL`, nor a file here, nor {STATE!r} "
+                "(the oracle state)"
             )
         if os.path.isfile(enc.encoder):
             enc = dataclasses.replace(enc, encoder=os.path.abspath(enc.encoder))
