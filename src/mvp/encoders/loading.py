@@ -287,6 +287,19 @@ def read_checkpoint(path: str | os.PathLike, trust: bool = False) -> Checkpoint:
     return Checkpoint(path, fmt, state, metadata, dropped)
 
 
+def _check_shapes(
+    got: Mapping[str, torch.Tensor], expected: Mapping[str, torch.Tensor], what: str
+) -> None:
+    """An EncoderWeightsError starting `what` that lists every tensor of another shape."""
+    wrong = [
+        f"{k} {tuple(got[k].shape)} (expected {tuple(v.shape)})"
+        for k, v in expected.items()
+        if got[k].shape != v.shape
+    ]
+    if wrong:
+        raise EncoderWeightsError(f"{what}: {_listing(wrong)}")
+
+
 # -- fitting a state dict to a model --------------------------------------------------------------
 def fit_state_dict(
     vit: VisionTransformer, ckpt: Checkpoint, arch_text: str
@@ -336,13 +349,7 @@ def fit_state_dict(
             num_prefix_tokens=prefix,
         )  # (1, prefix + H * W, D)
         resampled = (old, new)
-    wrong = [
-        f"{k} {tuple(fitted[k].shape)} (expected {tuple(v.shape)})"
-        for k, v in expected.items()
-        if fitted[k].shape != v.shape
-    ]
-    if wrong:
-        raise EncoderWeightsError(f"{ckpt.path} does not fit {arch_text}: {_listing(wrong)}")
+    _check_shapes(fitted, expected, f"{ckpt.path} does not fit {arch_text}")
     ignored = ckpt.dropped + [k for k in state if k not in expected]
     report = LoadReport(ckpt.path, ckpt.format, len(fitted), ignored, resampled, norm_from)
     return fitted, report
@@ -689,13 +696,7 @@ def load_timm_backbone(
     missing = [k for k in expected if k not in state]
     if missing:
         raise EncoderWeightsError(f"{ckpt.path} does not fit {name}: missing {_listing(missing)}")
-    wrong = [
-        f"{k} {tuple(state[k].shape)} (expected {tuple(v.shape)})"
-        for k, v in expected.items()
-        if state[k].shape != v.shape
-    ]
-    if wrong:
-        raise EncoderWeightsError(f"{ckpt.path} does not fit {name}: {_listing(wrong)}")
+    _check_shapes(state, expected, f"{ckpt.path} does not fit {name}")
     model.load_state_dict(state, strict=True)
     ignored = ckpt.dropped + [k for k in ckpt.state if k not in expected]
     return model, mean, std, LoadReport(ckpt.path, ckpt.format, len(state), ignored)
