@@ -1,6 +1,7 @@
 """The render worker process of mvp.envs.render_proc (`python -m mvp._render_worker FD...`):
-imports only numpy, mujoco, PyOpenGL and mvp._frustum (frustum culling), so that it starts in
-well under a second and holds no torch. Its protocol is described in mvp.envs.render_proc."""
+imports only numpy, mujoco, PyOpenGL and mvp._frustum (frustum culling), and with the batched
+renderer moderngl and mvp._batch_render, so that it starts in well under a second and holds no
+torch. Its protocol is described in mvp.envs.render_proc."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pickle
 import sys
 import traceback
 from multiprocessing.connection import Connection
+from typing import Any
 
 import numpy as np
 
@@ -32,11 +34,17 @@ def _child(argv: list[str]) -> None:
         state = np.frombuffer(mmap.mmap(state_fd, n * row * 8), np.float64).reshape(n, row)
         frames = np.frombuffer(mmap.mmap(frames_fd, n * h * w * 3), np.uint8).reshape(n, h, w, 3)
         data = mujoco.MjData(model)
-        renderer = mujoco.Renderer(model, h, w)
-        culler = None
-        if setup.get("cull", True):
-            culler = FrustumCuller(model, setup["camera"], h, w)  # this process's own model
-        info = gl_strings()
+        batch = renderer = culler = None
+        if setup.get("renderer", "mujoco") == "batch":
+            from mvp._batch_render import BatchRenderer  # moderngl: only where it draws
+
+            batch = BatchRenderer(model, setup["camera"], h, w, n)
+            info = batch.gl_info()
+        else:
+            renderer = mujoco.Renderer(model, h, w)
+            if setup.get("cull", True):
+                culler = FrustumCuller(model, setup["camera"], h, w)  # this process's own model
+            info = gl_strings()
     except Exception as err:
         outbox.send_bytes(
             pickle.dumps(
@@ -45,6 +53,9 @@ def _child(argv: list[str]) -> None:
         )
         return
     outbox.send_bytes(pickle.dumps(("ready", info)))
+    if batch is not None:
+        _serve_batch(inbox, outbox, model, data, state, frames, batch, mujoco)
+        return
     nq, nm, camera = model.nq, model.nmocap, setup["camera"]
     try:
         while True:
@@ -70,6 +81,45 @@ def _child(argv: list[str]) -> None:
             outbox.send_bytes(pickle.dumps(("ok", None)))
     finally:
         renderer.close()
+
+
+def _serve_batch(
+    inbox: Connection,
+    outbox: Connection,
+    model: Any,
+    data: Any,
+    state: np.ndarray,
+    frames: np.ndarray,
+    batch: Any,
+    mujoco: Any,
+) -> None:
+    """The request loop with the batched renderer: pose each requested env, draw them all."""
+    nq, nm = model.nq, model.nmocap
+    try:
+        while True:
+            try:
+                ids = np.frombuffer(inbox.recv_bytes(), dtype=np.int32)
+            except EOFError:
+                return
+            try:
+                for slot, i in enumerate(ids):
+                    s = state[i]
+                    data.qpos[:] = s[:nq]
+                    if nm:
+                        data.mocap_pos[:] = s[nq : nq + 3 * nm].reshape(nm, 3)
+                        data.mocap_quat[:] = s[nq + 3 * nm :].reshape(nm, 4)
+                    mujoco.mj_kinematics(model, data)
+                    mujoco.mj_comPos(model, data)
+                    mujoco.mj_camlight(model, data)
+                    batch.pose(data, slot)
+                if len(ids):
+                    frames[ids] = batch.render(np.arange(len(ids)))
+            except Exception:
+                outbox.send_bytes(pickle.dumps(("error", traceback.format_exc())))
+                continue
+            outbox.send_bytes(pickle.dumps(("ok", None)))
+    finally:
+        batch.close()
 
 
 def gl_strings() -> dict[str, str]:

@@ -11,6 +11,7 @@ import numpy as np
 
 from mvp.bench.common import machine, write_result
 from mvp.envs import TASKS, PixMCEnv
+from mvp.envs.core import RENDERERS
 from mvp.envs.render import gl_info, make_renderer
 from mvp.runs.checks import check_numbers
 
@@ -36,10 +37,18 @@ class EnvBenchConfig:
     """Pixel envs with frustum culling of the wrist frames (`PixMCEnv(cull=...)`: the same
     pixels, fewer draws) and/or without, one row each: `--cull True False` measures what it
     saves, in one run."""
+    renderers: tuple[str, ...] = ("mujoco",)
+    """How the pixel envs draw their wrist frames (`PixMCEnv(renderer=...)`): `--renderers
+    mujoco batch` measures both, one after the other for each row, and prints their ratio."""
     out: str = "out/bench_env.json"
     """Where the JSON results are written."""
 
     def __post_init__(self) -> None:
+        bad = [r for r in self.renderers if r not in RENDERERS]
+        if bad or not self.renderers:
+            raise ValueError(
+                f"--renderers must name one or more of {', '.join(RENDERERS)}, got {self.renderers}"
+            )
         check_numbers(
             self,
             positive=("seconds", "reference_envs"),
@@ -99,23 +108,48 @@ def run(cfg: EnvBenchConfig) -> dict:
                 task, cfg.reference_envs, obs=("pixels",), image_size=size, num_workers=workers
             ) as env:
                 refs[size] = _reference_fps(env, cfg.seconds)
-        cases = [(n, None, True) for n in cfg.num_envs]  # (envs, image size, cull)
-        cases += [(n, s, c) for n in cfg.num_envs for s in cfg.image_sizes for c in cfg.cull]
-        for n, size, cull in sorted(cases, key=lambda c: (c[0], c[1] or 0, not c[2])):
+        # (envs, image size, cull, renderer); state rows draw nothing
+        cases = [(n, None, True, "mujoco") for n in cfg.num_envs]
+        cases += [
+            (n, s, c, r)
+            for n in cfg.num_envs
+            for s in cfg.image_sizes
+            for c in cfg.cull
+            for r in cfg.renderers
+            if c or r == "mujoco"  # the batched renderer always culls
+        ]
+        order = {r: i for i, r in enumerate(RENDERERS)}
+        mujoco_sps: dict[tuple, float] = {}
+        for n, size, cull, renderer in sorted(
+            cases, key=lambda c: (c[0], c[1] or 0, not c[2], order[c[3]])
+        ):
             obs = ("state",) if size is None else ("pixels", "proprio")
             with PixMCEnv(
-                task, n, obs=obs, image_size=size or 64, num_workers=workers, cull=cull
+                task,
+                n,
+                obs=obs,
+                image_size=size or 64,
+                num_workers=workers,
+                cull=cull,
+                renderer=renderer,
             ) as env:
                 sps = _steps_per_second(env, cfg.seconds, rng)
                 used = env.num_workers
             ref = refs.get(size)
             name = "state" if size is None else f"pixels{size}" + ("" if cull else "-nocull")
+            if size is not None and renderer != "mujoco":
+                name += f"-{renderer}"
+            if size is not None and renderer == "mujoco" and cull:
+                mujoco_sps[(n, size)] = sps
+            base = mujoco_sps.get((n, size)) if renderer != "mujoco" else None
             row = {
                 "task": task,
                 "workers": used,
                 "num_envs": n,
                 "obs": name,
                 "cull": None if size is None else cull,
+                "renderer": None if size is None else renderer,
+                "ratio_to_mujoco_renderer": round(sps / base, 3) if base else None,
                 "env_steps_per_s": round(sps, 1),
                 "reference_frames_per_s": round(ref, 1) if ref else None,
                 "ratio_to_reference": round(sps / ref, 3) if ref else None,
@@ -124,7 +158,8 @@ def run(cfg: EnvBenchConfig) -> dict:
             print(
                 f"{task:<14}{row['workers']:>8}{n:>6}{row['obs']:>16}{sps:>14.0f}"
                 f"{(f'{ref:.0f}' if ref else '-'):>14}"
-                f"{(f'{sps / ref:.2f}' if ref else '-'):>9}",
+                f"{(f'{sps / ref:.2f}' if ref else '-'):>9}"
+                + (f"  {sps / base:.2f}x the mujoco renderer" if base else ""),
                 flush=True,
             )
     result = {

@@ -53,6 +53,8 @@ class TrainBenchConfig:
     """torch threads of the policy in the rollout (0: torch's default); see `mvp train --help`."""
     device: str = "cpu"
     """Torch device of the networks and the encoder."""
+    renderer: Literal["mujoco", "batch"] = "mujoco"
+    """How the wrist frames are drawn (`mvp train --renderer`)."""
     out: str = "out/bench_train.json"
     """Where the JSON results are written."""
 
@@ -80,6 +82,7 @@ def _train_config(cfg: TrainBenchConfig, run_dir: str) -> TrainConfig:
         unfreeze=cfg.unfreeze,
         device=cfg.device,
         rollout_threads=cfg.rollout_threads,
+        renderer=cfg.renderer,
         ppo=PPOConfig(num_steps=cfg.steps_per_iteration),
     )
 
@@ -87,7 +90,11 @@ def _train_config(cfg: TrainBenchConfig, run_dir: str) -> TrainConfig:
 def _env_only(cfg: TrainBenchConfig, train_cfg: TrainConfig) -> float:
     steps = cfg.iterations * cfg.steps_per_iteration
     with PixMCEnv(
-        cfg.task, cfg.num_envs, obs=obs_keys(train_cfg), image_size=cfg.image_size
+        cfg.task,
+        cfg.num_envs,
+        obs=obs_keys(train_cfg),
+        image_size=cfg.image_size,
+        renderer=cfg.renderer,
     ) as env:
         rng = np.random.default_rng(0)
         actions = rng.uniform(-1, 1, (16, cfg.num_envs, env.action_dim))

@@ -41,7 +41,14 @@ import torch
 
 from mvp._frustum import FrustumCuller
 from mvp.envs.assets import compile_spec
-from mvp.envs.render import WorkerPool, gl_info, make_renderer, note_gl_info, render_workers
+from mvp.envs.render import (
+    RenderBackendError,
+    WorkerPool,
+    gl_info,
+    make_renderer,
+    note_gl_info,
+    render_workers,
+)
 from mvp.envs.scene import SensorLayout, build_scene
 from mvp.envs.tasks import Readings, Task, make_task
 from mvp.envs.tasks.base import ACTION_PENALTY
@@ -95,6 +102,10 @@ IMAGE_SIZE = 64
 `image_size=224`). Every command's `--image-size` defaults to it."""
 
 
+RENDERERS = ("mujoco", "batch")
+"""How wrist frames can be drawn (`PixMCEnv(renderer=...)`, `--renderer`)."""
+
+
 class PixMCEnv:
     """N envs of one PixMC task, stepped together; observations are torch tensors on `device`.
 
@@ -112,6 +123,10 @@ class PixMCEnv:
         cull: before each wrist frame is drawn, hide the geoms outside the camera's view
             (mvp._frustum): the same pixels, fewer draws; False draws everything (to measure
             what it saves).
+        renderer: how wrist frames are drawn: "mujoco" (MuJoCo's renderer, one frame at a
+            time) or "batch" (mvp._batch_render: every env of a render process in one pass,
+            the same pixels as MuJoCo's but for rare edge pixels; docs/benchmarks.md). "batch"
+            needs an EGL OpenGL (MUJOCO_GL=egl) and the render processes.
 
     The task's rules (its version and options: `make_task`) include the arm-target bound.
     """
@@ -128,6 +143,7 @@ class PixMCEnv:
         num_workers: int | None = None,
         arm_contact_force: float = ARM_CONTACT_FORCE,
         cull: bool = True,
+        renderer: str = "mujoco",
     ):
         for name, value in (("num_envs", num_envs), ("image_size", image_size), ("seed", seed)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -138,6 +154,9 @@ class PixMCEnv:
             raise TypeError(f"num_workers must be an integer or None, got {num_workers!r}")
         self.task = make_task(task) if isinstance(task, str) else task
         self.cull = cull
+        if renderer not in RENDERERS:
+            raise ValueError(f"unknown renderer {renderer!r}; choose one of {', '.join(RENDERERS)}")
+        self.renderer = renderer
         if isinstance(obs, str) or not obs:
             raise ValueError(
                 f"obs must be a sequence of observation keys, one or more of {', '.join(OBS_KEYS)};"
@@ -571,6 +590,11 @@ class PixMCEnv:
 
     def _render_chunks(self, chunks: Sequence[np.ndarray]) -> None:
         if render_workers() == "threads":
+            if self.renderer == "batch":
+                raise RenderBackendError(
+                    "renderer='batch' draws in render processes; unset MVP_RENDER_WORKERS=threads "
+                    "or use renderer='mujoco'"
+                )
             self._pool.run(self._render, chunks)
             return
         if self._render_procs is None:
@@ -579,7 +603,14 @@ class PixMCEnv:
 
             size, k = self.image_size, len(self._chunks)
             procs = RenderProcesses(
-                self.model, self.num_envs, size, size, "wrist", k, cull=self.cull
+                self.model,
+                self.num_envs,
+                size,
+                size,
+                "wrist",
+                k,
+                cull=self.cull,
+                renderer=self.renderer,
             )
             procs.frames[:] = self._pixels
             self._render_procs, self._pixels = procs, procs.frames

@@ -19,7 +19,9 @@ those envs' frames are in the shared frame buffer. The child sets each env's `qp
 `mocap_pos` and `mocap_quat` from the shared state and runs `mj_fwdPosition`, which gives the
 same poses the env's own data holds (the env runs `mj_step1` or `mj_forward` before it
 observes); with `cull`, the geoms outside the camera's view are then hidden (mvp._frustum: the
-same pixels, fewer draws). Closing the request pipe ends the child, and so does the parent's
+same pixels, fewer draws). With renderer "batch" the child instead poses every requested env
+(`mj_kinematics`, `mj_comPos`, `mj_camlight`: what the frame needs) and draws them all in one pass
+of mvp._batch_render. Closing the request pipe ends the child, and so does the parent's
 death, which closes it (no parent-death signal: Linux sends that when the *thread* that started
 the child ends, and an env may be made on a thread that ends before the env).
 
@@ -71,9 +73,15 @@ class RenderProcesses:
         camera: str,
         workers: int,
         cull: bool = True,
+        renderer: str = "mujoco",
     ):
 
         check_backend(os.environ.get("MUJOCO_GL"))  # (a process that cannot render: said now)
+        if renderer == "batch" and os.environ.get("MUJOCO_GL", "").lower() != "egl":
+            raise RenderBackendError(
+                f"renderer='batch' draws through EGL, and MUJOCO_GL={os.environ.get('MUJOCO_GL')}"
+                ": set MUJOCO_GL=egl (before mujoco is imported), or use renderer='mujoco'"
+            )
         self.nq, self.nmocap = model.nq, model.nmocap
         self._row = model.nq + 7 * model.nmocap
         fds, maps = [], []
@@ -97,6 +105,7 @@ class RenderProcesses:
                     "width": width,
                     "camera": camera,
                     "cull": cull,
+                    "renderer": renderer,
                 }
             )
             self._procs: list[tuple[subprocess.Popen, Connection, Connection]] = []

@@ -60,10 +60,18 @@ class TaskSetup:
     task_options: tuple[str, ...] = ()
     image_size: int = IMAGE_SIZE
     visual: str = "fast"
+    renderer: str = "mujoco"
 
     @classmethod
     def of_config(cls, cfg: TrainConfig) -> TaskSetup:
-        return cls(cfg.task, cfg.task_version, tuple(cfg.task_options), cfg.image_size, cfg.visual)
+        return cls(
+            cfg.task,
+            cfg.task_version,
+            tuple(cfg.task_options),
+            cfg.image_size,
+            cfg.visual,
+            cfg.renderer,
+        )
 
     def make_task(self, extra: Sequence[str] = ()) -> Task:
         """The task with its options, then `extra` (test-time) options."""
@@ -82,6 +90,7 @@ class TaskSetup:
             image_size=self.image_size,
             seed=seed,
             visual=self.visual,
+            renderer=self.renderer,
         )
 
 

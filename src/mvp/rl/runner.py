@@ -55,10 +55,18 @@ def _mean(values: collections.deque) -> float:
     return float(np.mean(values)) if values else 0.0
 
 
-RESUME_MAY_CHANGE = ("iterations", "progress", "checkpoint_every", "tensorboard", "device")
+RESUME_MAY_CHANGE = (
+    "iterations",
+    "progress",
+    "checkpoint_every",
+    "tensorboard",
+    "device",
+    "renderer",
+)
 """What `--resume` may change: the budget (the cosine schedule then spans the new one, from
-where the run is), the progress bar, the checkpoint interval, TensorBoard logging and the
-device (on another device the continuation is not bit-exact: its random generators differ)."""
+where the run is), the progress bar, the checkpoint interval, TensorBoard logging, the device
+(on another device the continuation is not bit-exact: its random generators differ) and the
+renderer (the same frames but for rare edge pixels: not bit-exact either)."""
 
 
 class Runner:
@@ -518,6 +526,7 @@ class Runner:
             "world_size": self.dist.world_size,
             # The process's OpenGL renderer, which drew this run's frames; state runs draw none.
             "gl_renderer": self.env.gl_renderer if cfg.obs == "pixels" else None,
+            "renderer": cfg.renderer if cfg.obs == "pixels" else None,
             "init_from": self.init_source,
             # The weights the features came from (name, source, SHA-256) and the precision they
             # were computed in (`--encoder-dtype auto` is bf16 only where the CPU or GPU has it):

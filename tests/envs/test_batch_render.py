@@ -1,0 +1,139 @@
+"""The batched renderer (mvp._batch_render, `PixMCEnv(renderer="batch")`): the frames check
+against MuJoCo's own renderer on every task, its env path, and the scenes it refuses."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from mvp.envs import TASKS, PixMCEnv
+from mvp.envs.render import RenderBackendError, make_renderer
+
+moderngl = pytest.importorskip("moderngl")
+
+
+def _egl_or_skip() -> None:
+    import os
+
+    if os.environ.get("MUJOCO_GL", "").lower() != "egl":
+        pytest.skip(
+            f"the batched renderer draws through EGL; MUJOCO_GL={os.environ.get('MUJOCO_GL')}"
+        )
+
+
+MAX_MEAN_DIFF = 3.0
+"""The frames check: the largest mean absolute difference (in 0-255 units) a batched frame may
+have from MuJoCo's, per frame (the throughput issue's bound; measured: well under 0.1)."""
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_batched_frames_are_mujocos_on_every_task(task: str) -> None:
+    """At reset and mid-episode, at 64 and 224 px, each env's frame from one batched pass is
+    MuJoCo's frame of that env: a mean absolute difference far below 3/255, and at 64 px
+    almost every pixel the same."""
+    _egl_or_skip()
+    from mvp._batch_render import BatchRenderer
+
+    n = 3
+    with PixMCEnv(task, n, obs=("state",), seed=4) as env:
+        env.reset(seed=4)
+        datas = [mujoco.MjData(env.model) for _ in range(n)]
+        for d, own in zip(datas, env.datas, strict=True):  # the reset pose
+            mujoco.mj_copyData(d, env.model, own)
+        for a in np.random.default_rng(1).uniform(-1, 1, (25, n, env.action_dim)):
+            env.step(a)
+        datas += env.datas  # and 25 steps later
+        for size in (64, 224):
+            ref = make_renderer(env.model, size, size)
+            batch = BatchRenderer(env.model, "wrist", size, size, len(datas))
+            try:
+                want = []
+                for slot, d in enumerate(datas):
+                    ref.update_scene(d, camera="wrist")
+                    want.append(ref.render().copy())
+                    batch.pose(d, slot)
+                got = batch.render(np.arange(len(datas)))
+            finally:
+                ref.close()
+                batch.close()
+            want = np.array(want)
+            assert got.shape == want.shape and want.std() > 5
+            diff = np.abs(got.astype(int) - want.astype(int))
+            per_frame = diff.mean(axis=(1, 2, 3))
+            assert per_frame.max() < MAX_MEAN_DIFF / 10, (size, per_frame)
+            if size == 64:
+                assert (diff.max(-1) > 1).mean() < 0.005, (size, (diff.max(-1) > 1).mean())
+
+
+def test_batched_env_frames_follow_each_env_and_match_mujocos() -> None:
+    """`PixMCEnv(renderer="batch")`: the render processes draw every env of their slice in one
+    pass; the observations are the mujoco renderer's, frame for frame, through resets."""
+    _egl_or_skip()
+    frames = {}
+    for renderer in ("mujoco", "batch"):
+        with PixMCEnv(
+            "KukaReach", 5, obs=("pixels",), image_size=32, num_workers=2, renderer=renderer
+        ) as env:
+            out = [env.reset(seed=1)["pixels"].numpy()]
+            for a in np.random.default_rng(0).uniform(-1, 1, (4, 5, env.action_dim)):
+                out.append(env.step(a)[0]["pixels"].numpy())
+            frames[renderer] = np.stack(out).astype(int)
+            assert env.renderer == renderer
+    want, got = frames["mujoco"], frames["batch"]
+    assert want.std() > 1
+    assert np.abs(got - want).mean(axis=(2, 3, 4)).max() < 0.3
+    # each env's own camera: frames of different envs differ as the mujoco renderer's do
+    assert np.abs(got[:, 0] - got[:, 1]).mean() > 1
+
+
+def test_renderer_choices_are_checked(monkeypatch) -> None:
+    with pytest.raises(ValueError, match="unknown renderer 'fast'; choose one of mujoco, batch"):
+        PixMCEnv("FrankaReach", 1, obs=("pixels",), renderer="fast")
+    monkeypatch.setenv("MVP_RENDER_WORKERS", "threads")
+    with (
+        PixMCEnv("FrankaReach", 1, obs=("pixels",), image_size=16, renderer="batch") as env,
+        pytest.raises(RenderBackendError, match="renderer='batch' draws in render processes"),
+    ):
+        env.render_wrist()
+    monkeypatch.setenv("MVP_RENDER_WORKERS", "processes")
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    with (
+        PixMCEnv("FrankaReach", 1, obs=("pixels",), image_size=16, renderer="batch") as env,
+        pytest.raises(
+            RenderBackendError, match="renderer='batch' draws through EGL.*MUJOCO_GL=egl"
+        ),
+    ):
+        env.render_wrist()
+
+
+def test_scenes_it_cannot_draw_the_same_are_refused() -> None:
+    """Shadows, reflections, multisampling, transparency and geom types it does not tessellate
+    are refused by name (renderer='mujoco' draws them), never drawn differently."""
+    _egl_or_skip()
+    from mvp._batch_render import BatchRenderer, UnsupportedScene
+
+    def model(body: str, visual: str = '<quality offsamples="0"/>', asset: str = "") -> object:
+        return mujoco.MjModel.from_xml_string(
+            f"<mujoco><visual>{visual}</visual><asset>{asset}</asset><worldbody>"
+            f'<camera name="c" pos="0 0 2"/>{body}</worldbody></mujoco>'
+        )
+
+    ok = model('<light pos="0 0 3" castshadow="false"/><geom size="0.1"/>')
+    BatchRenderer(ok, "c", 16, 16, 2).close()
+    cases = {
+        "shadows": model(
+            '<light pos="0 0 3"/><geom size="0.1"/>',
+            '<quality offsamples="0" shadowsize="1024"/>',
+        ),
+        "multisampling": model('<geom size="0.1"/>', '<quality offsamples="4"/>'),
+        "reflections": model(
+            '<geom type="plane" size="1 1 0.1" material="m"/>',
+            asset='<material name="m" reflectance="0.5"/>',
+        ),
+        "transparent": model('<geom size="0.1" rgba="1 0 0 0.5"/>'),
+        "mjGEOM_CAPSULE": model('<geom type="capsule" size="0.1 0.2"/>'),
+    }
+    for what, m in cases.items():
+        with pytest.raises(UnsupportedScene, match=f"{what}.*renderer='mujoco'"):
+            BatchRenderer(m, "c", 16, 16, 2)
