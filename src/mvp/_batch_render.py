@@ -265,6 +265,11 @@ class _Item:
     texid: int  # -1: untextured
     plane: tuple | None = None  # a plane's grid (start, step, cells, half sizes): drawn per pixel
 
+    @property
+    def kind(self) -> int:
+        """Its program: 0 for geoms, 1 for planes."""
+        return 0 if self.plane is None else 1
+
 
 def _quads(quads: np.ndarray) -> np.ndarray:
     """(Q, 4, ...) quads (v0, v1, v2, v3) as (2Q, 3, ...) triangles split along v1-v3, as Mesa
@@ -367,6 +372,21 @@ def _mesh(model: Any, mesh: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return vert, normal, uv
 
 
+def _layout(program: Any, buffer: Any, fmt: str, names: list[str]) -> tuple:
+    """A vertex array's binding of `buffer` (`fmt`: one part per name, then its divisor) with
+    the attributes `program` does not read skipped as padding."""
+    body, _, per = fmt.partition("/")
+    parts, divisor = body.split(), f"/{per}" if per else ""
+    keep, out = [], []
+    for part, name in zip(parts, names, strict=True):
+        if name in program:
+            keep.append(name)
+            out.append(part)
+        else:
+            out.append(f"{int(part[:-1]) * 4}x")  # float parts: 4 bytes each
+    return (buffer, " ".join(out) + divisor, *keep)
+
+
 class BatchRenderer:
     """Frames of `camera` at `height` x `width` for up to `max_envs` envs of `model`, drawn in
     one pass: `render(poses)` after `pose(data, slot)` for each env."""
@@ -387,8 +407,8 @@ class BatchRenderer:
         light_uniforms = self._lights(model, mujoco)
         self.ctx = ctx = moderngl.create_standalone_context(backend="egl")
         self.progs = []
-        for floor in (False, True):
-            vertex, fragment = _shaders(self.light_kinds, floor)
+        for kind in range(2):
+            vertex, fragment = _shaders(self.light_kinds, floor=kind == 1)
             p = ctx.program(vertex_shader=vertex, fragment_shader=fragment)
             for name, value in light_uniforms.items():
                 if name in p:
@@ -414,14 +434,13 @@ class BatchRenderer:
         for it in items:
             buf = ctx.buffer(reserve=max_envs * self._stride * 4, dynamic=True)
             self._inst.append(buf)
+            prog = self.progs[it.kind]
             self._vaos.append(
                 ctx.vertex_array(
-                    self.progs[it.plane is not None],
+                    prog,
                     [
-                        (self.vbo, "3f 12x 2f", "in_pos", "in_uv")  # the floor: one normal
-                        if it.plane is not None
-                        else (self.vbo, "3f 3f 2f", "in_pos", "in_normal", "in_uv"),
-                        (buf, fmt, *names),
+                        _layout(prog, self.vbo, "3f 3f 2f", ["in_pos", "in_normal", "in_uv"]),
+                        _layout(prog, buf, fmt, names),
                     ],
                     index_buffer=self.ibo,
                     index_element_size=4,
@@ -453,6 +472,13 @@ class BatchRenderer:
         self._site_of = np.array([it.objid if it.objtype == 6 else -1 for it in items])
         self._center = np.array([it.center for it in items])  # (items, 3)
         self._radius = np.array([it.radius for it in items])
+        # Planes last: the depth test then rejects the floor's pixels behind what stands on it
+        # before they are shaded (their shading is the costly part), and MuJoCo's scene order
+        # otherwise (equal depths resolve the same way: the later fragment wins).
+        self._order = [j for j, it in enumerate(items) if it.plane is None]
+        self._order += [j for j, it in enumerate(items) if it.plane is not None]
+        self._rank = np.empty(len(items), int)
+        self._rank[self._order] = np.arange(len(items))
 
     @staticmethod
     def _check(model: Any, mujoco: Any) -> None:
@@ -498,8 +524,14 @@ class BatchRenderer:
         first = nvert = 0
 
         def add(
-            g: Any, tri: np.ndarray, nor: np.ndarray, tuv: np.ndarray, center, radius, plane=None
-        ):
+            g: Any,
+            tri: np.ndarray,
+            nor: np.ndarray,
+            tuv: np.ndarray,
+            center: Any,
+            radius: float,
+            plane: tuple | None = None,
+        ) -> None:
             nonlocal first, nvert
             corners = np.concatenate(
                 [tri.reshape(-1, 3), nor.reshape(-1, 3), tuv.reshape(-1, 2)], axis=1
@@ -559,7 +591,7 @@ class BatchRenderer:
                 nor = nor / np.linalg.norm(nor, axis=-1, keepdims=True)
                 add(g, scaled, nor, np.zeros(tri.shape[:2] + (2,)), np.zeros(3), radius)
             elif kind == int(G.mjGEOM_PLANE) and size[0] > 0 and size[1] > 0:
-                self._plane(g, size, add, model)
+                self._plane(g, size, add)
             else:
                 raise UnsupportedScene(
                     f"geoms of type {mujoco.mjtGeom(kind).name} are not drawn by the batched "
@@ -568,7 +600,7 @@ class BatchRenderer:
         return items, np.concatenate(verts), np.concatenate(index)
 
     @staticmethod
-    def _plane(g: Any, size: np.ndarray, add: Any, model: Any) -> None:
+    def _plane(g: Any, size: np.ndarray, add: Any) -> None:
         """A finite plane as _FLOOR_BLOCKS x _FLOOR_BLOCKS quads along MuJoCo's grid lines, with
         the texture coordinates of MuJoCo's object-plane texgen, and the grid for the floor
         shader."""
@@ -726,23 +758,28 @@ class BatchRenderer:
             inst[:, col : col + 4] = lp[env_idx]
             inst[:, col + 4 : col + 7] = d[env_idx]
             col += 7
-        counts = np.bincount(item_idx, minlength=len(self.items))
-        ends = np.cumsum(counts)
+        order = np.argsort(self._rank[item_idx], kind="stable")  # the items' draw order
+        inst, item_idx = inst[order], item_idx[order]
+        starts = np.flatnonzero(np.diff(item_idx, prepend=-1))  # where each item's run begins
+        ends = np.r_[starts[1:], m]
         with ctx:  # current (another GL context of this thread may be, e.g. MuJoCo's)
-            return self._draw(n, inst, counts, ends)
+            return self._draw(n, inst, item_idx[starts], starts, ends)
 
-    def _draw(self, n: int, inst: np.ndarray, counts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    def _draw(
+        self, n: int, inst: np.ndarray, items: np.ndarray, starts: np.ndarray, ends: np.ndarray
+    ) -> np.ndarray:
+        """Draw each item's run of instances `inst[start:end]`, in the items' draw order, then
+        read the frames."""
         ctx = self.ctx
         self.fbo.use()
         ctx.enable(ctx.DEPTH_TEST | ctx.CULL_FACE)
         ctx.depth_func = ">="
         self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=0.0)
-        for j, it in enumerate(self.items):
-            c = int(counts[j])
-            if c == 0:
-                continue
-            self._inst[j].write(inst[ends[j] - c : ends[j]].tobytes())
-            p = self.progs[it.plane is not None]
+        for r in range(len(items)):
+            j = int(items[r])
+            it = self.items[j]
+            self._inst[j].write(inst[starts[r] : ends[r]].tobytes())
+            p = self.progs[it.kind]
             if it.plane is not None:
                 start, step, cells, half = it.plane
                 p["grid_start"].value = start
@@ -759,7 +796,9 @@ class BatchRenderer:
             p["textured"].value = textured
             if textured:
                 self._textures[it.texid].use(0)
-            self._vaos[j].render(vertices=it.count, first=it.first, instances=c)
+            self._vaos[j].render(
+                vertices=it.count, first=it.first, instances=int(ends[r] - starts[r])
+            )
         used = -(-n // self.cols)  # tile rows holding these envs (from the top)
         h, w = self.height, self.width
         frame = self._frame[: used * h]
