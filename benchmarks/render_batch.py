@@ -23,16 +23,17 @@ import numpy as np
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--tasks", nargs="+", default=["FrankaReach"])
+    parser.add_argument("--tasks", nargs="+", default=["FrankaReach"], help="or: all")
     parser.add_argument("--sizes", nargs="+", type=int, default=[64, 128])
     parser.add_argument("--envs", type=int, default=128, help="envs of one render process")
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--out", default="")
     args = parser.parse_args()
 
-    from mvp.envs import PixMCEnv  # first: sets MUJOCO_GL and LP_NUM_THREADS as the envs do
+    from mvp.envs import TASKS, PixMCEnv  # first: sets MUJOCO_GL and LP_NUM_THREADS as envs do
 
-    rows = [_case(task, size, args, PixMCEnv) for task in args.tasks for size in args.sizes]
+    tasks = list(TASKS) if args.tasks == ["all"] else args.tasks
+    rows = [_case(task, size, args, PixMCEnv) for task in tasks for size in args.sizes]
     if args.out:
         from mvp.bench.common import machine, write_result
 

@@ -480,6 +480,20 @@ class BatchRenderer:
         self._rank = np.empty(len(items), int)
         self._rank[self._order] = np.arange(len(items))
 
+    @classmethod
+    def check(cls, model: Any, camera: str, height: int, width: int) -> None:
+        """Raise UnsupportedScene where this renderer cannot draw `model`'s frames of `camera`
+        as MuJoCo does; no OpenGL is touched (what `renderer="auto"` asks first)."""
+        import mujoco
+
+        self = cls.__new__(cls)
+        self.model, self.height, self.width = model, height, width
+        self.culler = FrustumCuller(model, camera, height, width)
+        self.cam = self.culler.cam
+        self._check(model, mujoco)
+        self._items(model, mujoco)
+        self._lights(model, mujoco)
+
     @staticmethod
     def _check(model: Any, mujoco: Any) -> None:
         why = []

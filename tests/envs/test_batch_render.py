@@ -137,3 +137,58 @@ def test_scenes_it_cannot_draw_the_same_are_refused() -> None:
     for what, m in cases.items():
         with pytest.raises(UnsupportedScene, match=f"{what}.*renderer='mujoco'"):
             BatchRenderer(m, "c", 16, 16, 2)
+
+
+def test_auto_takes_the_batched_renderer_where_it_can_and_says_why_not(monkeypatch) -> None:
+    _egl_or_skip()
+    with PixMCEnv("FrankaReach", 2, obs=("pixels",), image_size=16, renderer="auto") as env:
+        assert env.renderer_used is None  # nothing drawn yet
+        env.reset(seed=0)
+        assert env.renderer_used == "batch" and env.renderer_note == ""
+    # the full visual mode draws shadows: MuJoCo's renderer, and why
+    with PixMCEnv(
+        "FrankaReach", 1, obs=("pixels",), image_size=16, renderer="auto", visual="full"
+    ) as env:
+        env.reset(seed=0)
+        assert env.renderer_used == "mujoco" and "shadows" in env.renderer_note
+    monkeypatch.setenv("MVP_RENDER_WORKERS", "threads")
+    with PixMCEnv("FrankaReach", 1, obs=("pixels",), image_size=16, renderer="auto") as env:
+        env.reset(seed=0)
+        assert env.renderer_used == "mujoco" and "threads" in env.renderer_note
+
+
+def test_a_training_run_with_the_batched_renderer_says_so_and_resumes_under_the_other(
+    tmp_path,
+) -> None:
+    """A resume may change the renderer (`--renderer batch`): it reaches the run's env and its
+    summary."""
+    _egl_or_skip()
+    import dataclasses
+
+    from mvp.rl.config import TrainConfig
+    from mvp.rl.runner import train
+
+    cfg = TrainConfig(
+        task="FrankaReach",
+        obs="pixels",
+        encoder="vit_tiny_patch16.random",
+        image_size=32,
+        num_envs=4,
+        iterations=1,
+        run_dir=str(tmp_path),
+        progress=False,
+        tensorboard=False,
+        ppo=dataclasses.replace(TrainConfig().ppo, num_steps=4),
+    )
+    assert train(cfg)["renderer"] == "mujoco"
+    resumed = TrainConfig(resume=str(tmp_path), iterations=2, renderer="batch", progress=False)
+    summary = train(resumed)
+    assert summary["iterations"] == 2 and summary["renderer"] == "batch"
+
+
+def test_the_env_bench_takes_renderers_by_name() -> None:
+    from mvp.bench.env import EnvBenchConfig
+
+    assert EnvBenchConfig(renderers=("mujoco", "batch")).renderers == ("mujoco", "batch")
+    with pytest.raises(ValueError, match="--renderers must name one or more of mujoco, batch"):
+        EnvBenchConfig(renderers=("opengl",))

@@ -554,12 +554,14 @@ def test_a_pixel_runs_summary_names_its_encoders_weights_and_precision(tmp_path)
         str(tmp_path), obs="pixels", encoder="vit_tiny_patch16.random", image_size=32, num_envs=4
     )
     summary = train(dataclasses.replace(cfg, iterations=1))
+    assert summary["renderer"] == "mujoco"  # the default: MuJoCo's renderer drew the frames
     saved = load_checkpoint(tmp_path / "checkpoint.pt", "ppo")["encoder"]
     assert summary["encoder"] == saved and saved["name"] == "vit_tiny_patch16.random"
     native = bf16_native(torch.device("cpu"))  # dtype auto: bf16 only where the CPU has it
     assert summary["encoder_precision"] == ("bf16" if native else "fp32")
     state = train(small(str(tmp_path / "state"), iterations=1))
     assert state["encoder"] is None and state["encoder_precision"] is None
+    assert state["renderer"] is None
 
 
 def test_unfrozen_encoder_trains_end_to_end_and_reloads(tmp_path) -> None:

@@ -135,6 +135,7 @@ def run(cfg: EnvBenchConfig) -> dict:
             ) as env:
                 sps = _steps_per_second(env, cfg.seconds, rng)
                 used = env.num_workers
+                drew = env.renderer_used
             ref = refs.get(size)
             name = "state" if size is None else f"pixels{size}" + ("" if cull else "-nocull")
             if size is not None and renderer != "mujoco":
@@ -148,7 +149,7 @@ def run(cfg: EnvBenchConfig) -> dict:
                 "num_envs": n,
                 "obs": name,
                 "cull": None if size is None else cull,
-                "renderer": None if size is None else renderer,
+                "renderer": None if size is None else drew,
                 "ratio_to_mujoco_renderer": round(sps / base, 3) if base else None,
                 "env_steps_per_s": round(sps, 1),
                 "reference_frames_per_s": round(ref, 1) if ref else None,

@@ -53,7 +53,7 @@ class TrainBenchConfig:
     """torch threads of the policy in the rollout (0: torch's default); see `mvp train --help`."""
     device: str = "cpu"
     """Torch device of the networks and the encoder."""
-    renderer: Literal["mujoco", "batch"] = "mujoco"
+    renderer: Literal["mujoco", "batch", "auto"] = "mujoco"
     """How the wrist frames are drawn (`mvp train --renderer`)."""
     out: str = "out/bench_train.json"
     """Where the JSON results are written."""

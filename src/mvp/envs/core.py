@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 import torch
 
+from mvp._batch_render import BatchRenderer, UnsupportedScene
 from mvp._frustum import FrustumCuller
 from mvp.envs.assets import compile_spec
 from mvp.envs.render import (
@@ -102,8 +103,10 @@ IMAGE_SIZE = 64
 `image_size=224`). Every command's `--image-size` defaults to it."""
 
 
-RENDERERS = ("mujoco", "batch")
-"""How wrist frames can be drawn (`PixMCEnv(renderer=...)`, `--renderer`)."""
+RENDERERS = ("mujoco", "batch", "auto")
+"""How wrist frames can be drawn (`PixMCEnv(renderer=...)`, `--renderer`): "auto" is "batch"
+where it can draw the scene (EGL, the render processes, a scene it reproduces), else "mujoco";
+`PixMCEnv.renderer_used` says which, once a frame is drawn."""
 
 
 class PixMCEnv:
@@ -126,7 +129,8 @@ class PixMCEnv:
         renderer: how wrist frames are drawn: "mujoco" (MuJoCo's renderer, one frame at a
             time) or "batch" (mvp._batch_render: every env of a render process in one pass,
             the same pixels as MuJoCo's but for rare edge pixels; docs/benchmarks.md). "batch"
-            needs an EGL OpenGL (MUJOCO_GL=egl) and the render processes.
+            needs an EGL OpenGL (MUJOCO_GL=egl) and the render processes; "auto" takes it
+            where it can, else "mujoco" (`renderer_used` says which).
 
     The task's rules (its version and options: `make_task`) include the arm-target bound.
     """
@@ -157,6 +161,11 @@ class PixMCEnv:
         if renderer not in RENDERERS:
             raise ValueError(f"unknown renderer {renderer!r}; choose one of {', '.join(RENDERERS)}")
         self.renderer = renderer
+        self.renderer_used: str | None = None
+        """The renderer that drew the wrist frames ("mujoco" or "batch"); None before one was
+        drawn, or with renderer="auto" until then."""
+        self.renderer_note = ""
+        """With renderer="auto" and "mujoco" chosen: why not "batch"."""
         if isinstance(obs, str) or not obs:
             raise ValueError(
                 f"obs must be a sequence of observation keys, one or more of {', '.join(OBS_KEYS)};"
@@ -589,8 +598,10 @@ class PixMCEnv:
             self.time_parts["render"] += time.perf_counter() - t0
 
     def _render_chunks(self, chunks: Sequence[np.ndarray]) -> None:
+        if self.renderer_used is None:
+            self.renderer_used = self._choose_renderer()
         if render_workers() == "threads":
-            if self.renderer == "batch":
+            if self.renderer_used == "batch":
                 raise RenderBackendError(
                     "renderer='batch' draws in render processes; unset MVP_RENDER_WORKERS=threads "
                     "or use renderer='mujoco'"
@@ -610,12 +621,35 @@ class PixMCEnv:
                 "wrist",
                 k,
                 cull=self.cull,
-                renderer=self.renderer,
+                renderer=self.renderer_used,
             )
             procs.frames[:] = self._pixels
             self._render_procs, self._pixels = procs, procs.frames
             note_gl_info(procs.gl_info)
         self._render_procs.render(self.datas, chunks)
+
+    def _choose_renderer(self) -> str:
+        """The renderer to draw with: `renderer`, or for "auto" "batch" where it can draw this
+        env's frames (else "mujoco", and `renderer_note` says why)."""
+        if self.renderer != "auto":
+            return self.renderer
+        why = ""
+        if render_workers() == "threads":
+            why = "MVP_RENDER_WORKERS=threads"
+        elif os.environ.get("MUJOCO_GL", "").lower() != "egl":
+            why = f"MUJOCO_GL={os.environ.get('MUJOCO_GL')} (the batched renderer needs egl)"
+        else:
+            try:
+                import moderngl  # noqa: F401  (optional at run time: the batched renderer's GL)
+
+                size = self.image_size
+                BatchRenderer.check(self.model, "wrist", size, size)
+            except ImportError as err:
+                why = f"moderngl is not importable ({err})"
+            except UnsupportedScene as err:
+                why = str(err)
+        self.renderer_note = why
+        return "mujoco" if why else "batch"
 
     def _render(self, local: dict, ids: np.ndarray) -> None:
         renderer = local.get("wrist")

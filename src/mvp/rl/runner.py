@@ -526,7 +526,7 @@ class Runner:
             "world_size": self.dist.world_size,
             # The process's OpenGL renderer, which drew this run's frames; state runs draw none.
             "gl_renderer": self.env.gl_renderer if cfg.obs == "pixels" else None,
-            "renderer": cfg.renderer if cfg.obs == "pixels" else None,
+            "renderer": self.env.renderer_used if cfg.obs == "pixels" else None,
             "init_from": self.init_source,
             # The weights the features came from (name, source, SHA-256) and the precision they
             # were computed in (`--encoder-dtype auto` is bf16 only where the CPU or GPU has it):
