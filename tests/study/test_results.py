@@ -99,3 +99,46 @@ def test_the_in_view_column_splits_each_seed_by_where_the_goal_began(tmp_path) -
     table = Table("t", ["seeds", "in_view"], [Row("", ["a-s0", "a-s1"])])
     row = table_markdown(table, str(tmp_path)).splitlines()[2]
     assert row == "| 2 (seeds 0, 1) | not recorded; goal 0.750 of 180 / 0.250 of 20 |"
+
+
+def test_variants_and_imitation_tables_are_written_from_their_records(tmp_path) -> None:
+    """`kind = "variants"` reads `mvp eval --variants` records (a column per variant);
+    `kind = "bc"` reads an imitation study's record (a cell per task: the mean over seeds)."""
+    variants = [
+        {"variant": "none", "success_rate": 0.86, "success_ci95": [0.81, 0.90], "episodes": 200},
+        {"variant": "size", "success_rate": 0.79, "success_ci95": [0.73, 0.84], "episodes": 200},
+    ]
+    (tmp_path / "p.variants.json").write_text(json.dumps(variants))
+    study = {
+        "table": [
+            {"task": "FrankaReach", "encoder": "mae", "demos": 25, "mean": 0.5, "ci95": [0.4, 0.6]},
+            {"task": "FrankaPick", "encoder": "mae", "demos": 25, "mean": 0.25, "ci95": [0.2, 0.3]},
+        ]
+    }
+    (tmp_path / "bc.json").write_text(json.dumps(study))
+    manifest = tmp_path / "results.toml"
+    manifest.write_text(
+        'page = "page.md"\nrecords = "."\n'
+        '[[table]]\nid = "v"\nkind = "variants"\n'
+        '[[table.rows]]\nlabel = "oracle"\nrecords = ["p.variants"]\n'
+        '[[table]]\nid = "b"\nkind = "bc"\ntasks = ["FrankaReach", "FrankaPick"]\n'
+        '[[table.rows]]\nlabel = "in-domain MAE"\nrecords = ["bc"]\nencoder = "mae"\ndemos = 25\n'
+    )
+    page = tmp_path / "page.md"
+    markers = "<!-- results:{0} -->\n<!-- /results:{0} -->\n"
+    page.write_text(markers.format("v") + markers.format("b"))
+    write_results(str(manifest))
+    lines = page.read_text().splitlines()
+    assert lines[1] == "| policy | none | size | record |"
+    assert lines[3] == (
+        "| oracle (200 episodes per variant) | 0.860 (0.81–0.90) | 0.790 (0.73–0.84) | "
+        "`docs/runs/p.variants.json` |"
+    )
+    assert lines[6] == "| input | demos | FrankaReach | FrankaPick |"
+    assert lines[8] == "| in-domain MAE | 25 | 0.500 (0.40–0.60) | 0.250 (0.20–0.30) |"
+    manifest.write_text(manifest.read_text().replace("demos = 25", "demos = 100"))
+    with pytest.raises(StudyError, match="has 0 rows for FrankaReach, encoder 'mae', 100 demos"):
+        write_results(str(manifest))
+    manifest.write_text('[[table]]\nid = "b"\nkind = "bc"\n')
+    with pytest.raises(StudyError, match="a bc table names its task columns"):
+        write_results(str(manifest))

@@ -22,6 +22,12 @@ records say (CI runs it), so a number on the page is never one copied by hand.
     records = ["FrankaReach-v1-state-s0", "FrankaReach-v1-state-s1"]   # files in `records`
     command = "mvp train --task FrankaReach --obs state --seed S"
     note = ""                              # appended to the records cell
+
+Two other kinds of table read other records: `kind = "variants"` (a row per policy, its label
+and the variants record `mvp eval --variants` wrote, docs/runs/<name>.json: a column per variant)
+and `kind = "bc"` (a row per encoder and demo count of an imitation study's record, `encoder`
+and `demos` naming the row, `tasks` the columns: each cell the mean success over its seeds with
+its bootstrap interval, as the study's own report gives it).
 """
 
 from __future__ import annotations
@@ -65,6 +71,8 @@ class Row:
     records: list[str]
     command: str = ""
     note: str = ""
+    encoder: str = ""  # kind "bc": the study's encoder key
+    demos: int = 0  # kind "bc": the demo count
 
 
 @dataclass
@@ -72,6 +80,12 @@ class Table:
     id: str
     columns: list[str]
     rows: list[Row] = field(default_factory=list)
+    kind: str = "runs"
+    tasks: list[str] = field(default_factory=list)  # kind "bc": the task columns
+
+
+KINDS = ("runs", "variants", "bc")
+"""The kinds of table: run records, variants records, an imitation study's record."""
 
 
 @dataclass
@@ -98,8 +112,13 @@ def load_manifest(path: str) -> Manifest:
         if not tid or tid in seen:
             raise StudyError(f"{path}: every [[table]] needs its own id (got {tid!r})")
         seen.add(tid)
+        kind = t.get("kind", "runs")
+        if kind not in KINDS:
+            raise StudyError(f"{path}: table {tid}: unknown kind {kind!r}; choose among {KINDS}")
+        if kind == "bc" and not t.get("tasks"):
+            raise StudyError(f"{path}: table {tid}: a bc table names its task columns (tasks)")
         unknown = [c for c in t.get("columns", []) if c not in COLUMNS]
-        if unknown or not t.get("columns"):
+        if kind == "runs" and (unknown or not t.get("columns")):
             raise StudyError(
                 f"{path}: table {tid}: unknown columns {unknown}; choose among "
                 + ", ".join(COLUMNS)
@@ -110,12 +129,16 @@ def load_manifest(path: str) -> Manifest:
                 list(r.get("records", [])),
                 r.get("command", ""),
                 r.get("note", ""),
+                r.get("encoder", ""),
+                int(r.get("demos", 0)),
             )
             for r in t.get("rows", [])
         ]
         if any(not r.records for r in rows):
             raise StudyError(f"{path}: table {tid}: every row names its records")
-        tables.append(Table(tid, list(t["columns"]), rows))
+        if kind != "runs" and any(len(r.records) != 1 for r in rows):
+            raise StudyError(f"{path}: table {tid}: each row of a {kind} table names one record")
+        tables.append(Table(tid, list(t.get("columns", [])), rows, kind, list(t.get("tasks", []))))
     return Manifest(
         page=os.path.join(root, data.get("page", "docs/results.md")),
         records=os.path.join(root, data.get("records", "docs/runs")),
@@ -251,9 +274,83 @@ def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
     return cells
 
 
+def _read_json(table: Table, records_dir: str, name: str) -> Any:
+    import json
+
+    path = os.path.join(records_dir, name + ".json")
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise StudyError(
+            f"table {table.id}: no record {path}; name a file of {records_dir} (without .json)"
+        ) from None
+    except (OSError, ValueError) as err:
+        raise StudyError(f"table {table.id}: {path} is not a readable record: {err}") from err
+
+
+def _rate(rate: float, interval: Any) -> str:
+    lo, hi = interval
+    return f"{rate:.3f} ({lo:.2f}–{hi:.2f})"
+
+
+def _variants_markdown(table: Table, records_dir: str) -> str:
+    """A row per policy: its success under each variant (Wilson 95 % interval), its record."""
+    records = [_read_json(table, records_dir, r.records[0]) for r in table.rows]
+    names: list[str] = []
+    for rec in records:
+        if not isinstance(rec, list) or not all("variant" in v for v in rec):
+            raise StudyError(f"table {table.id}: a variants record is a list of variants")
+        names += [v["variant"] for v in rec if v["variant"] not in names]
+    lines = [
+        "| policy | " + " | ".join(names) + " | record |",
+        "|" + "---|" * (len(names) + 2),
+    ]
+    for row, rec in zip(table.rows, records, strict=True):
+        by = {v["variant"]: v for v in rec}
+        cells = [
+            _rate(by[n]["success_rate"], by[n]["success_ci95"]) if n in by else "–" for n in names
+        ]
+        episodes = sorted({v.get("episodes") for v in rec if v.get("episodes")})
+        label = row.label + (f" ({episodes[0]} episodes per variant)" if len(episodes) == 1 else "")
+        record = f"`docs/runs/{row.records[0]}.json`" + (f" {row.note}" if row.note else "")
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {record} |")
+    return "\n".join(lines)
+
+
+def _bc_markdown(table: Table, records_dir: str) -> str:
+    """A row per encoder and demo count: mean success over seeds (bootstrap interval) per task."""
+    lines = [
+        "| input | demos | " + " | ".join(table.tasks) + " |",
+        "|" + "---|" * (len(table.tasks) + 2),
+    ]
+    for row in table.rows:
+        rec = _read_json(table, records_dir, row.records[0])
+        cells = []
+        for task in table.tasks:
+            hit = [
+                t
+                for t in rec.get("table", [])
+                if t.get("task") == task
+                and t.get("encoder") == row.encoder
+                and int(t.get("demos", -1)) == row.demos
+            ]
+            if len(hit) != 1:
+                raise StudyError(
+                    f"table {table.id}: {row.records[0]} has {len(hit)} rows for {task}, "
+                    f"encoder {row.encoder!r}, {row.demos} demos (want one)"
+                )
+            cells.append(_rate(hit[0]["mean"], hit[0]["ci95"]))
+        lines.append(f"| {row.label or row.encoder} | {row.demos} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def table_markdown(table: Table, records_dir: str) -> str:
     """The table's markdown from the records."""
-
+    if table.kind == "variants":
+        return _variants_markdown(table, records_dir)
+    if table.kind == "bc":
+        return _bc_markdown(table, records_dir)
     lines = [
         "| " + " | ".join(COLUMNS[c] for c in table.columns) + " |",
         "|" + "---|" * len(table.columns),
