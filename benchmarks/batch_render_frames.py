@@ -19,11 +19,10 @@ def main() -> None:
     parser.add_argument("--out", default="docs/figures/batch_render_frames.png")
     args = parser.parse_args()
 
-    from mvp.envs import TASKS, PixMCEnv  # first: sets MUJOCO_GL as the envs do
-
     import imageio.v3 as iio
 
     from mvp._batch_render import BatchRenderer
+    from mvp.envs import TASKS, PixMCEnv  # first: sets MUJOCO_GL as the envs do
     from mvp.envs.render import make_renderer
 
     shown = max(args.sizes)

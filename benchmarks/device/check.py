@@ -7,6 +7,8 @@ PixMC's GPU paths do on a lent machine and writes one JSON.
 Measured (each stage's figures, its seconds and, on a GPU, its peak GPU memory):
 - gl: the OpenGL vendor / renderer / version the env's frames are drawn with;
 - env: env-steps/s of FrankaReach at 64 and 224 px for 1 / 8 / 14 render worker threads;
+- batch_render: env-steps/s of FrankaReach at 64 and 224 px with 1,024 and 4,096 envs, MuJoCo's
+  renderer and the batched one (`renderer="batch"`, on NVIDIA's EGL there), 14 workers;
 - encoder: frozen ViT-S/16 at 224 px and ViT-Ti/16 at 64 px, images/s in fp32 and bf16;
 - train: `mvp bench train --obs pixels` at 224 px with ViT-S, 256 and 1024 envs (the training
   loop's env-steps/s, env-only and encoder-only rates);
@@ -35,6 +37,8 @@ FULL = {
     "env_workers": (1, 8, 14),
     "env_envs": 256,
     "env_seconds": 3.0,
+    "batch_envs": (1024, 4096),
+    "batch_workers": (14,),
     "encoders": ("vit_small_patch16.random@224", "vit_tiny_patch16.random@64"),
     "encoder_batches": (256,),
     "train_envs": (256, 1024),
@@ -48,6 +52,8 @@ DRY = {
     "env_workers": (1, 2),
     "env_envs": 4,
     "env_seconds": 0.3,
+    "batch_envs": (4,),
+    "batch_workers": (2,),
     "encoders": ("vit_tiny_patch16.random@32",),
     "encoder_batches": (4,),
     "train_envs": (4,),
@@ -102,6 +108,22 @@ def _env(p: dict, out: str) -> list[dict]:
         seconds=p["env_seconds"],
         reference_envs=p["env_envs"],
         workers=p["env_workers"],
+        out=out,
+    )
+    return run(cfg)["rows"]
+
+
+def _batch_render(p: dict, out: str) -> list[dict]:
+    from mvp.bench.env import EnvBenchConfig, run
+
+    cfg = EnvBenchConfig(
+        tasks=("FrankaReach",),
+        num_envs=p["batch_envs"],
+        image_sizes=p["env_sizes"],
+        seconds=p["env_seconds"],
+        reference_envs=min(64, max(p["batch_envs"])),
+        workers=p["batch_workers"],
+        renderers=("mujoco", "batch"),
         out=out,
     )
     return run(cfg)["rows"]
@@ -204,7 +226,7 @@ def main() -> None:
         "--stages",
         nargs="*",
         default=None,
-        help="only these stages (gl env encoder train mae torchrun)",
+        help="only these stages (gl env batch_render encoder train mae torchrun)",
     )
     args = parser.parse_args()
     device = "cpu" if args.cpu else "cuda"
@@ -220,12 +242,15 @@ def main() -> None:
         "sizes": {k: list(v) if isinstance(v, tuple) else v for k, v in p.items()},
         "stages": {},
     }
-    wanted = set(args.stages or ("gl", "env", "encoder", "train", "mae", "torchrun"))
+    wanted = set(
+        args.stages or ("gl", "env", "batch_render", "encoder", "train", "mae", "torchrun")
+    )
     with tempfile.TemporaryDirectory() as tmp:
         scratch = os.path.join(tmp, "bench.json")
         stages = {
             "gl": lambda: _gl(),
             "env": lambda: _env(p, scratch),
+            "batch_render": lambda: _batch_render(p, scratch),
             "encoder": lambda: _encoder(p, device, scratch),
             "train": lambda: _train(p, device, scratch),
             "mae": lambda: _mae(p, device, scratch),

@@ -19,7 +19,8 @@ python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
   --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 \
   --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d .device/whl \
   "mujoco==$mj" "mujoco-core==$mj" glfw pyopengl \
-  gymnasium farama-notifications tyro docstring-parser typeguard shtab fast-simplification
+  gymnasium farama-notifications tyro docstring-parser typeguard shtab fast-simplification \
+  moderngl glcontext
 # The GL loaders (libEGL with glvnd), unpacked there before anything renders.
 o='-oAPT::Architecture=amd64 -oAPT::Architectures=amd64 -oDir::State::Lists=/tmp/amd64'
 mkdir -p /tmp/amd64/partial

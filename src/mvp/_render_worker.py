@@ -38,7 +38,7 @@ def _child(argv: list[str]) -> None:
         if setup.get("renderer", "mujoco") == "batch":
             from mvp._batch_render import BatchRenderer  # moderngl: only where it draws
 
-            batch = BatchRenderer(model, setup["camera"], h, w, n)
+            batch = BatchRenderer(model, setup["camera"], h, w, setup.get("batch_envs", n))
             info = batch.gl_info()
         else:
             renderer = mujoco.Renderer(model, h, w)

@@ -106,6 +106,9 @@ class RenderProcesses:
                     "camera": camera,
                     "cull": cull,
                     "renderer": renderer,
+                    # the most envs one request names: the env splits its envs (and any subset
+                    # of them) evenly over the processes
+                    "batch_envs": -(-num_envs // workers),
                 }
             )
             self._procs: list[tuple[subprocess.Popen, Connection, Connection]] = []
