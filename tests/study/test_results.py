@@ -73,7 +73,7 @@ def test_a_table_is_written_between_its_markers_and_checked(tmp_path, capsys) ->
     _record(tmp_path / "runs" / "a-s1.json", 1, 0.9)
     with pytest.raises(SystemExit):
         main(["report", "results", "--manifest", str(manifest), "--check"])
-    assert "the tables t differ from what the records say" in capsys.readouterr().err
+    assert "(and quoted figures) t differ from what the records" in capsys.readouterr().err
     page.write_text("no markers here\n")
     with pytest.raises(StudyError, match="needs the markers <!-- results:t --> and"):
         write_results(str(manifest))
@@ -142,3 +142,23 @@ def test_variants_and_imitation_tables_are_written_from_their_records(tmp_path) 
     manifest.write_text('[[table]]\nid = "b"\nkind = "bc"\n')
     with pytest.raises(StudyError, match="a bc table names its task columns"):
         write_results(str(manifest))
+
+
+def test_a_quoted_figure_is_written_from_its_records_on_its_own_page(tmp_path) -> None:
+    (tmp_path / "runs").mkdir()
+    _record(tmp_path / "runs" / "a-s0.json", 0, 0.5)
+    _record(tmp_path / "runs" / "a-s1.json", 1, 0.7)
+    (tmp_path / "results.toml").write_text(
+        'page = "page.md"\nrecords = "runs"\n'
+        '[[quote]]\nid = "q"\npage = "README.md"\nrecords = ["a-s0", "a-s1"]\n'
+    )
+    (tmp_path / "page.md").write_text("no tables\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("It reaches <!-- results:q -->0.9<!-- /results:q --> success.\n")
+    assert write_results(str(tmp_path / "results.toml"), check=True) == (False, ["q"])
+    write_results(str(tmp_path / "results.toml"))
+    assert readme.read_text() == "It reaches <!-- results:q -->0.600<!-- /results:q --> success.\n"
+    assert write_results(str(tmp_path / "results.toml"), check=True) == (True, [])
+    readme.write_text("It reaches 0.600 success.\n")
+    with pytest.raises(StudyError, match="README.md needs the markers <!-- results:q -->"):
+        write_results(str(tmp_path / "results.toml"))

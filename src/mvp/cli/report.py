@@ -41,7 +41,8 @@ class ResultsReportConfig:
     manifest: str = "docs/results.toml"
     """The results manifest (TOML): the page, the records folder, the tables."""
     check: bool = False
-    """Write nothing; exit 1 where the page's tables differ from what the records say."""
+    """Write nothing; exit 1 where the page's tables (or the quoted figures) differ from what
+    the records say."""
 
 
 def main_results(cfg: ResultsReportConfig) -> None:
@@ -52,9 +53,10 @@ def main_results(cfg: ResultsReportConfig) -> None:
     same, stale = write_results(cfg.manifest, check=cfg.check)
     if cfg.check and not same:
         print(
-            f"mvp report results: the tables {', '.join(stale)} differ from what the records "
-            f"say; run `mvp report results --manifest {cfg.manifest}` and commit the page",
+            f"mvp report results: the tables (and quoted figures) {', '.join(stale)} differ from "
+            f"what the records say; run `mvp report results --manifest {cfg.manifest}` and "
+            "commit the pages",
             file=sys.stderr,
         )
         raise SystemExit(1)
-    print("up to date" if same else f"wrote the tables {', '.join(stale)}")
+    print("up to date" if same else f"wrote the tables (and quoted figures) {', '.join(stale)}")

@@ -28,6 +28,15 @@ and the variants record `mvp eval --variants` wrote, docs/runs/<name>.json: a co
 and `kind = "bc"` (a row per encoder and demo count of an imitation study's record, `encoder`
 and `demos` naming the row, `tasks` the columns: each cell the mean success over its seeds with
 its bootstrap interval, as the study's own report gives it).
+
+A figure quoted in prose (the README's, say) is a `[[quote]]`: the mean eval success of its
+records, written between inline markers `<!-- results:ID -->0.420<!-- /results:ID -->` of its
+`page` (default: the manifest's page), checked like the tables.
+
+    [[quote]]
+    id = "readme-pixels-mae"
+    page = "README.md"
+    records = ["FrankaReach-v1-pixels-maepixmc-lrpreset-s0", "..."]
 """
 
 from __future__ import annotations
@@ -89,10 +98,18 @@ KINDS = ("runs", "variants", "bc")
 
 
 @dataclass
+class Quote:
+    id: str
+    page: str
+    records: list[str]
+
+
+@dataclass
 class Manifest:
     page: str
     records: str
     tables: list[Table]
+    quotes: list[Quote] = field(default_factory=list)
 
 
 def load_manifest(path: str) -> Manifest:
@@ -139,10 +156,22 @@ def load_manifest(path: str) -> Manifest:
         if kind != "runs" and any(len(r.records) != 1 for r in rows):
             raise StudyError(f"{path}: table {tid}: each row of a {kind} table names one record")
         tables.append(Table(tid, list(t.get("columns", [])), rows, kind, list(t.get("tasks", []))))
+    page = os.path.join(root, data.get("page", "docs/results.md"))
+    quotes = []
+    for q in data.get("quote", []):
+        qid = q.get("id", "")
+        if not qid or qid in seen:
+            raise StudyError(f"{path}: every [[quote]] needs its own id (got {qid!r})")
+        seen.add(qid)
+        if not q.get("records"):
+            raise StudyError(f"{path}: quote {qid} names its records")
+        quote_page = os.path.join(root, q["page"]) if q.get("page") else page
+        quotes.append(Quote(qid, quote_page, list(q["records"])))
     return Manifest(
-        page=os.path.join(root, data.get("page", "docs/results.md")),
+        page=page,
         records=os.path.join(root, data.get("records", "docs/runs")),
         tables=tables,
+        quotes=quotes,
     )
 
 
@@ -377,8 +406,39 @@ def _markers(tid: str) -> tuple[str, str]:
     return f"<!-- results:{tid} -->", f"<!-- /results:{tid} -->"
 
 
+def quote_text(quote: Quote, records_dir: str) -> str:
+    """The quote's figure: its records' mean eval success."""
+    rates = []
+    for name in quote.records:
+        path = os.path.join(records_dir, name + ".json")
+        try:
+            run = _Run(name, load_record(path))
+        except (OSError, RecordError) as err:
+            raise StudyError(f"quote {quote.id}: {path}: {err}") from err
+        if run.success is None:
+            raise StudyError(f"quote {quote.id}: {name} was not evaluated")
+        rates.append(run.success)
+    return f"{statistics.fmean(rates):.3f}"
+
+
+def _quote_page(manifest: Manifest, page: str, text: str) -> str:
+    """`text` (of `page`) with every quote of that page written between its markers."""
+    for quote in (q for q in manifest.quotes if q.page == page):
+        begin, end = _markers(quote.id)
+        if text.count(begin) != 1 or text.count(end) != 1:
+            raise StudyError(
+                f"{page} needs the markers {begin} and {end} once each (the figure {quote.id} "
+                "goes between them)"
+            )
+        head, rest = text.split(begin)
+        _, tail = rest.split(end)
+        text = f"{head}{begin}{quote_text(quote, manifest.records)}{end}{tail}"
+    return text
+
+
 def render_page(manifest: Manifest, text: str) -> str:
     """The page `text` with every table of the manifest written between its markers."""
+    text = _quote_page(manifest, manifest.page, text)
     for table in manifest.tables:
         begin, end = _markers(table.id)
         if text.count(begin) != 1 or text.count(end) != 1:
@@ -403,11 +463,23 @@ def write_results(manifest_path: str, check: bool = False) -> tuple[bool, list[s
     except OSError as err:
         raise StudyError(f"cannot read {manifest.page}: {err}") from err
     new = render_page(manifest, text)
+    pages = {manifest.page: (text, new)}
+    for other in sorted({q.page for q in manifest.quotes} - {manifest.page}):
+        try:
+            with open(other) as f:
+                old = f.read()
+        except OSError as err:
+            raise StudyError(f"cannot read {other}: {err}") from err
+        pages[other] = (old, _quote_page(manifest, other, old))
     stale = []
-    for table in manifest.tables:
-        begin, end = _markers(table.id)
-        if text.split(begin)[1].split(end)[0] != new.split(begin)[1].split(end)[0]:
-            stale.append(table.id)
-    if not check and new != text:
-        write_text_atomic(manifest.page, new)
-    return new == text, stale
+    for item in [*manifest.tables, *manifest.quotes]:
+        begin, end = _markers(item.id)
+        page = manifest.page if isinstance(item, Table) else item.page
+        old, now = pages[page]
+        if old.split(begin)[1].split(end)[0] != now.split(begin)[1].split(end)[0]:
+            stale.append(item.id)
+    if not check:
+        for page, (old, now) in pages.items():
+            if now != old:
+                write_text_atomic(page, now)
+    return all(old == now for old, now in pages.values()), stale
