@@ -71,3 +71,17 @@ def test_bench_env_writes_json(tmp_path) -> None:
         ("pixels32", True),
         ("pixels32-nocull", False),
     ]
+
+
+def test_the_train_bench_takes_mvp_trains_encoder_flags() -> None:
+    """The bench's encoder flags are EncoderSettings': `--encoder-random` and the others reach
+    the run it builds, and are checked the same way."""
+    from mvp.bench.train import TrainBenchConfig, _train_config
+
+    cfg = TrainBenchConfig(obs="pixels", encoder_random=True, encoder_readout="mean")
+    run = _train_config(cfg, "")
+    assert run.encoder == "vit_tiny_patch16.random" and run.encoder_random
+    assert run.encoder_readout == "mean"
+    assert _train_config(TrainBenchConfig(obs="state"), "").encoder == ""
+    with pytest.raises(ValueError, match="--encoder-dtype 'fp16': choose one of auto, fp32"):
+        TrainBenchConfig(encoder_dtype="fp16")

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from mvp.bench.common import machine, peak_rss_mib, sync, write_result
+from mvp.encoders.settings import EncoderSettings, encoder_settings
 from mvp.envs import PixMCEnv
 from mvp.envs.core import IMAGE_SIZE
 from mvp.rl.config import TrainConfig, obs_keys
@@ -26,8 +27,9 @@ from mvp.runs.checks import check_numbers
 
 
 @dataclass
-class TrainBenchConfig:
-    """Benchmark PPO training throughput against its parts, in one run."""
+class TrainBenchConfig(EncoderSettings):
+    """Benchmark PPO training throughput against its parts, in one run. The frozen encoder's
+    flags are `mvp train`'s (mvp.encoders.settings.EncoderSettings)."""
 
     task: str = "FrankaReach"
     """Task to train on."""
@@ -43,10 +45,6 @@ class TrainBenchConfig:
     """Frozen encoder for pixels (a registered name or a checkpoint file)."""
     image_size: int = IMAGE_SIZE
     """Wrist-camera (and encoder input) side for pixels."""
-    encoder_dtype: Literal["auto", "fp32", "bf16"] = "auto"
-    """Frozen-encoder precision."""
-    encoder_compile: bool = False
-    """The frozen encoder through `torch.compile` (`mvp train --encoder-compile`)."""
     unfreeze: bool = False
     """Train the encoder end to end (pixels only): the update runs the ViT forward and backward."""
     rollout_threads: int = 1
@@ -59,6 +57,7 @@ class TrainBenchConfig:
     """Where the JSON results are written."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         check_numbers(
             self,
             positive=("num_envs", "iterations", "steps_per_iteration", "image_size"),
@@ -76,9 +75,7 @@ def _train_config(cfg: TrainBenchConfig, run_dir: str) -> TrainConfig:
         progress=False,
         tensorboard=False,
         image_size=cfg.image_size,
-        encoder=cfg.encoder if cfg.obs == "pixels" else "",
-        encoder_dtype=cfg.encoder_dtype,
-        encoder_compile=cfg.encoder_compile,
+        **encoder_settings(cfg, pixels=cfg.obs == "pixels"),
         unfreeze=cfg.unfreeze,
         device=cfg.device,
         rollout_threads=cfg.rollout_threads,

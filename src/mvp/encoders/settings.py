@@ -3,6 +3,7 @@ set of flags, their checks, and the one call that loads the encoder they name.""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 from typing import Any
@@ -87,3 +88,11 @@ class EncoderSettings:
             readout=self.encoder_readout,  # type: ignore[arg-type]
             **kwargs,
         )
+
+
+def encoder_settings(settings: EncoderSettings, pixels: bool = True) -> dict[str, Any]:
+    """`settings`' encoder fields as keywords for another EncoderSettings (a bench's for the run
+    it builds); with `pixels` False, none (a state run reads no encoder)."""
+    if not pixels:
+        return {}
+    return {f.name: getattr(settings, f.name) for f in dataclasses.fields(EncoderSettings)}
