@@ -148,6 +148,9 @@ def main(cfg: QuickstartConfig) -> None:
             ppo,
             "--seed",
             s,
+            # the batched renderer where it can draw the scene (the same frames, faster)
+            "--renderer",
+            "auto",
             *bar,
         ],
     )
