@@ -573,7 +573,7 @@ def test_a_pixel_runs_record_stands_for_it_only_with_the_studys_settings(tmp_pat
         write_run_record(tmp_path, run, cfg, evaluated)
         return recorded(str(tmp_path), run.name, run.train_argv(""))
 
-    assert record(dataclasses.replace(made, device="cuda", rollout_threads=0))
+    assert record(dataclasses.replace(made, device="cuda", rollout_threads=0, renderer="batch"))
     assert not record(made, evaluated=False)
     for change, message in (
         ({"encoder_random": False}, "encoder_random False, the study's True"),

@@ -381,9 +381,10 @@ _UNCHECKED = (
     "tensorboard",
     "progress",
     "rollout_threads",
+    "renderer",
 )
 """Run settings a record need not share with the study's command: where and on what it ran,
-how it logged (none changes what was learned)."""
+how it logged, which renderer drew its (the same) frames: none changes what was learned."""
 
 
 def _comparable(cfg: Any) -> dict[str, Any]:
