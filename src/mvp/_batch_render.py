@@ -398,7 +398,7 @@ class BatchRenderer:
         self.model, self.height, self.width = model, height, width
         self.culler = FrustumCuller(model, camera, height, width)  # its planes and bounds
         self.cam = self.culler.cam
-        self._check(model, mujoco)
+        self._check(model, mujoco, self.cam)
         self.cols = max(1, math.ceil(math.sqrt(max_envs)))
         self.rows = max(1, math.ceil(max_envs / self.cols))
         self.max_envs = max_envs
@@ -490,20 +490,22 @@ class BatchRenderer:
         self.model, self.height, self.width = model, height, width
         self.culler = FrustumCuller(model, camera, height, width)
         self.cam = self.culler.cam
-        self._check(model, mujoco)
+        self._check(model, mujoco, self.cam)
         self._items(model, mujoco)
         self._lights(model, mujoco)
 
     @staticmethod
-    def _check(model: Any, mujoco: Any) -> None:
+    def _check(model: Any, mujoco: Any, cam: int) -> None:
         why = []
+        if int(model.cam_projection[cam]) != int(mujoco.mjtProjection.mjPROJ_PERSPECTIVE):
+            why.append("an orthographic camera")
         if model.vis.quality.shadowsize > 0 and np.any(model.light_castshadow):
             why.append("shadows (visual.quality.shadowsize > 0 and a light casts them)")
         if model.nmat and np.any(model.mat_reflectance > 0):
             why.append("reflections (a material with reflectance > 0)")
         if model.vis.quality.offsamples > 0:
             why.append("multisampling (visual.quality.offsamples > 0)")
-        if model.cam_projection.size and np.any(model.cam_sensorsize):
+        if np.any(model.cam_sensorsize[cam]):
             why.append("camera intrinsics (sensorsize)")
         if any(int(t) == int(mujoco.mjtTexture.mjTEXTURE_SKYBOX) for t in model.tex_type):
             why.append("a skybox")

@@ -133,6 +133,11 @@ def test_scenes_it_cannot_draw_the_same_are_refused() -> None:
         ),
         "transparent": model('<geom size="0.1" rgba="1 0 0 0.5"/>'),
         "mjGEOM_CAPSULE": model('<geom type="capsule" size="0.1 0.2"/>'),
+        "orthographic": mujoco.MjModel.from_xml_string(
+            '<mujoco><visual><quality offsamples="0"/></visual><worldbody>'
+            '<camera name="c" pos="0 0 2" projection="orthographic" fovy="1"/>'
+            '<geom size="0.1"/></worldbody></mujoco>'
+        ),
     }
     for what, m in cases.items():
         with pytest.raises(UnsupportedScene, match=f"{what}.*renderer='mujoco'"):
