@@ -3,12 +3,14 @@ framebuffer, every geom one instanced draw over the envs that see it, one readba
 
 What it draws is what MuJoCo's own renderer (`mjr_render`, fixed-function OpenGL) draws for the
 scenes of PixMC's `fast` visual mode, reproduced in GLSL: the same triangles (MuJoCo's own
-tessellation of spheres, capsules, cylinders, boxes and planes; meshes with MuJoCo's normals), the
+tessellation of spheres, boxes and planes; meshes with MuJoCo's normals), the
 same per-vertex lighting (the fixed-function equation with a local viewer: the headlight and the
 model's lights, spot cone and attenuation included), the same materials (ambient and diffuse from
 the geom's colour, specular grey, shininess x 128, emission) and the floor's texture. It does not
 draw shadows, reflections, fog, haze, skyboxes, transparency, text or decorations: a model that
-needs them is refused (`UnsupportedScene`), so that the frames never silently differ. The frames
+needs them is refused (`UnsupportedScene`), so that the frames never silently differ. One case
+cannot be told from the model: a camera below a plane (MuJoCo then draws the plane from behind,
+transparent; here it is culled, as a PixMC wrist camera never goes below the floor). The frames
 check (tests/envs/test_batch_render.py) compares it with MuJoCo's renderer on every task.
 
 Each env's tile is clipped to its own view (`gl_ClipDistance`), so a triangle outside one env's
@@ -22,6 +24,7 @@ Imports numpy, mujoco and moderngl only: it runs in the render worker processes
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,12 +37,34 @@ class UnsupportedScene(ValueError):
     """The model draws something the batched renderer does not reproduce."""
 
 
-def _shade(lights: list[str]) -> str:
+def _glsl(value: Any) -> str:
+    """A GLSL literal of a float or a vector of 2-4 floats."""
+    if isinstance(value, (int, float)):
+        return repr(float(value))
+    return f"vec{len(value)}(" + ", ".join(repr(float(v)) for v in value) + ")"
+
+
+def _constants(values: dict[str, Any]) -> str:
+    """The lights' values as GLSL constants (arrays of one entry per light): uniforms would be
+    trimmed by the compiler to the entries the shader reads."""
+    out = []
+    for name, value in values.items():
+        if isinstance(value, list):
+            kind = "float" if isinstance(value[0], (int, float)) else f"vec{len(value[0])}"
+            items = ", ".join(_glsl(v) for v in value)
+            out.append(f"const {kind} {name}[{len(value)}] = {kind}[{len(value)}]({items});")
+        else:
+            out.append(f"const vec{len(value)} {name} = {_glsl(value)};")
+    return "\n".join(out) + "\n"
+
+
+def _shade(lights: list[str], values: dict[str, Any]) -> str:
     """GLSL: `vec4 shade(vec3 eye, vec3 n)`, the fixed-function lighting of a vertex at eye-space
     position `eye` with unit normal `n` (local viewer; colour material: ambient = diffuse =
     mat_ambient), for lights `lights` in order: "head" (the headlight: directional, from the
-    viewer), "dir" (a model's directional light) or "spot". Model light k's eye-space position
-    and spot direction are LP{k} and LD{k}, defined by the caller. Each light written out."""
+    viewer), "dir" (a model's directional light) or "spot", whose colours, attenuation and cones
+    are `values` (BatchRenderer._lights). Model light k's eye-space position and spot direction
+    are LP{k} and LD{k}, defined by the caller. Each light written out."""
     terms = []
     for k, kind in enumerate(lights):
         if kind == "head":
@@ -53,10 +78,13 @@ def _shade(lights: list[str]) -> str:
                 f"    vec3 L{k} = d{k} / dist{k};\n"
                 f"    float att{k} = 1.0 / dot(light_atten[{k}], "
                 f"vec3(1.0, dist{k}, dist{k} * dist{k}));\n"
-                f"    float cs{k} = dot(-L{k}, normalize(LD{k}));\n"
-                f"    att{k} *= cs{k} >= light_cutoff[{k}] ? "
-                f"pow(max(cs{k}, 0.0), light_exponent[{k}]) : 0.0;"
             )
+            if values["light_cutoff"][k] > -1.5:  # a cone (else OpenGL's 180: none, no exponent)
+                where += (
+                    f"\n    float cs{k} = dot(-L{k}, normalize(LD{k}));\n"
+                    f"    att{k} *= cs{k} >= light_cutoff[{k}] ? "
+                    f"pow(max(cs{k}, 0.0), light_exponent[{k}]) : 0.0;"
+                )
         terms.append(
             f"""    {where}
     float ndl{k} = dot(n, L{k});
@@ -68,22 +96,16 @@ def _shade(lights: list[str]) -> str:
     }}
     c += att{k} * t{k};"""
         )
-    nl = max(1, len(lights))
     return (
-        f"""
+        """
 uniform vec4 mat_ambient;  // ambient = diffuse = the geom's rgba (colour material)
 uniform vec4 mat_specular;
 uniform vec4 mat_emission;
 uniform float mat_shininess;
-uniform vec4 light_ambient[{nl}];
-uniform vec4 light_diffuse[{nl}];
-uniform vec4 light_specular[{nl}];
-uniform vec3 light_atten[{nl}];   // constant, linear, quadratic
-uniform float light_cutoff[{nl}]; // cos of the cone's half angle
-uniform float light_exponent[{nl}];
-uniform vec4 global_ambient;
-
-vec4 shade(vec3 eye, vec3 n) {{
+"""
+        + _constants(values)
+        + """
+vec4 shade(vec3 eye, vec3 n) {
     vec3 V = normalize(-eye);  // local viewer
     vec4 c = mat_emission + global_ambient * mat_ambient;
 """
@@ -179,7 +201,7 @@ void main() {
 """
 
 
-def _shaders(lights: list[str], floor: bool) -> tuple[str, str]:
+def _shaders(lights: list[str], values: dict[str, Any], floor: bool) -> tuple[str, str]:
     """The vertex and fragment shaders of geoms (lit per vertex, as MuJoCo lights them) or, with
     `floor`, of a plane: drawn as a few large quads, each pixel given the colour Gouraud shading
     of MuJoCo's grid of quads would give it (the grid cell's triangle, its three corners lit and
@@ -192,7 +214,7 @@ def _shaders(lights: list[str], floor: bool) -> tuple[str, str]:
             _COMMON
             + inputs
             + defs
-            + _shade(lights)
+            + _shade(lights, values)
             + """
 out vec4 v_color;
 void main() {
@@ -234,7 +256,7 @@ void main() {
         "flat in vec4 f_mv0;\nflat in vec4 f_mv1;\nflat in vec4 f_mv2;\n"
         + flat_in
         + defs
-        + _shade(lights)
+        + _shade(lights, values)
         + _FLOOR_MAIN
     )
     return vertex, fragment
@@ -387,6 +409,10 @@ def _layout(program: Any, buffer: Any, fmt: str, names: list[str]) -> tuple:
     return (buffer, " ".join(out) + divisor, *keep)
 
 
+_MAX_FRAMEBUFFER = 16384
+"""The largest framebuffer side (llvmpipe's, and common GPUs')."""
+
+
 class BatchRenderer:
     """Frames of `camera` at `height` x `width` for up to `max_envs` envs of `model`, drawn in
     one pass: `render(poses)` after `pose(data, slot)` for each env."""
@@ -402,17 +428,41 @@ class BatchRenderer:
         self.cols = max(1, math.ceil(math.sqrt(max_envs)))
         self.rows = max(1, math.ceil(max_envs / self.cols))
         self.max_envs = max_envs
+        if max(self.cols * width, self.rows * height) > _MAX_FRAMEBUFFER:
+            raise UnsupportedScene(
+                f"{max_envs} envs of {width} x {height} px need a framebuffer of "
+                f"{self.cols * width} x {self.rows * height} px, more than {_MAX_FRAMEBUFFER}: "
+                "use more render processes (num_workers) or renderer='mujoco'"
+            )
         items, verts, index = self._items(model, mujoco)
         self.items = items
-        light_uniforms = self._lights(model, mujoco)
-        self.ctx = ctx = moderngl.create_standalone_context(backend="egl")
+        light_values = self._lights(model, mujoco)
+        # the EGL device MuJoCo's renderer would take (MUJOCO_EGL_DEVICE_ID: a GPU's index)
+        device = int(os.environ.get("MUJOCO_EGL_DEVICE_ID", "0") or 0)
+        self.ctx = ctx = moderngl.create_standalone_context(backend="egl", device_index=device)
+        try:
+            self._setup(model, items, verts, index, light_values, max_envs)
+        except BaseException:
+            ctx.release()
+            raise
+
+    def _setup(
+        self,
+        model: Any,
+        items: list[_Item],
+        verts: np.ndarray,
+        index: np.ndarray,
+        light_values: dict[str, Any],
+        max_envs: int,
+    ) -> None:
+        """The programs, buffers, vertex arrays, framebuffer and textures on `self.ctx`."""
+        import moderngl
+
+        ctx, width, height = self.ctx, self.width, self.height
         self.progs = []
         for kind in range(2):
-            vertex, fragment = _shaders(self.light_kinds, floor=kind == 1)
+            vertex, fragment = _shaders(self.light_kinds, light_values, floor=kind == 1)
             p = ctx.program(vertex_shader=vertex, fragment_shader=fragment)
-            for name, value in light_uniforms.items():
-                if name in p:
-                    p[name].value = value
             p["proj"].write(self._projection(model).T.copy().tobytes())  # column-major
             p["grid"].value = (float(self.cols), float(self.rows))
             if "tex" in p:
@@ -473,8 +523,9 @@ class BatchRenderer:
         self._center = np.array([it.center for it in items])  # (items, 3)
         self._radius = np.array([it.radius for it in items])
         # Planes last: the depth test then rejects the floor's pixels behind what stands on it
-        # before they are shaded (their shading is the costly part), and MuJoCo's scene order
-        # otherwise (equal depths resolve the same way: the later fragment wins).
+        # before they are shaded (their shading is the costly part); MuJoCo's scene order
+        # otherwise. Where another surface lies exactly in a plane (a geom's face flat on the
+        # floor) the two z-fight in both renderers, and the winner of a tie can differ.
         self._order = [j for j, it in enumerate(items) if it.plane is None]
         self._order += [j for j, it in enumerate(items) if it.plane is not None]
         self._rank = np.empty(len(items), int)
@@ -509,6 +560,9 @@ class BatchRenderer:
             why.append("camera intrinsics (sensorsize)")
         if any(int(t) == int(mujoco.mjtTexture.mjTEXTURE_SKYBOX) for t in model.tex_type):
             why.append("a skybox")
+        srgb = int(mujoco.mjtColorSpace.mjCOLORSPACE_SRGB)
+        if model.ntex and any(int(c) == srgb for c in model.tex_colorspace):
+            why.append("sRGB textures (colorspace='sRGB')")
         for i in range(model.nlight):
             kind = int(model.light_type[i])
             if model.light_active[i] and kind not in (
@@ -640,8 +694,14 @@ class BatchRenderer:
                     ]
                 ).reshape(1, 4, 3)
                 tri = _quads(quad)
+                # MuJoCo 4.2's object-plane texgen for planes, in metres from the plane's
+                # corner: s = scl0 (x + size0) / 2, t = -scl1 (y - size1) / 2
                 tuv = np.stack(
-                    [0.5 * scl[0] * tri[..., 0] - 0.5, -0.5 * scl[1] * tri[..., 1] - 0.5], -1
+                    [
+                        0.5 * scl[0] * (tri[..., 0] + size[0]),
+                        -0.5 * scl[1] * (tri[..., 1] - size[1]),
+                    ],
+                    -1,
                 )
                 nor = np.broadcast_to(np.array([0.0, 0.0, 1.0]), tri.shape)
                 lo, hi = tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0)
@@ -674,8 +734,13 @@ class BatchRenderer:
             dif.append(model.light_diffuse[i])
             spe.append(model.light_specular[i])
             att.append((1.0, 0.0, 0.0) if directional else model.light_attenuation[i])
-            cut.append(-2.0 if directional else math.cos(math.radians(model.light_cutoff[i])))
-            exp.append(0.0 if directional else float(model.light_exponent[i]))
+            # OpenGL refuses a cutoff outside [0, 90] (but 180) and an exponent outside
+            # [0, 128], keeping its defaults (no cone, exponent 0): MuJoCo's frames then have
+            # none, and neither do these
+            cutoff, exponent = float(model.light_cutoff[i]), float(model.light_exponent[i])
+            cone = not directional and 0.0 <= cutoff <= 90.0
+            cut.append(math.cos(math.radians(cutoff)) if cone else -2.0)
+            exp.append(exponent if not directional and 0.0 <= exponent <= 128.0 else 0.0)
         if len(self._model_lights) > 3:
             raise UnsupportedScene("more than 3 model lights; use renderer='mujoco'")
         nl = max(1, len(amb))
@@ -715,6 +780,8 @@ class BatchRenderer:
 
     def pose(self, data: Any, slot: int) -> None:
         """Store env `slot`'s poses from `data` (after mj_kinematics or later)."""
+        if not 0 <= slot < self.max_envs:
+            raise ValueError(f"slot {slot}: this renderer holds {self.max_envs} envs (0 to n-1)")
         geoms, sites = self._geom_of, self._site_of
         g, s = geoms >= 0, sites >= 0
         self._xpos[slot, g] = data.geom_xpos[geoms[g]]
@@ -797,19 +864,25 @@ class BatchRenderer:
             self._inst[j].write(inst[starts[r] : ends[r]].tobytes())
             p = self.progs[it.kind]
             if it.plane is not None:
-                start, step, cells, half = it.plane
-                p["grid_start"].value = start
-                p["grid_step"].value = step
-                p["grid_cells"].value = cells
-                p["plane_size"].value = half
+                for name, value in zip(
+                    ("grid_start", "grid_step", "grid_cells", "plane_size"),
+                    it.plane,
+                    strict=True,
+                ):
+                    if name in p:
+                        p[name].value = value
             rgba = tuple(map(float, it.rgba))
-            p["mat_ambient"].value = rgba
-            p["mat_specular"].value = (it.specular, it.specular, it.specular, 1.0)
             e = it.emission
-            p["mat_emission"].value = (e * rgba[0], e * rgba[1], e * rgba[2], 1.0)
-            p["mat_shininess"].value = it.shininess * 128.0
+            for name, value in (
+                ("mat_ambient", rgba),
+                ("mat_specular", (it.specular, it.specular, it.specular, 1.0)),
+                ("mat_emission", (e * rgba[0], e * rgba[1], e * rgba[2], 1.0)),
+                ("mat_shininess", it.shininess * 128.0),
+                ("textured", it.texid >= 0),
+            ):
+                if name in p:  # (a scene without lights reads no specular terms)
+                    p[name].value = value
             textured = it.texid >= 0
-            p["textured"].value = textured
             if textured:
                 self._textures[it.texid].use(0)
             self._vaos[j].render(

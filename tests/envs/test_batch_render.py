@@ -187,8 +187,10 @@ def test_a_training_run_with_the_batched_renderer_says_so_and_resumes_under_the_
     )
     assert train(cfg)["renderer"] == "mujoco"
     resumed = TrainConfig(resume=str(tmp_path), iterations=2, renderer="batch", progress=False)
-    summary = train(resumed)
-    assert summary["iterations"] == 2 and summary["renderer"] == "batch"
+    assert train(resumed)["renderer"] == "batch"
+    back = TrainConfig(resume=str(tmp_path), iterations=3, renderer="mujoco", progress=False)
+    summary = train(back)  # and back to MuJoCo's: the way out where the batched one fails
+    assert summary["iterations"] == 3 and summary["renderer"] == "mujoco"
 
 
 def test_the_env_bench_takes_renderers_by_name() -> None:
@@ -197,3 +199,98 @@ def test_the_env_bench_takes_renderers_by_name() -> None:
     assert EnvBenchConfig(renderers=("mujoco", "batch")).renderers == ("mujoco", "batch")
     with pytest.raises(ValueError, match="--renderers must name one or more of mujoco, batch"):
         EnvBenchConfig(renderers=("opengl",))
+
+
+def _frames_both(xml: str, size: int = 32, n: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """MuJoCo's frames and the batched renderer's of camera `c` of `xml`, for `n` poses of its
+    free body."""
+    from mvp._batch_render import BatchRenderer
+
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    ref = make_renderer(model, size, size)
+    batch = BatchRenderer(model, "c", size, size, n)
+    want = []
+    try:
+        for slot, angle in enumerate(np.linspace(0.0, 1.2, n)):
+            data.qpos[:3] = (0.2 * np.cos(3 * angle), 0.2 * np.sin(3 * angle), 0.3)
+            data.qpos[3:7] = (np.cos(angle / 2), 0.0, np.sin(angle / 2), 0.0)
+            mujoco.mj_forward(model, data)
+            ref.update_scene(data, camera="c")
+            want.append(ref.render().copy())
+            batch.pose(data, slot)
+        got = batch.render(np.arange(n))
+    finally:
+        ref.close()
+        batch.close()
+    return np.array(want).astype(int), got.astype(int)
+
+
+_SCENE = """<mujoco><visual><quality offsamples="0"/>{headlight}</visual><asset>
+  <texture name="t" type="2d" builtin="checker" width="64" height="64" rgb1="0.9 0.2 0.1"
+    rgb2="0.1 0.3 0.8"/>
+  <material name="floor" texture="t" texrepeat="{repeat}"/></asset><worldbody>{lights}
+  <camera name="c" pos="0.9 -0.9 1.2" xyaxes="0.7 0.7 0 -0.4 0.4 0.8"/>
+  <geom type="plane" size="1 1.5 0.1" material="floor"/>
+  <body><freejoint/><geom type="box" size="0.15 0.1 0.08" rgba="0.8 0.7 0.2 1"/>
+    <geom type="sphere" size="0.07" pos="0 0 0.15" rgba="0.3 0.8 0.4 1"/></body>
+</worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        {"lights": ""},  # the headlight only
+        {"lights": "", "headlight": '<headlight active="0"/>'},  # no light at all
+        {
+            "lights": '<light pos="0 0 2" dir="0 0 -1" castshadow="false"/>'
+            '<light directional="true" dir="0.3 0.2 -1" castshadow="false"/>'
+        },
+        {"lights": '<light pos="0 0 2" dir="0 0 -1" cutoff="100" castshadow="false"/>'},
+        {"lights": '<light pos="0 0 2" dir="0 0 -1" exponent="200" castshadow="false"/>'},
+        {
+            "lights": '<light pos="0 0 2" dir="0 0 -1" cutoff="30" castshadow="false"/>',
+            "repeat": "2 3",
+        },
+    ],
+)
+def test_batched_frames_are_mujocos_under_other_lights_and_textures(case: dict) -> None:
+    """Lights MuJoCo's PixMC scenes do not have (none, the headlight alone, a directional one
+    after a spot, a cone or exponent OpenGL refuses) and a floor texture whose repeat shows a
+    half-period shift: the same frames."""
+    _egl_or_skip()
+    xml = _SCENE.format(
+        headlight=case.get("headlight", ""),
+        repeat=case.get("repeat", "1 1"),
+        lights=case["lights"],
+    )
+    want, got = _frames_both(xml)
+    assert want.std() > 5
+    assert np.abs(got - want).mean(axis=(1, 2, 3)).max() < 0.3
+
+
+def test_auto_falls_back_to_mujocos_renderer_where_the_batched_one_cannot_start(
+    monkeypatch,
+) -> None:
+    """`auto` takes MuJoCo's renderer when the batched render processes fail to start (no EGL
+    context for it, a framebuffer too large...), and says why; `batch` itself does not."""
+    _egl_or_skip()
+    from mvp.envs import render_proc
+
+    real = render_proc.RenderProcesses
+
+    def failing(*args, renderer: str = "mujoco", **kwargs):
+        if renderer == "batch":
+            raise RenderBackendError("a render process could not start: no EGL context")
+        return real(*args, renderer=renderer, **kwargs)
+
+    monkeypatch.setattr(render_proc, "RenderProcesses", failing)
+    with PixMCEnv("FrankaReach", 2, obs=("pixels",), image_size=16, renderer="auto") as env:
+        env.reset(seed=0)
+        assert env.renderer_used == "mujoco"
+        assert "the batched renderer could not start: a render process" in env.renderer_note
+    with (
+        PixMCEnv("FrankaReach", 2, obs=("pixels",), image_size=16, renderer="batch") as env,
+        pytest.raises(RenderBackendError, match="no EGL context"),
+    ):
+        env.reset(seed=0)

@@ -162,3 +162,30 @@ def test_a_quoted_figure_is_written_from_its_records_on_its_own_page(tmp_path) -
     readme.write_text("It reaches 0.600 success.\n")
     with pytest.raises(StudyError, match="README.md needs the markers <!-- results:q -->"):
         write_results(str(tmp_path / "results.toml"))
+
+
+def test_a_variants_or_bc_table_refuses_what_it_cannot_read(tmp_path) -> None:
+    (tmp_path / "v.json").write_text(json.dumps([{"variant": "none"}]))  # no success_rate
+    manifest = tmp_path / "results.toml"
+    manifest.write_text(
+        'page = "page.md"\nrecords = "."\n[[table]]\nid = "v"\nkind = "variants"\n'
+        '[[table.rows]]\nlabel = "p"\nrecords = ["v"]\n'
+        # the manifest's own page, spelled another way, holds a quote too
+        '[[quote]]\nid = "q"\npage = "./page.md"\nrecords = ["a"]\n'
+    )
+    (tmp_path / "page.md").write_text(
+        "<!-- results:v -->\n<!-- /results:v -->\n<!-- results:q --><!-- /results:q -->\n"
+    )
+    _record(tmp_path / "a.json", 0, 0.25)
+    with pytest.raises(StudyError, match="a record lacks what a variants table reads"):
+        write_results(str(manifest))
+    (tmp_path / "v.json").write_text(
+        json.dumps([{"variant": "none", "success_rate": 0.5, "success_ci95": [0.4, 0.6]}])
+    )
+    write_results(str(manifest))  # one page, written once, with both
+    text = (tmp_path / "page.md").read_text()
+    assert "| p | 0.500 (0.40–0.60) |" in text and "-->0.250<!--" in text
+    assert write_results(str(manifest), check=True) == (True, [])
+    manifest.write_text('[[table]]\nid = "b"\nkind = "bc"\ntasks = ["T"]\ncolumns = ["task"]\n')
+    with pytest.raises(StudyError, match="a bc table has its own columns; remove `columns`"):
+        write_results(str(manifest))

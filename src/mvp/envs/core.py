@@ -613,16 +613,29 @@ class PixMCEnv:
             from mvp.envs.render_proc import RenderProcesses
 
             size, k = self.image_size, len(self._chunks)
-            procs = RenderProcesses(
-                self.model,
-                self.num_envs,
-                size,
-                size,
-                "wrist",
-                k,
-                cull=self.cull,
-                renderer=self.renderer_used,
-            )
+
+            def start(renderer: str) -> RenderProcesses:
+                return RenderProcesses(
+                    self.model,
+                    self.num_envs,
+                    size,
+                    size,
+                    "wrist",
+                    k,
+                    cull=self.cull,
+                    renderer=renderer,
+                )
+
+            try:
+                procs = start(self.renderer_used)
+            except RenderBackendError as err:
+                if self.renderer != "auto" or self.renderer_used != "batch":
+                    raise
+                # auto: MuJoCo's renderer where the batched one cannot start (no EGL context,
+                # a framebuffer too large for the envs of one process...)
+                self.renderer_used = "mujoco"
+                self.renderer_note = f"the batched renderer could not start: {err}"
+                procs = start("mujoco")
             procs.frames[:] = self._pixels
             self._render_procs, self._pixels = procs, procs.frames
             note_gl_info(procs.gl_info)

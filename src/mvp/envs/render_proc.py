@@ -153,7 +153,7 @@ class RenderProcesses:
                 f"a render process died ({how}) at {what}; its error, if any, is printed above"
             ) from None
         if kind == "error":
-            if what == "start":
+            if what == "start" and "renderer='mujoco'" not in payload:  # (not a scene refused)
                 payload += (
                     f". Install {GL_PACKAGES}, or choose the other backend with MUJOCO_GL=egl / "
                     "MUJOCO_GL=osmesa."

@@ -71,7 +71,7 @@ def make_run_env(cfg: TrainConfig, num_envs: int, seed: int, device: Any = "cpu"
         device=device,
         seed=seed,
         visual=cfg.visual,
-        renderer=cfg.renderer,
+        renderer=cfg.renderer or "mujoco",
     )
 
 

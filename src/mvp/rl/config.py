@@ -63,11 +63,12 @@ class TrainConfig(EncoderSettings):
     """Wrist-camera image side for `--obs pixels`."""
     visual: str = "fast"
     """Visual mode of the env (`fast` or `full`)."""
-    renderer: Literal["mujoco", "batch", "auto"] = "mujoco"
+    renderer: Literal["mujoco", "batch", "auto"] | None = None
     """How the wrist frames are drawn: `mujoco` (MuJoCo's renderer, a frame at a time) or
     `batch` (every env of a render process in one pass through EGL: the same pixels but for
     rare edge pixels, faster; docs/benchmarks.md) or `auto` (`batch` where it can draw the
-    scene, else `mujoco`). Pixels only; the one used is in the run's summary."""
+    scene, else `mujoco`); unset: `mujoco`, or on `--resume` the run's own. Pixels only; the one
+    used is in the run's summary."""
     unfreeze: bool = False
     """Train the encoder end to end with the policy (the paper's ablation; pixels only). The
     rollout then stores uint8 images (T x N x 3 x H x W bytes: 1.2 GB for 256 envs at 224 px)

@@ -70,7 +70,7 @@ class TaskSetup:
             tuple(cfg.task_options),
             cfg.image_size,
             cfg.visual,
-            cfg.renderer,
+            cfg.renderer or "mujoco",
         )
 
     def make_task(self, extra: Sequence[str] = ()) -> Task:

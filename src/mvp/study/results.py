@@ -153,10 +153,14 @@ def load_manifest(path: str) -> Manifest:
         ]
         if any(not r.records for r in rows):
             raise StudyError(f"{path}: table {tid}: every row names its records")
+        if kind != "runs" and t.get("columns"):
+            raise StudyError(
+                f"{path}: table {tid}: a {kind} table has its own columns; remove `columns`"
+            )
         if kind != "runs" and any(len(r.records) != 1 for r in rows):
             raise StudyError(f"{path}: table {tid}: each row of a {kind} table names one record")
         tables.append(Table(tid, list(t.get("columns", [])), rows, kind, list(t.get("tasks", []))))
-    page = os.path.join(root, data.get("page", "docs/results.md"))
+    page = os.path.realpath(os.path.join(root, data.get("page", "docs/results.md")))
     quotes = []
     for q in data.get("quote", []):
         qid = q.get("id", "")
@@ -165,7 +169,7 @@ def load_manifest(path: str) -> Manifest:
         seen.add(qid)
         if not q.get("records"):
             raise StudyError(f"{path}: quote {qid} names its records")
-        quote_page = os.path.join(root, q["page"]) if q.get("page") else page
+        quote_page = os.path.realpath(os.path.join(root, q["page"])) if q.get("page") else page
         quotes.append(Quote(qid, quote_page, list(q["records"])))
     return Manifest(
         page=page,
@@ -376,10 +380,20 @@ def _bc_markdown(table: Table, records_dir: str) -> str:
 
 def table_markdown(table: Table, records_dir: str) -> str:
     """The table's markdown from the records."""
-    if table.kind == "variants":
-        return _variants_markdown(table, records_dir)
-    if table.kind == "bc":
-        return _bc_markdown(table, records_dir)
+    if table.kind in ("variants", "bc"):
+        try:
+            if table.kind == "variants":
+                return _variants_markdown(table, records_dir)
+            return _bc_markdown(table, records_dir)
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            if isinstance(err, StudyError):
+                raise
+            raise StudyError(
+                f"table {table.id}: a record lacks what a {table.kind} table reads "
+                f"({type(err).__name__}: {err}); is it the record `mvp "
+                + ("eval --variants" if table.kind == "variants" else "study report")
+                + "` writes?"
+            ) from err
     lines = [
         "| " + " | ".join(COLUMNS[c] for c in table.columns) + " |",
         "|" + "---|" * len(table.columns),
