@@ -53,73 +53,56 @@ def _child(argv: list[str]) -> None:
         )
         return
     outbox.send_bytes(pickle.dumps(("ready", info)))
-    if batch is not None:
-        _serve_batch(inbox, outbox, model, data, state, frames, batch, mujoco)
-        return
     nq, nm, camera = model.nq, model.nmocap, setup["camera"]
+
+    def load(i: int) -> None:
+        """Env i's positions from the shared state into `data`."""
+        s = state[i]
+        data.qpos[:] = s[:nq]
+        if nm:
+            data.mocap_pos[:] = s[nq : nq + 3 * nm].reshape(nm, 3)
+            data.mocap_quat[:] = s[nq + 3 * nm :].reshape(nm, 4)
+
+    def draw_batch(ids: np.ndarray) -> None:
+        for slot, i in enumerate(ids):
+            load(i)
+            # what the frame needs of the kinematics: poses, then cameras and lights
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            mujoco.mj_camlight(model, data)
+            batch.pose(data, slot)
+        if len(ids):
+            frames[ids] = batch.render(np.arange(len(ids)))
+
+    def draw_each(ids: np.ndarray) -> None:
+        for i in ids:
+            load(i)
+            mujoco.mj_fwdPosition(model, data)
+            if culler is not None:
+                culler.cull(data)
+            renderer.update_scene(data, camera=camera)
+            renderer.render(out=frames[i])
+
     try:
-        while True:
-            try:
-                ids = np.frombuffer(inbox.recv_bytes(), dtype=np.int32)
-            except EOFError:
-                return
-            try:
-                for i in ids:
-                    s = state[i]
-                    data.qpos[:] = s[:nq]
-                    if nm:
-                        data.mocap_pos[:] = s[nq : nq + 3 * nm].reshape(nm, 3)
-                        data.mocap_quat[:] = s[nq + 3 * nm :].reshape(nm, 4)
-                    mujoco.mj_fwdPosition(model, data)
-                    if culler is not None:
-                        culler.cull(data)
-                    renderer.update_scene(data, camera=camera)
-                    renderer.render(out=frames[i])
-            except Exception:
-                outbox.send_bytes(pickle.dumps(("error", traceback.format_exc())))
-                continue
-            outbox.send_bytes(pickle.dumps(("ok", None)))
+        _serve(inbox, outbox, draw_batch if batch is not None else draw_each)
     finally:
-        renderer.close()
+        (batch if batch is not None else renderer).close()
 
 
-def _serve_batch(
-    inbox: Connection,
-    outbox: Connection,
-    model: Any,
-    data: Any,
-    state: np.ndarray,
-    frames: np.ndarray,
-    batch: Any,
-    mujoco: Any,
-) -> None:
-    """The request loop with the batched renderer: pose each requested env, draw them all."""
-    nq, nm = model.nq, model.nmocap
-    try:
-        while True:
-            try:
-                ids = np.frombuffer(inbox.recv_bytes(), dtype=np.int32)
-            except EOFError:
-                return
-            try:
-                for slot, i in enumerate(ids):
-                    s = state[i]
-                    data.qpos[:] = s[:nq]
-                    if nm:
-                        data.mocap_pos[:] = s[nq : nq + 3 * nm].reshape(nm, 3)
-                        data.mocap_quat[:] = s[nq + 3 * nm :].reshape(nm, 4)
-                    mujoco.mj_kinematics(model, data)
-                    mujoco.mj_comPos(model, data)
-                    mujoco.mj_camlight(model, data)
-                    batch.pose(data, slot)
-                if len(ids):
-                    frames[ids] = batch.render(np.arange(len(ids)))
-            except Exception:
-                outbox.send_bytes(pickle.dumps(("error", traceback.format_exc())))
-                continue
-            outbox.send_bytes(pickle.dumps(("ok", None)))
-    finally:
-        batch.close()
+def _serve(inbox: Connection, outbox: Connection, draw: Any) -> None:
+    """The request loop: each request an int32 array of env indices, answered "ok" once
+    `draw(ids)` has put their frames in the shared buffer (or with the error's traceback)."""
+    while True:
+        try:
+            ids = np.frombuffer(inbox.recv_bytes(), dtype=np.int32)
+        except EOFError:
+            return
+        try:
+            draw(ids)
+        except Exception:
+            outbox.send_bytes(pickle.dumps(("error", traceback.format_exc())))
+            continue
+        outbox.send_bytes(pickle.dumps(("ok", None)))
 
 
 def gl_strings() -> dict[str, str]:
