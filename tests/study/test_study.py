@@ -145,10 +145,48 @@ def test_an_encoder_entry_can_be_a_recipe_with_its_own_frames_budget_rate_and_fl
 
 
 def test_another_definition_is_not_run_into_a_study_folder(tmp_path) -> None:
-    prepare(parse_study(tiny()), str(tmp_path))
+    runs = prepare(parse_study(tiny()), str(tmp_path))
     prepare(parse_study(tiny(executor={"kind": "slurm"})), str(tmp_path))  # same runs
-    with pytest.raises(StudyError, match="another definition of study 'tiny' \\(changed: seeds"):
+    (tmp_path / "runs" / runs[0].name).mkdir(parents=True)
+    (tmp_path / "runs" / runs[0].name / "checkpoint.pt").write_bytes(b"learned")
+    with pytest.raises(
+        StudyError,
+        match=f"another definition of study 'tiny' \\(changed: seeds; it holds runs/{runs[0].name}/",
+    ):
         prepare(parse_study(tiny(seeds=[0, 1, 2])), str(tmp_path))
+    assert (tmp_path / "runs" / runs[0].name / "checkpoint.pt").read_bytes() == b"learned"
+
+
+def test_a_definition_that_learned_nothing_gives_its_folder_to_the_fixed_one(
+    tmp_path, capsys
+) -> None:
+    # A study whose args were wrong: every run failed before its first checkpoint, leaving
+    # logs, attempts and run folders without checkpoints. The fixed file runs in the same
+    # folder; what the failed definition left is kept aside.
+    runs = prepare(parse_study(tiny(args=["--num-envs", "0"])), str(tmp_path))
+    for sub, content in (("logs", "log"), ("attempts", "[]")):
+        (tmp_path / sub).mkdir()
+        (tmp_path / sub / f"{runs[0].name}.{sub}").write_text(content)
+    (tmp_path / "runs" / runs[0].name).mkdir(parents=True)
+    (tmp_path / "runs" / runs[0].name / "train.log").write_text("failed")
+    fixed = parse_study(tiny(args=["--num-envs", "4"]))
+    assert [r.name for r in prepare(fixed, str(tmp_path))] == [r.name for r in runs]
+    assert "changed: args" in capsys.readouterr().err
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["definition_hash"] == fixed.definition_hash()
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "logs").exists()
+    (aside,) = (tmp_path / "superseded").iterdir()
+    old = json.loads((aside / "manifest.json").read_text())
+    assert old["definition"]["args"] == ["--num-envs", "0"]
+    assert (aside / "runs" / runs[0].name / "train.log").read_text() == "failed"
+    assert (aside / "logs" / f"{runs[0].name}.logs").read_text() == "log"
+    prepare(fixed, str(tmp_path))  # the same definition again: nothing moves
+    assert len(list((tmp_path / "superseded").iterdir())) == 1
+    # Demonstrations count as learned (a BC study's collection): refused.
+    (tmp_path / "demos" / "FrankaReach-v1").mkdir(parents=True)
+    (tmp_path / "demos" / "FrankaReach-v1" / "episodes.npz").write_bytes(b"x")
+    with pytest.raises(StudyError, match="it holds demos/FrankaReach-v1/episodes.npz"):
+        prepare(parse_study(tiny()), str(tmp_path))
 
 
 @pytest.mark.slow

@@ -8,6 +8,7 @@ SLURM cluster (through submitit), resumable at any point.
         attempts/<run>.json  failed attempts of a run (exit status, the end of its stderr)
         logs/<run>.log       each run's stdout and stderr
         slurm/               submitit's job files (slurm executor)
+        superseded/<time>/   what an earlier definition that learned nothing left (`prepare`)
 
 A run is finished when its folder holds summary.json and eval.json. `mvp study run` skips
 finished runs, resumes killed ones from their checkpoints (`mvp train --resume`; a BC run,
@@ -18,9 +19,12 @@ process crashed (SIGSEGV, SIGBUS, SIGABRT, SIGILL, SIGFPE: e.g. a fault in the O
 is a failed attempt, recorded with the signal's name and retried at once. Run one at a time,
 a BC study's runs share processes (RUNS_PER_PROCESS); a failure in such a process is the
 attempt of the run it left unfinished. A study folder holds one definition: running another
-study file into it is refused. With a records folder (`--records`, PPO studies) a run whose
-record is there counts as done where its folder is gone, and each run finished writes its
-record there: a study carried across machines by its records (`recorded`).
+study file into it is refused while it holds anything a run learned (a checkpoint, a finished
+run, demonstrations); a folder whose runs all failed or never started (wrong `args`, say) is
+taken over by the new definition, what the old one left kept in superseded/<time>/. With a
+records folder (`--records`, PPO studies) a run whose record is there counts as done where its
+folder is gone, and each run finished writes its record there: a study carried across machines
+by its records (`recorded`).
 """
 
 from __future__ import annotations
@@ -90,21 +94,61 @@ def prepare(study: Study, study_dir: str) -> list[Run]:
     if os.path.isfile(path):
         with open(path) as f:
             old = json.load(f)
-        if old.get("definition_hash") != manifest["definition_hash"]:
-            changed = sorted(
-                k
-                for k in set(old.get("definition", {})) | set(manifest["definition"])
-                if old.get("definition", {}).get(k) != manifest["definition"].get(k)
-            )
+        if old.get("definition_hash") == manifest["definition_hash"]:
+            return runs
+        changed = sorted(
+            k
+            for k in set(old.get("definition", {})) | set(manifest["definition"])
+            if old.get("definition", {}).get(k) != manifest["definition"].get(k)
+        )
+        what = ", ".join(changed) or "the file"
+        held = _learned(study_dir)
+        if held:
             raise StudyError(
                 f"{study_dir} holds the runs of another definition of study "
-                f"{old.get('study')!r} (changed: {', '.join(changed) or 'the file'}); its runs "
-                "would be mixed with this one's: run it into another folder (--out)"
+                f"{old.get('study')!r} (changed: {what}; it holds {held[0]}"
+                f"{f' and {len(held) - 1} more' if len(held) > 1 else ''}); its runs would be "
+                "mixed with this one's: run it into another folder (--out)"
             )
-    else:
-        os.makedirs(study_dir, exist_ok=True)
-        write_text_atomic(path, json.dumps(manifest, indent=2) + "\n")
+        # Nothing learned is held (every run of the old definition failed or never started, as
+        # when a study's args were wrong): this definition takes the folder over; the old
+        # manifest, logs and failed attempts are kept aside, not lost.
+        aside = os.path.join(study_dir, SUPERSEDED, time.strftime("%Y%m%d-%H%M%S"))
+        os.makedirs(aside)
+        for name in (MANIFEST, "logs", "attempts", "runs"):
+            if os.path.exists(os.path.join(study_dir, name)):
+                os.replace(os.path.join(study_dir, name), os.path.join(aside, name))
+        print(
+            f"mvp: {study_dir} held only unfinished runs of another definition of study "
+            f"{old.get('study')!r} (changed: {what}) and no checkpoint, result or "
+            f"demonstration: this definition runs in it; the old manifest, logs and failed "
+            f"attempts are kept in {aside}",
+            file=sys.stderr,
+        )
+    os.makedirs(study_dir, exist_ok=True)
+    write_text_atomic(path, json.dumps(manifest, indent=2) + "\n")
     return runs
+
+
+SUPERSEDED = "superseded"
+"""Where a study folder keeps what an earlier definition left when a new definition takes it
+over (only when the earlier one holds nothing learned: `_learned`)."""
+
+
+def _learned(study_dir: str) -> list[str]:
+    """What a study folder holds that a run learned or collected: run checkpoints, finished
+    runs' files, demonstrations (paths relative to the folder)."""
+    held = []
+    runs_dir = os.path.join(study_dir, "runs")
+    for name in sorted(os.listdir(runs_dir)) if os.path.isdir(runs_dir) else ():
+        for f in ("checkpoint.pt", "summary.json", "eval.json"):
+            if os.path.exists(os.path.join(runs_dir, name, f)):
+                held.append(os.path.join("runs", name, f))
+    demos = os.path.join(study_dir, "demos")
+    for root, _, files in os.walk(demos):
+        held += [os.path.relpath(os.path.join(root, f), study_dir) for f in files
+                 if not f.startswith(".")]
+    return held
 
 
 def load_manifest(study_dir: str) -> dict[str, Any]:
