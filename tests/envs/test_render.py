@@ -249,6 +249,21 @@ def test_a_render_process_that_dies_is_a_clear_error(monkeypatch) -> None:
             env.step(np.zeros((2, env.action_dim)))
 
 
+def test_a_render_error_leaves_no_reply_unread(monkeypatch) -> None:
+    # The first process dies, the second draws: the error is raised once the second has
+    # answered too, so no reply waits to be taken for the answer to a later request.
+    monkeypatch.delenv("MVP_RENDER_WORKERS", raising=False)
+    with PixMCEnv("FrankaReach", 2, obs=("pixels",), image_size=16, num_workers=2) as env:
+        env.reset(seed=0)
+        procs = env._render_procs
+        dead = procs._procs[0][0]
+        dead.kill()
+        dead.wait()
+        with pytest.raises(RenderBackendError, match=r"a render process died \(signal 9\)"):
+            procs.render(env.datas, [np.array([0]), np.array([1])])
+        assert not procs._procs[1][2].poll(1.0)
+
+
 def test_render_settings_are_checked(monkeypatch) -> None:
     monkeypatch.setenv("MVP_RENDER_WORKERS", "gpu")
     with pytest.raises(RenderBackendError, match="use one of processes, threads"):

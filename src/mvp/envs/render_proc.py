@@ -176,8 +176,16 @@ class RenderProcesses:
         for (_, outbox, _), ids in zip(self._procs, chunks, strict=False):
             with contextlib.suppress(OSError):  # a dead process: its reply says so
                 outbox.send_bytes(np.asarray(ids, dtype=np.int32).tobytes())
+        # Every process's reply is read before the first error is raised: one left unread
+        # would be taken for the reply to the next render, and the frames read out of step.
+        first: RenderBackendError | None = None
         for (proc, _, inbox), _ in zip(self._procs, chunks, strict=False):
-            self._reply(proc, inbox, "render")
+            try:
+                self._reply(proc, inbox, "render")
+            except RenderBackendError as err:
+                first = first or err
+        if first is not None:
+            raise first
 
     def close(self) -> None:
         for proc, outbox, inbox in getattr(self, "_procs", []):
