@@ -816,8 +816,8 @@ class BatchRenderer:
         # culling: every item's bounding sphere against each env's frustum
         xpos, xmat = self._xpos[slots], self._xmat[slots].reshape(n, -1, 3, 3)
         centers = xpos + np.einsum("ngij,gj->ngi", xmat, self._center)
-        normals = np.einsum("pk,nik->npi", self.culler._normals, rot)  # (n, 6, 3) world
-        offsets = self.culler._offsets[None, :] - np.einsum("npi,ni->np", normals, eye)
+        normals = np.einsum("pk,nik->npi", self.culler.normals, rot)  # (n, 6, 3) world
+        offsets = self.culler.offsets[None, :] - np.einsum("npi,ni->np", normals, eye)
         dist = np.einsum("ngi,npi->ngp", centers, normals) + offsets[:, None, :]
         visible = (dist <= self._radius[None, :, None]).all(axis=2)  # (n, items)
         item_idx, env_idx = np.nonzero(visible.T)  # sorted by item

@@ -63,8 +63,9 @@ class FrustumCuller:
         tan_x = tan_y * width / height  # mjr_render: the viewport's aspect
         ox, oy = 1.0 / math.sqrt(1.0 + tan_x**2), 1.0 / math.sqrt(1.0 + tan_y**2)
         # The frustum's six planes in the camera's frame (x right, y up, looking along -z), unit
-        # outward normals n and offsets c: a point v is outside a plane where n.v + c > 0.
-        self._normals = np.array(
+        # outward normals n and offsets c: a point v is outside a plane where n.v + c > 0
+        # (public: the batched renderer culls every env's items against the same planes).
+        self.normals = np.array(
             [
                 [0.0, 0.0, 1.0],  # near: z = -near
                 [0.0, 0.0, -1.0],  # far: z = -far
@@ -74,7 +75,7 @@ class FrustumCuller:
                 [0.0, -oy, tan_y * oy],  # bottom
             ]
         )
-        self._offsets = np.array([near, -far, 0.0, 0.0, 0.0, 0.0])
+        self.offsets = np.array([near, -far, 0.0, 0.0, 0.0, 0.0])
         self.groups = model.geom_group.copy()  # each geom's own group
         unbounded = np.isin(
             model.geom_type, (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
@@ -89,8 +90,8 @@ class FrustumCuller:
         """(ngeom,) bool: the geoms whose bounding sphere reaches into the camera's view, and
         those culling leaves alone (unbounded ones, those in groups that are not drawn)."""
         rot = data.cam_xmat[self.cam].reshape(3, 3)  # columns: the camera's axes in the world
-        normals = self._normals @ rot.T  # the planes' normals in the world
-        offsets = self._offsets - normals @ data.cam_xpos[self.cam]
+        normals = self.normals @ rot.T  # the planes' normals in the world
+        offsets = self.offsets - normals @ data.cam_xpos[self.cam]
         distance = data.geom_xpos @ normals.T + offsets  # (ngeom, 6): > 0 outside a plane
         return (distance <= self._radius).all(axis=1)
 
