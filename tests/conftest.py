@@ -50,6 +50,27 @@ def make_env() -> Iterator[MakeEnv]:
         env.close()
 
 
+def _pixel_frames(env: PixMCEnv, steps: int, reset_at: dict[int, int] | None = None) -> Any:
+    import numpy as np
+
+    out = [env.reset(seed=1)["pixels"].numpy()]
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, env.num_envs, env.action_dim))
+    for k, a in enumerate(actions):
+        out.append(env.step(a)[0]["pixels"].numpy())
+        if reset_at and k in reset_at:
+            out.append(env.reset(seed=reset_at[k])["pixels"].numpy())
+    return np.stack(out)
+
+
+@pytest.fixture
+def pixel_frames() -> Callable[..., Any]:
+    """`pixel_frames(env, steps, reset_at=None)`: the env's pixel observations from
+    reset(seed=1) through `steps` random actions (seed 0), stacked (steps + 1 + resets, N, 3,
+    H, W); `reset_at` {step k: seed} resets after step k. The frames tests compare renderers
+    and render workers on these."""
+    return _pixel_frames
+
+
 @pytest.fixture(scope="session")
 def shared_env() -> Iterator[MakeEnv]:
     """`shared_env(task, **kwargs)`: one env per configuration for the whole session.

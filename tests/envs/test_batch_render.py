@@ -66,7 +66,7 @@ def test_batched_frames_are_mujocos_on_every_task(task: str) -> None:
                 assert (diff.max(-1) > 1).mean() < 0.005, (size, (diff.max(-1) > 1).mean())
 
 
-def test_batched_env_frames_follow_each_env_and_match_mujocos() -> None:
+def test_batched_env_frames_follow_each_env_and_match_mujocos(pixel_frames) -> None:
     """`PixMCEnv(renderer="batch")`: the render processes draw every env of their slice in one
     pass; the observations are the mujoco renderer's, frame for frame, through resets."""
     _egl_or_skip()
@@ -75,10 +75,7 @@ def test_batched_env_frames_follow_each_env_and_match_mujocos() -> None:
         with PixMCEnv(
             "KukaReach", 5, obs=("pixels",), image_size=32, num_workers=2, renderer=renderer
         ) as env:
-            out = [env.reset(seed=1)["pixels"].numpy()]
-            for a in np.random.default_rng(0).uniform(-1, 1, (4, 5, env.action_dim)):
-                out.append(env.step(a)[0]["pixels"].numpy())
-            frames[renderer] = np.stack(out).astype(int)
+            frames[renderer] = pixel_frames(env, 4).astype(int)
             assert env.renderer == renderer
     want, got = frames["mujoco"], frames["batch"]
     assert want.std() > 1

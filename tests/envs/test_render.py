@@ -215,7 +215,7 @@ def test_frames_are_the_same_whatever_the_worker_count() -> None:
     np.testing.assert_array_equal(states[0], states[1])
 
 
-def test_render_processes_give_the_threads_frames(monkeypatch) -> None:
+def test_render_processes_give_the_threads_frames(monkeypatch, pixel_frames) -> None:
     """The default render workers are processes, each with its own GL stack (Mesa's llvmpipe
     races between the contexts of one process: render.serialises_gl). Their frames are the
     in-process renderers' through steps and resets, and no thread here holds an env's context."""
@@ -223,13 +223,7 @@ def test_render_processes_give_the_threads_frames(monkeypatch) -> None:
     for mode in ("threads", "processes"):
         monkeypatch.setenv("MVP_RENDER_WORKERS", mode)
         with PixMCEnv("FrankaCabinet", 3, obs=("pixels",), image_size=16, num_workers=2) as env:
-            out = [env.reset(seed=1)["pixels"].numpy()]
-            actions = np.random.default_rng(0).uniform(-1, 1, (4, 3, env.action_dim))
-            for k, a in enumerate(actions):
-                out.append(env.step(a)[0]["pixels"].numpy())
-                if k == 1:
-                    out.append(env.reset(seed=5)["pixels"].numpy())
-            frames[mode] = np.stack(out)
+            frames[mode] = pixel_frames(env, 4, reset_at={1: 5})
             if mode == "processes":
                 assert all(not local for local in env._pool.local)  # no renderer on a thread
                 pids = [p.pid for p, _, _ in env._render_procs._procs]
@@ -384,17 +378,16 @@ def test_culling_hides_what_the_wrist_camera_cannot_see_and_no_pixel_changes(tas
                 culled.close()
 
 
-def test_culled_env_frames_are_the_unculled_ones_on_processes_and_threads(monkeypatch) -> None:
+def test_culled_env_frames_are_the_unculled_ones_on_processes_and_threads(
+    monkeypatch, pixel_frames
+) -> None:
     frames = {}
     for mode, cull in (("processes", False), ("processes", True), ("threads", True)):
         monkeypatch.setenv("MVP_RENDER_WORKERS", mode)
         with PixMCEnv(
             "KukaReach", 3, obs=("pixels",), image_size=32, num_workers=2, cull=cull
         ) as env:
-            out = [env.reset(seed=1)["pixels"].numpy()]
-            for a in np.random.default_rng(0).uniform(-1, 1, (3, 3, env.action_dim)):
-                out.append(env.step(a)[0]["pixels"].numpy())
-            frames[(mode, cull)] = np.stack(out)
+            frames[(mode, cull)] = pixel_frames(env, 3)
             assert np.all(env.model.geom_group < 5)  # the env's own model is left as it was
     reference = frames[("processes", False)]
     assert reference.std() > 1

@@ -146,8 +146,11 @@ def _learned(study_dir: str) -> list[str]:
                 held.append(os.path.join("runs", name, f))
     demos = os.path.join(study_dir, "demos")
     for root, _, files in os.walk(demos):
-        held += [os.path.relpath(os.path.join(root, f), study_dir) for f in files
-                 if not f.startswith(".")]
+        held += [
+            os.path.relpath(os.path.join(root, f), study_dir)
+            for f in files
+            if not f.startswith(".")
+        ]
     return held
 
 
