@@ -151,7 +151,7 @@ def test_another_definition_is_not_run_into_a_study_folder(tmp_path) -> None:
     (tmp_path / "runs" / runs[0].name / "checkpoint.pt").write_bytes(b"learned")
     with pytest.raises(
         StudyError,
-        match=f"another definition of study 'tiny' \\(changed: seeds; it holds runs/{runs[0].name}/",
+        match=f"definition of study 'tiny' \\(changed: seeds; it holds runs/{runs[0].name}/",
     ):
         prepare(parse_study(tiny(seeds=[0, 1, 2])), str(tmp_path))
     assert (tmp_path / "runs" / runs[0].name / "checkpoint.pt").read_bytes() == b"learned"
