@@ -169,6 +169,37 @@ def test_a_truncated_shard_still_counts_the_images_before_the_cut(
     assert 4 <= ds.count_images() < 17  # of its 16 images and the broken one
 
 
+def test_tar_sources_are_read_side_by_side(images: pathlib.Path, tmp_path) -> None:
+    # Photographs and in-domain frames, say: each path one source. Every image of both is read
+    # once per epoch over the streams, the two drawn from through the whole stream (not one
+    # after the other, shard by shard); one path alone reads shard after shard, as it always has.
+    a = _write_shards(tmp_path / "a", images, 4)
+    b = _write_shards(tmp_path / "b", images, 2)
+    ds = build_dataset([str(tmp_path / "a"), str(tmp_path / "b")], "auto", eval_transform(32))
+    assert isinstance(ds, TarShards) and len(ds.sources) == 2
+    assert ds.count_images() == 34 and ds.shard_counts()[0] == 5  # shard 0 has the broken one
+    seen = []
+    for stream in range(2):
+        names = [name for _, name, _, _ in ds._members(stream, 2)]
+        source = ["/a/" in n for n in names]
+        assert 0 < sum(source) < len(source)
+        # both sources in each half of the stream: drawn side by side
+        half = len(source) // 2
+        assert len(set(source[:half])) == 2 and len(set(source[half:])) == 2
+        seen += names
+    assert len(seen) == len(set(seen)) == 34
+    assert {n.rsplit("/", 1)[0] for n in seen} == set(a) | set(b)
+    ds.set_epoch(1)
+    assert sorted(n for s in range(2) for _, n, _, _ in ds._members(s, 2)) == sorted(seen)
+    alone = build_dataset([str(tmp_path / "a")], "auto", eval_transform(32))
+    shards = [name.rsplit("/", 1)[0] for _, name, _, _ in alone._members(0, 1)]
+    assert [s for k, s in enumerate(shards) if k == 0 or s != shards[k - 1]] == [
+        *dict.fromkeys(shards)
+    ]  # each shard read whole before the next
+    with pytest.raises(FileNotFoundError, match="no .tar files at .*nothing"):
+        build_dataset([str(tmp_path / "a"), str(tmp_path / "nothing*.tar")], "tar", None)
+
+
 def test_tar_shuffle_changes_with_the_epoch(images: pathlib.Path, tmp_path) -> None:
     shards = _write_shards(tmp_path / "shards", images, 2)
     ds = TarShards(shards, eval_transform(32), shuffle_buffer=8)

@@ -258,6 +258,13 @@ class TarShards(IterableDataset):
     there are at least as many shards as streams, else every stream reads all shards and keeps
     every S-th image. A buffer of raw bytes shuffles images across the shards being read.
     Non-image members (labels, json) are ignored; an unreadable image or shard is skipped.
+
+    `sources` (lists of shards, e.g. photographs and in-domain frames) are read side by side:
+    each stream reads its part of every source as above, and draws its next image from a source
+    with a probability proportional to the images that source has left in the stream, so the
+    sources are mixed through the whole epoch (not one after the other, shard by shard) and
+    every image is still read once per epoch; the mix is the sources' sizes (equal sizes: half
+    and half). One source (the default: all of `shards`) reads as it always has.
     """
 
     def __init__(
@@ -269,10 +276,20 @@ class TarShards(IterableDataset):
         world_size: int = 1,
         shuffle_buffer: int = 1000,
         labels: Labels | None = None,
+        sources: Sequence[Sequence[str]] | None = None,
     ):
         if not shards:
             raise ValueError("no tar shards given")
         self.shards = list(shards)
+        groups = [list(g) for g in sources] if sources else [self.shards]
+        if [x for g in groups for x in g] != self.shards or not all(groups):
+            raise ValueError("sources must split `shards`, in their order, into non-empty lists")
+        # each source as indices into self.shards (sample ids and names stay per shard)
+        start = [0]
+        for g in groups:
+            start.append(start[-1] + len(g))
+        self.sources = [list(range(a, b)) for a, b in zip(start, start[1:], strict=False)]
+        self._counts: list[int] | None = None
         self.transform = transform
         self.seed, self.rank, self.world_size = seed, rank, world_size
         self.shuffle_buffer = shuffle_buffer
@@ -284,25 +301,60 @@ class TarShards(IterableDataset):
 
     def count_images(self) -> int:
         """Image members over all shards (reads the tar headers only)."""
-        n = 0
-        for shard in self.shards:
-            # Member by member, so that a shard cut short (a copy or a write that stopped)
-            # still counts the images before the cut; it is reported when read for training.
-            try:
-                with tarfile.open(shard, "r|*") as tar:
-                    for member in tar:
-                        if member.isfile() and is_image_name(member.name):
-                            n += 1
-            except (tarfile.TarError, OSError, EOFError):
-                continue
-        return n
+        return sum(self.shard_counts())
+
+    def shard_counts(self) -> list[int]:
+        """Image members of each shard (tar headers only; read once)."""
+        if self._counts is None:
+            counts = []
+            for shard in self.shards:
+                n = 0
+                # Member by member, so that a shard cut short (a copy or a write that stopped)
+                # still counts the images before the cut; it is reported when read for training.
+                try:
+                    with tarfile.open(shard, "r|*") as tar:
+                        for member in tar:
+                            if member.isfile() and is_image_name(member.name):
+                                n += 1
+                except (tarfile.TarError, OSError, EOFError):
+                    pass
+                counts.append(n)
+            self._counts = counts
+        return self._counts
 
     def _members(self, stream: int, streams: int) -> Iterator[tuple[int, str, bytes | None, str]]:
         """(sample id, name, bytes or None, problem) in reading order for this stream."""
         g = torch.Generator().manual_seed(stable_seed(self.seed, self.epoch))
-        order = torch.randperm(len(self.shards), generator=g).tolist()
-        by_shard = len(self.shards) >= streams
-        mine = order[stream::streams] if by_shard else order
+        plans = []  # per source: this stream's shards in reading order, and whether it has them
+        for src in self.sources:
+            order = [src[k] for k in torch.randperm(len(src), generator=g).tolist()]
+            by_shard = len(src) >= streams
+            plans.append((order[stream::streams] if by_shard else order, by_shard))
+        if len(plans) == 1:
+            yield from self._read(*plans[0], stream, streams)
+            return
+        # Several sources: each read as one would be, drawn from by what each has left here.
+        counts = self.shard_counts()
+        left = [
+            sum(counts[i] for i in mine) // (1 if by_shard else streams) for mine, by_shard in plans
+        ]
+        parts = [self._read(mine, by_shard, stream, streams) for mine, by_shard in plans]
+        rng = random.Random(stable_seed(self.seed, self.epoch, stream, len(plans)))
+        alive = list(range(len(parts)))
+        while alive:
+            i = rng.choices(alive, [max(left[k], 1) for k in alive])[0]
+            item = next(parts[i], None)
+            if item is None:
+                alive.remove(i)
+                continue
+            left[i] -= 1
+            yield item
+
+    def _read(
+        self, mine: list[int], by_shard: bool, stream: int, streams: int
+    ) -> Iterator[tuple[int, str, bytes | None, str]]:
+        """The members of shards `mine` in order (every `streams`-th image from `stream` on
+        where the stream does not have shards of its own)."""
         ordinal = 0
         for shard_index in mine:
             shard = self.shards[shard_index]
@@ -454,10 +506,13 @@ def build_dataset(
     if "tar" in kinds:
         if set(kinds) != {"tar"}:
             raise ValueError("tar shards cannot be mixed with image folders or lists")
-        shards = [s for p in paths for s in find_shards(p)]
-        if not shards:
-            raise FileNotFoundError(f"no .tar files at {', '.join(paths)}")
-        return TarShards(shards, transform, seed, rank, world_size, shuffle_buffer, labels)
+        sources = [find_shards(p) for p in paths]
+        for p, found in zip(paths, sources, strict=True):
+            if not found:
+                raise FileNotFoundError(f"no .tar files at {p}")
+        shards = [s for found in sources for s in found]
+        # each path one source, read side by side (TarShards); one path reads as it always has
+        return TarShards(shards, transform, seed, rank, world_size, shuffle_buffer, labels, sources)
     files: list[str] = []
     for p, k in zip(paths, kinds, strict=True):
         if k == "list" and is_image_name(p):
