@@ -144,24 +144,54 @@ def test_variants_and_imitation_tables_are_written_from_their_records(tmp_path) 
         write_results(str(manifest))
 
 
-def test_a_quoted_figure_is_written_from_its_records_on_its_own_page(tmp_path) -> None:
+def test_numbers_in_prose_are_quoted_from_their_records(tmp_path) -> None:
     (tmp_path / "runs").mkdir()
     _record(tmp_path / "runs" / "a-s0.json", 0, 0.5)
     _record(tmp_path / "runs" / "a-s1.json", 1, 0.7)
+    (tmp_path / "runs" / "bench.json").write_text(
+        json.dumps({"rows": [{"name": "x", "fps": [1200.0, 1550.5]}]})
+    )
     (tmp_path / "results.toml").write_text(
-        'page = "page.md"\nrecords = "runs"\n'
-        '[[quote]]\nid = "q"\npage = "README.md"\nrecords = ["a-s0", "a-s1"]\n'
+        'page = "page.md"\npages = ["README.md"]\nrecords = "runs"\n'
     )
     (tmp_path / "page.md").write_text("no tables\n")
+    quotes = {
+        "mean a-s*": "0.600",
+        "success a-s0 a-s1": "0.500, 0.700",
+        "range a-s?": "0.500–0.700",
+        "rate a-s1": "0.700 (0.65–0.75)",
+        "criterion once a-s*": "0.600–0.800",
+        "train 1 a-s*": "0.30",
+        "reach success_rate 0.2 a-s0": "0.01",
+        "minutes a-s0": "2",
+        "json runs/bench.json 'rows/name=x/fps' .0f": "1200–1550",
+        "json runs/bench.json rows/0/fps/1 .1f": "1550.5",
+    }
     readme = tmp_path / "README.md"
-    readme.write_text("It reaches <!-- results:q -->0.9<!-- /results:q --> success.\n")
-    assert write_results(str(tmp_path / "results.toml"), check=True) == (False, ["q"])
-    write_results(str(tmp_path / "results.toml"))
-    assert readme.read_text() == "It reaches <!-- results:q -->0.600<!-- /results:q --> success.\n"
-    assert write_results(str(tmp_path / "results.toml"), check=True) == (True, [])
-    readme.write_text("It reaches 0.600 success.\n")
-    with pytest.raises(StudyError, match="README.md needs the markers <!-- results:q -->"):
-        write_results(str(tmp_path / "results.toml"))
+    readme.write_text("".join(f"<!-- q {q} -->?<!-- /q -->\n" for q in quotes))
+    manifest = str(tmp_path / "results.toml")
+    same, stale = write_results(manifest, check=True)
+    assert not same and stale == [f"README.md:{k}" for k in range(1, len(quotes) + 1)]
+    write_results(manifest)
+    assert readme.read_text() == "".join(
+        f"<!-- q {q} -->{v}<!-- /q -->\n" for q, v in quotes.items()
+    )
+    assert write_results(manifest, check=True) == (True, [])
+    for bad, why in (
+        ("mean b-s*", "README.md:1: the quote `mean b-s\\*` no record in .* matches 'b-s\\*'"),
+        ("rate a-s*", "reads one record, and 2 match"),
+        ("median a-s0", "unknown kind 'median'; the kinds: mean RECORDS"),
+        ("criterion held a-s0", "a-s0 has no criterion 'held' \\(once\\)"),
+        ("reach success_rate 0.9 a-s0", "success_rate never reaches 0.9"),
+        ("json runs/bench.json rows/name=y/fps", "0 elements with name=y"),
+        ("json runs/bench.json rows/0/speed", "has no 'rows/0/speed'"),
+    ):
+        readme.write_text(f"<!-- q {bad} -->0<!-- /q -->\n")
+        with pytest.raises(StudyError, match=why):
+            write_results(manifest, check=True)
+    (tmp_path / "results.toml").write_text('[[quote]]\nid = "q"\nrecords = ["a-s0"]\n')
+    with pytest.raises(StudyError, match="quote a figure inline on its page"):
+        write_results(manifest)
 
 
 def test_a_variants_or_bc_table_refuses_what_it_cannot_read(tmp_path) -> None:
@@ -171,10 +201,10 @@ def test_a_variants_or_bc_table_refuses_what_it_cannot_read(tmp_path) -> None:
         'page = "page.md"\nrecords = "."\n[[table]]\nid = "v"\nkind = "variants"\n'
         '[[table.rows]]\nlabel = "p"\nrecords = ["v"]\n'
         # the manifest's own page, spelled another way, holds a quote too
-        '[[quote]]\nid = "q"\npage = "./page.md"\nrecords = ["a"]\n'
+        'pages = ["./page.md"]\n'
     )
     (tmp_path / "page.md").write_text(
-        "<!-- results:v -->\n<!-- /results:v -->\n<!-- results:q --><!-- /results:q -->\n"
+        "<!-- results:v -->\n<!-- /results:v -->\n<!-- q mean a -->?<!-- /q -->\n"
     )
     _record(tmp_path / "a.json", 0, 0.25)
     with pytest.raises(StudyError, match="a record lacks what a variants table reads"):

@@ -29,19 +29,24 @@ and `kind = "bc"` (a row per encoder and demo count of an imitation study's reco
 and `demos` naming the row, `tasks` the columns: each cell the mean success over its seeds with
 its bootstrap interval, as the study's own report gives it).
 
-A figure quoted in prose (the README's, say) is a `[[quote]]`: the mean eval success of its
-records, written between inline markers `<!-- results:ID -->0.420<!-- /results:ID -->` of its
-`page` (default: the manifest's page), checked like the tables.
+A number in prose is an inline quote that says where it comes from, written and checked like
+the tables, on the manifest's page and on the `pages` it lists (the README, say):
 
-    [[quote]]
-    id = "readme-pixels-mae"
-    page = "README.md"
-    records = ["FrankaReach-v1-pixels-maepixmc-lrpreset-s0", "..."]
+    reaches <!-- q mean FrankaReach-v1-pixels-maepixmc-lrpreset-s* -->0.420<!-- /q --> over 3 seeds
+
+The words after `q` are a kind, its arguments, then the records it reads (names in `records`,
+without .json; shell-style patterns, each matching at least one); the text up to `<!-- /q -->`
+is written by the code (`QUOTE_KINDS`). Several records give a range "lo–hi" where a kind
+reads one figure per record.
 """
 
 from __future__ import annotations
 
+import fnmatch
+import json
 import os
+import re
+import shlex
 import statistics
 from dataclasses import dataclass, field
 from typing import Any
@@ -98,18 +103,14 @@ KINDS = ("runs", "variants", "bc")
 
 
 @dataclass
-class Quote:
-    id: str
-    page: str
-    records: list[str]
-
-
-@dataclass
 class Manifest:
     page: str
     records: str
     tables: list[Table]
-    quotes: list[Quote] = field(default_factory=list)
+    pages: list[str] = field(default_factory=list)
+    """Other pages whose inline quotes are written from the records (the README)."""
+    root: str = ""
+    """The repository's folder, against which a `json` quote's file is found."""
 
 
 def load_manifest(path: str) -> Manifest:
@@ -160,22 +161,19 @@ def load_manifest(path: str) -> Manifest:
         if kind != "runs" and any(len(r.records) != 1 for r in rows):
             raise StudyError(f"{path}: table {tid}: each row of a {kind} table names one record")
         tables.append(Table(tid, list(t.get("columns", [])), rows, kind, list(t.get("tasks", []))))
+    if "quote" in data:
+        raise StudyError(
+            f"{path}: [[quote]] entries are gone: quote a figure inline on its page, "
+            "`<!-- q mean RECORD... -->0.420<!-- /q -->`, and list the page in `pages`"
+        )
     page = os.path.realpath(os.path.join(root, data.get("page", "docs/results.md")))
-    quotes = []
-    for q in data.get("quote", []):
-        qid = q.get("id", "")
-        if not qid or qid in seen:
-            raise StudyError(f"{path}: every [[quote]] needs its own id (got {qid!r})")
-        seen.add(qid)
-        if not q.get("records"):
-            raise StudyError(f"{path}: quote {qid} names its records")
-        quote_page = os.path.realpath(os.path.join(root, q["page"])) if q.get("page") else page
-        quotes.append(Quote(qid, quote_page, list(q["records"])))
+    pages = [os.path.realpath(os.path.join(root, p)) for p in data.get("pages", [])]
     return Manifest(
         page=page,
         records=os.path.join(root, data.get("records", "docs/runs")),
         tables=tables,
-        quotes=quotes,
+        pages=[p for p in dict.fromkeys(pages) if p != page],
+        root=root,
     )
 
 
@@ -420,39 +418,194 @@ def _markers(tid: str) -> tuple[str, str]:
     return f"<!-- results:{tid} -->", f"<!-- /results:{tid} -->"
 
 
-def quote_text(quote: Quote, records_dir: str) -> str:
-    """The quote's figure: its records' mean eval success."""
-    rates = []
-    for name in quote.records:
-        path = os.path.join(records_dir, name + ".json")
+QUOTE = re.compile(r"<!-- q (?P<spec>.*?) -->(?P<text>.*?)<!-- /q -->")
+"""An inline quote: `<!-- q KIND ARGS... RECORDS... -->text<!-- /q -->`, on one line."""
+
+QUOTE_KINDS: dict[str, str] = {
+    "mean": "mean RECORDS: the mean eval success (0.420)",
+    "success": "success RECORDS: each record's eval success, by seed (0.390, 0.455)",
+    "range": "range RECORDS: the lowest and highest eval success (0.390–0.455)",
+    "rate": "rate RECORD: one eval success with its 95 % interval (0.390 (0.33–0.46))",
+    "successes": "successes RECORD: successful episodes of the evaluation (185 of 200)",
+    "criterion": "criterion NAME RECORDS: an eval criterion's rate (held 0.870)",
+    "train": "train N RECORDS: training success averaged over the last N iterations (0.31)",
+    "reach": "reach METRIC X RECORDS: env steps (M) where a training METRIC first reaches X",
+    "minutes": "minutes RECORDS: wall-clock minutes of the runs (63–113)",
+    "json": "json FILE KEY [FORMAT]: a value of a JSON file (KEY: a/b/0 or a/field=value)",
+}
+"""What an inline quote can say, and how it is written."""
+
+
+def _spread(values: list[float], fmt: str) -> str:
+    lo, hi = min(values), max(values)
+    a, b = format(lo, fmt), format(hi, fmt)
+    return a if a == b else f"{a}–{b}"
+
+
+def _quoted_runs(patterns: list[str], records_dir: str) -> list[_Run]:
+    if not patterns:
+        raise StudyError("names no records")
+    names = sorted(n[: -len(".json")] for n in os.listdir(records_dir) if n.endswith(".json"))
+    runs: list[_Run] = []
+    for pattern in patterns:
+        hits = fnmatch.filter(names, pattern)
+        if not hits:
+            raise StudyError(f"no record in {records_dir} matches {pattern!r}")
+        for name in hits:
+            runs.append(_cached_run(os.path.join(records_dir, name + ".json"), name))
+    return sorted(runs, key=lambda r: r.seed)
+
+
+_RUNS: dict[tuple[str, int], _Run] = {}
+"""Records read for quotes, by path and modification time (a page quotes each many times)."""
+
+
+def _cached_run(path: str, name: str) -> _Run:
+    key = (path, os.stat(path).st_mtime_ns)
+    if key not in _RUNS:
         try:
-            run = _Run(name, load_record(path))
-        except (OSError, RecordError) as err:
-            raise StudyError(f"quote {quote.id}: {path}: {err}") from err
-        if run.success is None:
-            raise StudyError(f"quote {quote.id}: {name} was not evaluated")
-        rates.append(run.success)
-    return f"{statistics.fmean(rates):.3f}"
+            _RUNS[key] = _Run(name, load_record(path))
+        except RecordError as err:
+            raise StudyError(str(err)) from err
+    return _RUNS[key]
 
 
-def _quote_page(manifest: Manifest, page: str, text: str) -> str:
-    """`text` (of `page`) with every quote of that page written between its markers."""
-    for quote in (q for q in manifest.quotes if q.page == page):
-        begin, end = _markers(quote.id)
-        if text.count(begin) != 1 or text.count(end) != 1:
-            raise StudyError(
-                f"{page} needs the markers {begin} and {end} once each (the figure {quote.id} "
-                "goes between them)"
-            )
-        head, rest = text.split(begin)
-        _, tail = rest.split(end)
-        text = f"{head}{begin}{quote_text(quote, manifest.records)}{end}{tail}"
-    return text
+def _evaluated(runs: list[_Run]) -> list[_Run]:
+    missing = [r.name for r in runs if r.eval is None]
+    if missing:
+        raise StudyError(f"{', '.join(missing)} was not evaluated")
+    return runs
+
+
+def _one(runs: list[_Run]) -> _Run:
+    if len(runs) != 1:
+        raise StudyError(f"reads one record, and {len(runs)} match")
+    return runs[0]
+
+
+def _json_value(manifest: Manifest, args: list[str]) -> str:
+    if len(args) not in (2, 3):
+        raise StudyError("json takes FILE KEY [FORMAT]")
+    path = os.path.join(manifest.root, args[0])
+    fmt = args[2] if len(args) == 3 else ".3f"
+    try:
+        with open(path) as f:
+            value: Any = json.load(f)
+    except (OSError, ValueError) as err:
+        raise StudyError(f"cannot read {path}: {err}") from err
+    for part in args[1].split("/"):
+        field_name, eq, want = part.partition("=")
+        try:
+            if eq:  # the list element whose field equals the value
+                hits = [v for v in value if str(v.get(field_name)) == want]
+            elif isinstance(value, list):
+                value = value[int(part)]
+            else:
+                value = value[part]
+        except (KeyError, IndexError, ValueError, TypeError, AttributeError):
+            raise StudyError(f"{path} has no {args[1]!r} (at {part!r})") from None
+        if eq:
+            if len(hits) != 1:
+                raise StudyError(f"{path}: {len(hits)} elements with {part} (want one)")
+            value = hits[0]
+    try:
+        if isinstance(value, list):
+            return "–".join(format(v, fmt) for v in value)
+        return format(value, fmt)
+    except (TypeError, ValueError) as err:
+        raise StudyError(f"{path}: {args[1]} is {value!r}, not a number for {fmt!r}") from err
+
+
+def quote_text(spec: str, manifest: Manifest) -> str:
+    """What the inline quote `spec` (its words after `q`) says, from the records."""
+    try:
+        words = shlex.split(spec)
+    except ValueError as err:
+        raise StudyError(f"cannot read it: {err}") from err
+    if not words or words[0] not in QUOTE_KINDS:
+        kinds = "; ".join(QUOTE_KINDS.values())
+        raise StudyError(f"unknown kind {words[0] if words else ''!r}; the kinds: {kinds}")
+    kind, args = words[0], words[1:]
+    if kind == "json":
+        return _json_value(manifest, args)
+    takes = {"criterion": 1, "train": 1, "reach": 2}.get(kind, 0)
+    own, patterns = args[:takes], args[takes:]
+    if len(own) < takes:
+        raise StudyError(f"usage: {QUOTE_KINDS[kind]}")
+    runs = _quoted_runs(patterns, manifest.records)
+    if kind == "mean":
+        return f"{statistics.fmean(r.success for r in _evaluated(runs)):.3f}"
+    if kind == "success":
+        return ", ".join(f"{r.success:.3f}" for r in _evaluated(runs))
+    if kind == "range":
+        return _spread([r.success for r in _evaluated(runs)], ".3f")
+    if kind == "rate":
+        run = _one(_evaluated(runs))
+        lo, hi = run.eval["success_ci95"]
+        return f"{run.success:.3f} ({lo:.2f}–{hi:.2f})"
+    if kind == "successes":
+        run = _one(_evaluated(runs))
+        n = int(run.eval["episodes"])
+        return f"{round(run.success * n)} of {n}"
+    if kind == "criterion":
+        rates = []
+        for r in _evaluated(runs):
+            criteria = r.eval.get("criteria") or {}
+            if own[0] not in criteria:
+                raise StudyError(f"{r.name} has no criterion {own[0]!r} ({', '.join(criteria)})")
+            rates.append(criteria[own[0]]["rate"])
+        return _spread(rates, ".3f")
+    if kind == "train":
+        n = int(own[0])
+        means = []
+        for r in runs:
+            last = [x["success_rate"] for x in r.rows if "success_rate" in x][-n:]
+            if not last:
+                raise StudyError(f"{r.name} logged no training success")
+            means.append(statistics.fmean(last))
+        return _spread(means, ".2f")
+    if kind == "reach":
+        metric, level = own[0], float(own[1])
+        steps = []
+        for r in runs:
+            hit = [x["env_steps"] for x in r.rows if x.get(metric, -1) >= level]
+            if not hit:
+                raise StudyError(f"{r.name}: {metric} never reaches {level:g}")
+            steps.append(hit[0] / 1e6)
+        return _spread(steps, ".2f")
+    # minutes
+    walls = []
+    for r in runs:
+        wall = r.summary.get("wall_clock_s")
+        if not wall:
+            raise StudyError(f"{r.name} has no wall-clock")
+        walls.append(wall / 60)
+    return _spread(walls, ".0f")
+
+
+def _quote_page(manifest: Manifest, page: str, text: str) -> tuple[str, list[str]]:
+    """`text` (of `page`) with every inline quote written from the records; and where the
+    quotes that changed stand (page:line)."""
+    changed: list[str] = []
+    out = []
+    for number, line in enumerate(text.split("\n"), start=1):
+
+        def write(m: re.Match, number: int = number) -> str:
+            where = f"{os.path.relpath(page, manifest.root)}:{number}"
+            try:
+                now = quote_text(m["spec"], manifest)
+            except StudyError as err:
+                raise StudyError(f"{where}: the quote `{m['spec']}` {err}") from None
+            if now != m["text"]:
+                changed.append(where)
+            return f"<!-- q {m['spec']} -->{now}<!-- /q -->"
+
+        out.append(QUOTE.sub(write, line))
+    return "\n".join(out), changed
 
 
 def render_page(manifest: Manifest, text: str) -> str:
     """The page `text` with every table of the manifest written between its markers."""
-    text = _quote_page(manifest, manifest.page, text)
     for table in manifest.tables:
         begin, end = _markers(table.id)
         if text.count(begin) != 1 or text.count(end) != 1:
@@ -468,32 +621,30 @@ def render_page(manifest: Manifest, text: str) -> str:
 
 
 def write_results(manifest_path: str, check: bool = False) -> tuple[bool, list[str]]:
-    """Write (or with `check`, compare) the page's tables; returns (whether the page was up to
-    date, the ids of the tables that differed)."""
+    """Write (or with `check`, compare) the page's tables and the quotes of every page; returns
+    (whether the pages were up to date, the ids of the tables and the page:line of the quotes
+    that differed)."""
     manifest = load_manifest(manifest_path)
-    try:
-        with open(manifest.page) as f:
-            text = f.read()
-    except OSError as err:
-        raise StudyError(f"cannot read {manifest.page}: {err}") from err
-    new = render_page(manifest, text)
-    pages = {manifest.page: (text, new)}
-    for other in sorted({q.page for q in manifest.quotes} - {manifest.page}):
+    pages = {}
+    for page in (manifest.page, *manifest.pages):
         try:
-            with open(other) as f:
-                old = f.read()
+            with open(page) as f:
+                pages[page] = f.read()
         except OSError as err:
-            raise StudyError(f"cannot read {other}: {err}") from err
-        pages[other] = (old, _quote_page(manifest, other, old))
-    stale = []
-    for item in [*manifest.tables, *manifest.quotes]:
-        begin, end = _markers(item.id)
-        page = manifest.page if isinstance(item, Table) else item.page
-        old, now = pages[page]
-        if old.split(begin)[1].split(end)[0] != now.split(begin)[1].split(end)[0]:
-            stale.append(item.id)
+            raise StudyError(f"cannot read {page}: {err}") from err
+    stale: list[str] = []
+    new = {}
+    for page, old in pages.items():
+        new[page], changed = _quote_page(manifest, page, old)
+        stale += changed
+    text = new[manifest.page]
+    new[manifest.page] = render_page(manifest, text)
+    for table in manifest.tables:
+        begin, end = _markers(table.id)
+        if text.split(begin)[1].split(end)[0] != new[manifest.page].split(begin)[1].split(end)[0]:
+            stale.append(table.id)
     if not check:
-        for page, (old, now) in pages.items():
-            if now != old:
-                write_text_atomic(page, now)
-    return all(old == now for old, now in pages.values()), stale
+        for page, old in pages.items():
+            if new[page] != old:
+                write_text_atomic(page, new[page])
+    return all(pages[p] == new[p] for p in pages), stale
