@@ -149,7 +149,7 @@ def test_numbers_in_prose_are_quoted_from_their_records(tmp_path) -> None:
     _record(tmp_path / "runs" / "a-s0.json", 0, 0.5)
     _record(tmp_path / "runs" / "a-s1.json", 1, 0.7)
     (tmp_path / "runs" / "bench.json").write_text(
-        json.dumps({"rows": [{"name": "x", "fps": [1200.0, 1550.5]}]})
+        json.dumps({"rows": [{"name": "x", "fps": [1200.0, 1550.5]}, {"name": "y", "n": 1}]})
     )
     (tmp_path / "results.toml").write_text(
         'page = "page.md"\npages = ["README.md"]\nrecords = "runs"\n'
@@ -161,11 +161,13 @@ def test_numbers_in_prose_are_quoted_from_their_records(tmp_path) -> None:
         "range a-s?": "0.500–0.700",
         "rate a-s1": "0.700 (0.65–0.75)",
         "criterion once a-s*": "0.600–0.800",
-        "train 1 a-s*": "0.30",
+        "last success_rate 1 a-s*": "0.30",
+        "last success_rate 2 a-s0": "0.20",
         "reach success_rate 0.2 a-s0": "0.01",
         "minutes a-s0": "2",
         "json runs/bench.json 'rows/name=x/fps' .0f": "1200–1550",
         "json runs/bench.json rows/0/fps/1 .1f": "1550.5",
+        "json runs/bench.json 'rows/name=y&n=1/n' d": "1",
     }
     readme = tmp_path / "README.md"
     readme.write_text("".join(f"<!-- q {q} -->?<!-- /q -->\n" for q in quotes))
@@ -183,7 +185,7 @@ def test_numbers_in_prose_are_quoted_from_their_records(tmp_path) -> None:
         ("median a-s0", "unknown kind 'median'; the kinds: mean RECORDS"),
         ("criterion held a-s0", "a-s0 has no criterion 'held' \\(once\\)"),
         ("reach success_rate 0.9 a-s0", "success_rate never reaches 0.9"),
-        ("json runs/bench.json rows/name=y/fps", "0 elements with name=y"),
+        ("json runs/bench.json rows/name=z/fps", "0 elements with name=z"),
         ("json runs/bench.json rows/0/speed", "has no 'rows/0/speed'"),
     ):
         readme.write_text(f"<!-- q {bad} -->0<!-- /q -->\n")

@@ -428,10 +428,10 @@ QUOTE_KINDS: dict[str, str] = {
     "rate": "rate RECORD: one eval success with its 95 % interval (0.390 (0.33–0.46))",
     "successes": "successes RECORD: successful episodes of the evaluation (185 of 200)",
     "criterion": "criterion NAME RECORDS: an eval criterion's rate (held 0.870)",
-    "train": "train N RECORDS: training success averaged over the last N iterations (0.31)",
+    "last": "last METRIC N RECORDS: a training METRIC averaged over the last N iterations (0.31)",
     "reach": "reach METRIC X RECORDS: env steps (M) where a training METRIC first reaches X",
     "minutes": "minutes RECORDS: wall-clock minutes of the runs (63–113)",
-    "json": "json FILE KEY [FORMAT]: a value of a JSON file (KEY: a/b/0 or a/field=value)",
+    "json": "json FILE KEY [FORMAT]: a value of a JSON file (KEY: a/b/0, a/field=value&...)",
 }
 """What an inline quote can say, and how it is written."""
 
@@ -494,10 +494,11 @@ def _json_value(manifest: Manifest, args: list[str]) -> str:
     except (OSError, ValueError) as err:
         raise StudyError(f"cannot read {path}: {err}") from err
     for part in args[1].split("/"):
-        field_name, eq, want = part.partition("=")
+        eq = "=" in part
         try:
-            if eq:  # the list element whose field equals the value
-                hits = [v for v in value if str(v.get(field_name)) == want]
+            if eq:  # the list element whose fields equal the values
+                want = [c.partition("=")[::2] for c in part.split("&")]
+                hits = [v for v in value if all(str(v.get(k)) == w for k, w in want)]
             elif isinstance(value, list):
                 value = value[int(part)]
             else:
@@ -528,7 +529,7 @@ def quote_text(spec: str, manifest: Manifest) -> str:
     kind, args = words[0], words[1:]
     if kind == "json":
         return _json_value(manifest, args)
-    takes = {"criterion": 1, "train": 1, "reach": 2}.get(kind, 0)
+    takes = {"criterion": 1, "last": 2, "reach": 2}.get(kind, 0)
     own, patterns = args[:takes], args[takes:]
     if len(own) < takes:
         raise StudyError(f"usage: {QUOTE_KINDS[kind]}")
@@ -555,13 +556,13 @@ def quote_text(spec: str, manifest: Manifest) -> str:
                 raise StudyError(f"{r.name} has no criterion {own[0]!r} ({', '.join(criteria)})")
             rates.append(criteria[own[0]]["rate"])
         return _spread(rates, ".3f")
-    if kind == "train":
-        n = int(own[0])
+    if kind == "last":
+        metric, n = own[0], int(own[1])
         means = []
         for r in runs:
-            last = [x["success_rate"] for x in r.rows if "success_rate" in x][-n:]
+            last = [x[metric] for x in r.rows if metric in x][-n:]
             if not last:
-                raise StudyError(f"{r.name} logged no training success")
+                raise StudyError(f"{r.name} logged no {metric}")
             means.append(statistics.fmean(last))
         return _spread(means, ".2f")
     if kind == "reach":
