@@ -48,7 +48,7 @@ from mvp.runs import (
     write_json,
 )
 from mvp.runs.checks import check_numbers
-from mvp.runs.lock import FolderLock
+from mvp.runs.lock import rank0_lock
 from mvp.runs.metrics import last_row as metrics_row
 
 ENCODER = "encoder.safetensors"
@@ -234,9 +234,7 @@ class Pretrainer:
 
     def __init__(self, cfg: PretrainConfig):
         # One writer per run folder (rank 0's), taken before the folder is read.
-        target = cfg.resume or cfg.run_dir
-        main_rank = int(os.environ.get("RANK", "0")) == 0
-        self._lock = FolderLock(target, "mvp pretrain train") if target and main_rank else None
+        self._lock = rank0_lock(cfg.resume or cfg.run_dir, "mvp pretrain train")
         checkpoint = None
         if cfg.resume:
             checkpoint = read_checkpoint(cfg.resume, "mae")
@@ -261,8 +259,7 @@ class Pretrainer:
             torch.backends.cudnn.benchmark = True
         if not cfg.run_dir:
             cfg = dataclasses.replace(cfg, run_dir=default_run_dir(f"mae-{cfg.model}"))
-            if self.dist.is_main:
-                self._lock = FolderLock(cfg.run_dir, "mvp pretrain train")
+            self._lock = rank0_lock(cfg.run_dir, "mvp pretrain train")
         self.cfg = cfg
         self.bf16 = use_bf16(cfg.precision, self.device, MAE_PRESETS[cfg.model].embed_dim)
 

@@ -46,7 +46,7 @@ from mvp.runs import (
     torch_threads,
     write_json,
 )
-from mvp.runs.lock import FolderLock
+from mvp.runs.lock import rank0_lock
 from mvp.runs.metrics import last_row
 
 
@@ -74,7 +74,7 @@ class Runner:
 
     def __init__(self, cfg: TrainConfig):
         # One writer per run folder (rank 0 writes it): taken before the folder is read.
-        self._lock = _lock_run(cfg.resume or cfg.run_dir, "mvp train")
+        self._lock = rank0_lock(cfg.resume or cfg.run_dir, "mvp train")
         try:
             self._init(cfg)
         except BaseException:
@@ -107,7 +107,7 @@ class Runner:
         if not cfg.run_dir:
             name = f"{cfg.task}-v{cfg.task_version}-{cfg.obs}-s{cfg.seed}"
             cfg = dataclasses.replace(cfg, run_dir=default_run_dir(name))
-            self._lock = _lock_run(cfg.run_dir, "mvp train")
+            self._lock = rank0_lock(cfg.run_dir, "mvp train")
         if cfg.ppo.normalize_value is None:  # PPO settings set after the config was made: the
             cfg = dataclasses.replace(cfg)  # preset resolved now, so the run stores what it used
         self.cfg = cfg
@@ -546,14 +546,6 @@ class Runner:
         self.env.close()
         if self._lock is not None:
             self._lock.release()
-
-
-def _lock_run(run_dir: str, what: str) -> FolderLock | None:
-    """The run folder's lock on the rank that writes it (rank 0; under torchrun the others
-    neither write nor lock); None without a folder yet."""
-    if not run_dir or int(os.environ.get("RANK", "0")) != 0:
-        return None
-    return FolderLock(run_dir, what)
 
 
 def train(cfg: TrainConfig) -> dict[str, Any]:

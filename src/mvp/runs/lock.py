@@ -141,6 +141,14 @@ def lock_folder(folder: str, what: str = "", name: str = LOCK) -> FolderLock:
     return FolderLock(folder, what, name)
 
 
+def rank0_lock(run_dir: str, what: str) -> FolderLock | None:
+    """A training run folder's lock on the process that writes it: rank 0 (under torchrun the
+    other ranks neither write nor lock); None without a folder."""
+    if not run_dir or int(os.environ.get("RANK", "0")) != 0:
+        return None
+    return FolderLock(run_dir, what)
+
+
 def writes_folder(param: str, what: str) -> Callable[[F], F]:
     """Decorate a function that writes the folder given as its argument `param`: it runs
     holding that folder's lock (`FolderLock(folder, what)`)."""
