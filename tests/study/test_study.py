@@ -640,6 +640,46 @@ def test_a_studys_report_from_records_labels_runs_as_the_study_does(tmp_path) ->
     assert sorted(r["encoder"] for r in data["runs"]) == ["mae", "random"]
 
 
+def test_a_studys_records_table_names_records_made_before_it(tmp_path) -> None:
+    """`[records]`: a run's record under the name it was run with stands for the study's run
+    (checked as any record is), in the report, in `mvp study run` and its status."""
+    from mvp.study.execute import status
+
+    definition = tiny(tasks=["FrankaReach"], seeds=[0])
+    runs = parse_study(definition).runs()
+    records = tmp_path / "records"
+    records.mkdir()
+    write_run_record(records, runs[0], run_config(runs[0]))
+    (records / f"{runs[0].name}.json").rename(records / "by-hand-s0.json")
+    mapped = definition | {"records": {runs[0].name: "by-hand-s0"}}
+    with pytest.raises(StudyError, match="holds no evaluated runs"):  # not under its name
+        report(
+            write(tmp_path / "a.toml", definition),
+            str(tmp_path / "r0"),
+            reps=50,
+            records=str(records),
+        )
+    study_file = write(tmp_path / "b.toml", mapped)
+    data = report(study_file, str(tmp_path / "r1"), reps=50, records=str(records))
+    assert [(r["encoder"], r["source"]) for r in data["runs"]] == [
+        ("mae", str(records / "by-hand-s0.json"))
+    ]
+    study = parse_study(mapped)
+    assert study.runs()[0].record_name == "by-hand-s0"
+    states = run_study(study, str(tmp_path / "study"), only=[runs[0].name], records=str(records))
+    assert states[runs[0].name] == "recorded"
+    assert status(str(tmp_path / "study"), str(records))[0]["state"] == "recorded"
+    # the record of another run under the mapped name is refused, as under the run's own
+    write_run_record(records, runs[1], run_config(runs[1]))
+    (records / f"{runs[1].name}.json").replace(records / "by-hand-s0.json")
+    with pytest.raises(StudyError, match="by-hand-s0.json is the record of another run"):
+        report(study_file, str(tmp_path / "r2"), reps=50, records=str(records))
+    with pytest.raises(StudyError, match="records: nosuch-run is no run of the study; its runs"):
+        parse_study(definition | {"records": {"nosuch-run": "x"}})
+    with pytest.raises(StudyError, match="records.* must be"):
+        parse_study(definition | {"records": {runs[0].name: 3}})
+
+
 def test_a_hand_edited_record_stops_the_studys_report_naming_its_file(tmp_path) -> None:
     """A record whose evaluation lacks what a report reads is refused with its file's name
     and what to do, not read as a run without a result or failed with a KeyError."""

@@ -85,6 +85,7 @@ def prepare(study: Study, study_dir: str) -> list[Run]:
                 "demos": r.demos,
                 "learning_rate": r.learning_rate,
                 "seed": r.seed,
+                "record": r.record_name,
                 "train": r.train_argv(run_dir(study_dir, r), demos_dir(study_dir, r)),
                 "eval": r.eval_argv(run_dir(study_dir, r)),
             }
@@ -387,24 +388,27 @@ def select_runs(runs: Sequence[Run], only: Sequence[str]) -> list[Run]:
     return [r for r in runs if any(fnmatch.fnmatchcase(r.name, p) for p in only)]
 
 
-def recorded(records_dir: str, name: str, train_argv: Sequence[str]) -> bool:
+def recorded(
+    records_dir: str, name: str, train_argv: Sequence[str], record: str | None = None
+) -> bool:
     """Whether `records_dir` holds the finished (evaluated) record of the PPO run `name`
-    (started by `mvp` + `train_argv`); finished_record's checks."""
-    return finished_record(records_dir, name, train_argv) is not None
+    (started by `mvp` + `train_argv`; its record named `record`, default `name`);
+    finished_record's checks."""
+    return finished_record(records_dir, name, train_argv, record) is not None
 
 
 def finished_record(
-    records_dir: str, name: str, train_argv: Sequence[str]
+    records_dir: str, name: str, train_argv: Sequence[str], record_name: str | None = None
 ) -> dict[str, Any] | None:
     """The finished (evaluated) record of the PPO run `name` (started by `mvp` +
-    `train_argv`) in `records_dir`, record_path's name (a `.partial.json` is not finished),
-    or None. A record of that name whose config is not the one the study's command gives the
-    run (any setting but where it ran and how it logged, _UNCHECKED; an encoder file by its
-    name, the folder being the machine's) is refused: it would stand in for a run that was
-    never made."""
+    `train_argv`) in `records_dir`, record_path's name (`record_name`, default the run's: a
+    study's `[records]` entry names others; a `.partial.json` is not finished), or None. A
+    record whose config is not the one the study's command gives the run (any setting but
+    where it ran and how it logged, _UNCHECKED; an encoder file by its name, the folder being
+    the machine's) is refused: it would stand in for a run that was never made."""
     import tyro  # the command-line parser only to compare a record's config
 
-    path = record_path(records_dir, name)
+    path = record_path(records_dir, record_name or name)
     if not os.path.exists(path):
         return None
     record = load_record(path)
@@ -469,7 +473,11 @@ def run_study(
 
     def now(r: Run) -> str:
         current = state(study_dir, r.name)
-        if records and current != "finished" and recorded(records, r.name, r.train_argv("")):
+        if (
+            records
+            and current != "finished"
+            and recorded(records, r.name, r.train_argv(""), r.record_name)
+        ):
             return "recorded"
         return current
 
@@ -478,7 +486,9 @@ def run_study(
     todo = [r for r in selected if before[r.name] not in ("finished", "failed", "recorded")]
     if records:  # finished here before, without --records
         for r in runs:
-            if before[r.name] == "finished" and not os.path.exists(record_path(records, r.name)):
+            if before[r.name] == "finished" and not os.path.exists(
+                record_path(records, r.record_name)
+            ):
                 _write_record(study_dir, r, records)
     if kind == "slurm":
         submit_slurm(study, study_dir, todo)
@@ -508,7 +518,7 @@ def record_path(records: str, name: str) -> str:
 def _write_record(study_dir: str, run: Run, records: str) -> None:
 
     os.makedirs(records, exist_ok=True)
-    write_record(run_dir(study_dir, run), record_path(records, run.name))
+    write_record(run_dir(study_dir, run), record_path(records, run.record_name))
 
 
 def records_for_ppo(method: str, what: str) -> None:
@@ -620,7 +630,11 @@ def status(study_dir: str, records: str | None = None) -> list[dict[str, Any]]:
     for r in manifest["runs"]:
         name = r["name"]
         current = state(study_dir, name)
-        if records and current != "finished" and recorded(records, name, r["train"]):
+        if (
+            records
+            and current != "finished"
+            and recorded(records, name, r["train"], r.get("record", name))
+        ):
             current = "recorded"
         folder = os.path.join(study_dir, "runs", name)
         progress, success = 0, None

@@ -194,18 +194,21 @@ def study_record_results(study: str, records_dir: str) -> list[Result]:
     if os.path.isfile(os.path.join(study, "manifest.json")):
         manifest = load_manifest(study)
         records_for_ppo(manifest["definition"]["method"], study)
-        runs = [(r["name"], r["train"], r["encoder"]) for r in manifest["runs"]]
+        runs = [
+            (r["name"], r["train"], r["encoder"], r.get("record", r["name"]))
+            for r in manifest["runs"]
+        ]
     elif os.path.isfile(study):
         spec = load_study(study)
         records_for_ppo(spec.method, study)
-        runs = [(r.name, r.train_argv(""), r.encoder_label) for r in spec.runs()]
+        runs = [(r.name, r.train_argv(""), r.encoder_label, r.record_name) for r in spec.runs()]
     else:
         raise StudyError(f"no study file or study folder at {study}")
     out = []
-    for name, train, label in runs:
-        record = finished_record(records_dir, name, train)
+    for name, train, label, record_name in runs:
+        record = finished_record(records_dir, name, train, record_name)
         if record is not None:
-            result = _result_of_record(record, record_path(records_dir, name))
+            result = _result_of_record(record, record_path(records_dir, record_name))
             # the study's own label, as in the report of its folder (study_results)
             out.append(replace(result, encoder=label))
     return out
@@ -228,7 +231,7 @@ def write_study_records(study_dir: str, records_dir: str) -> list[str]:
     for r in manifest["runs"]:
         folder = os.path.join(study_dir, "runs", r["name"])
         if finished(folder):
-            paths.append(record_path(records_dir, r["name"]))
+            paths.append(record_path(records_dir, r.get("record", r["name"])))
             write_record(folder, paths[-1])
     return paths
 

@@ -32,6 +32,9 @@ behaviour cloning) as one typed, validated TOML file, expanded into ordinary run
     task = "FrankaMove"
     args = ["--ppo.no-clip-value-loss"]
 
+    [records]                            # a run's record under another name (`--records`):
+    "FrankaReach-v1-state-lrpreset-s0" = "FrankaReach-v1-state-s0"   # made before the study
+
     [executor]
     kind = "local"                       # "local" or "slurm"
     parallel = 1                         # local: runs at once
@@ -152,11 +155,19 @@ class Study:
     bc: BCSettings = field(default_factory=BCSettings)
     overrides: tuple[Override, ...] = ()
     executor: Executor = field(default_factory=Executor)
+    records: tuple[tuple[str, str], ...] = ()
+    """(run name, record name) pairs: the runs whose records in a `--records` folder have
+    other names than the runs' own (records made before the study, by hand), checked as any
+    record is (its config must be the run's)."""
 
     def definition(self) -> dict[str, Any]:
         """What the study's runs are (everything but the executor), as plain data."""
         d = dataclasses.asdict(self)
         del d["executor"]
+        if not d["records"]:  # (studies from before this key keep their definition)
+            del d["records"]
+        else:
+            d["records"] = dict(d["records"])
         defaults = {f.name: f.default for f in dataclasses.fields(Encoder) if f.name != "label"}
         for enc in d["encoders"]:  # (studies from before these keys keep their definition)
             for key in ("dtype", "image_size", "iterations", "learning_rate", "args"):
@@ -217,6 +228,12 @@ class Run:
         parts.append(f"lr{self.learning_rate:g}" if self.learning_rate else "lrpreset")
         parts.append(f"s{self.seed}")
         return "-".join(parts)
+
+    @property
+    def record_name(self) -> str:
+        """The name of this run's record in a records folder: its own, or the study's
+        `[records]` entry for it."""
+        return dict(self.study.records).get(self.name, self.name)
 
     @property
     def key(self) -> dict[str, Any]:
@@ -355,6 +372,7 @@ _TOP = {
     "bc",
     "override",
     "executor",
+    "records",
 }
 _BC = {"demos", "collect", "steps", "val_episodes", "experts"}
 _EXECUTOR = {"kind", "parallel", "slurm"}
@@ -462,6 +480,10 @@ def parse_study(data: dict[str, Any], where: str = "study") -> Study:
         bc=bc,
         overrides=overrides,
         executor=_executor(data.get("executor", {})),
+        records=tuple(
+            (k, _typed(v, str, f"records.{k}"))
+            for k, v in _typed(data.get("records", {}), dict, "records").items()
+        ),
     )
     for task in tasks:  # the options of each task, checked now, not in the first run
         try:
@@ -523,6 +545,13 @@ def _check_runs(study: Study) -> None:
                 f"{other.learning_rate!r} and {run.learning_rate!r}, encoders "
                 f"{other.encoder_label} and {run.encoder_label}); make them differ as printed"
             )
+    unknown = [k for k, _ in study.records if k not in names]
+    if unknown:
+        raise StudyError(
+            f"records: {', '.join(unknown)} is no run of the study; its runs: " + ", ".join(names)
+        )
+    if study.records and study.method != "ppo":
+        raise StudyError("records: run records are a PPO study's (a BC study's runs have none)")
     for i, o in enumerate(study.overrides):
         if not any(all(r.key.get(k) == v for k, v in o.match.items()) for r in runs):
             values = {k: sorted({str(r.key[k]) for r in runs}) for k in o.match}
