@@ -309,3 +309,25 @@ def test_a_device_this_machine_lacks_is_one_clear_error(monkeypatch) -> None:
     with pytest.raises(ValueError, match="--device 'gpu' is not a torch device"):
         check_device("gpu")
     check_device("cpu")
+
+
+_GROUP_WORKER = """
+import torch
+import torch.distributed as dist
+from mvp.runs.distributed import init_distributed
+init_distributed("cpu")
+t = torch.ones(1000)
+for _ in range(20):
+    dist.all_reduce(t)
+"""
+
+
+def test_a_torchrun_rank_exits_without_aborting(tmp_path, torchrun) -> None:
+    """Left to the interpreter's teardown, gloo's process group aborts a rank at exit
+    ("terminate called without an active exception", SIGABRT): 6 of 16 exits of this worker
+    on 2 cores did so without the fix, so six clean exits in a row would pass by chance about
+    once in 17; init_distributed ends the group first (0 of 24 exits of such a worker)."""
+    worker = tmp_path / "group_worker.py"
+    worker.write_text(_GROUP_WORKER)
+    for _ in range(6):
+        torchrun(str(worker), timeout=60)
