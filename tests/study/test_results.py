@@ -165,10 +165,13 @@ def test_numbers_in_prose_are_quoted_from_their_records(tmp_path) -> None:
         "last success_rate 2 a-s0": "0.20",
         "reach success_rate 0.2 a-s0": "0.01",
         "minutes a-s0": "2",
-        "json runs/bench.json 'rows/name=x/fps' .0f": "1200–1550",
-        "json runs/bench.json rows/0/fps/1 .1f": "1550.5",
-        "json runs/bench.json 'rows/name=y&n=1/n' d": "1",
+        "json runs/bench.json 'rows/name=x/fps' %.0f": "1200–1550",
+        "json runs/bench.json rows/0/fps/1 %.1f": "1550.5",
+        "json runs/bench.json 'rows/name=y&n=1/n' %d": "1",
+        "json runs/bench.json rows/0/fps/1 rows/0/fps/0 %.0f": "1200–1550",  # lowest, highest
+        "mean a-s0 a-s*": "0.600",  # a record matched twice counts once
     }
+    _record(tmp_path / "runs" / "b.partial.json", 0, 0.1)
     readme = tmp_path / "README.md"
     readme.write_text("".join(f"<!-- q {q} -->?<!-- /q -->\n" for q in quotes))
     manifest = str(tmp_path / "results.toml")
@@ -180,17 +183,24 @@ def test_numbers_in_prose_are_quoted_from_their_records(tmp_path) -> None:
     )
     assert write_results(manifest, check=True) == (True, [])
     for bad, why in (
-        ("mean b-s*", "README.md:1: the quote `mean b-s\\*` no record in .* matches 'b-s\\*'"),
+        ("mean b-s*", "README.md:1: the quote `mean b-s\\*` no run record in .* matches .b-s\\*."),
         ("rate a-s*", "reads one record, and 2 match"),
         ("median a-s0", "unknown kind 'median'; the kinds: mean RECORDS"),
         ("criterion held a-s0", "a-s0 has no criterion 'held' \\(once\\)"),
         ("reach success_rate 0.9 a-s0", "success_rate never reaches 0.9"),
         ("json runs/bench.json rows/name=z/fps", "0 elements with name=z"),
         ("json runs/bench.json rows/0/speed", "has no 'rows/0/speed'"),
+        ("last success_rate 0 a-s0", "average over at least 1 iteration"),
+        ("reach success_rate high a-s0", "cannot be read \\(ValueError"),
+        ("mean b", "no run record in .* matches 'b'"),  # b.partial.json is no run record
     ):
         readme.write_text(f"<!-- q {bad} -->0<!-- /q -->\n")
         with pytest.raises(StudyError, match=why):
             write_results(manifest, check=True)
+    # a closing marker lost: refused, not read up to the next quote's (which it would eat)
+    readme.write_text("<!-- q mean a-s0 -->0.1 and <!-- q mean a-s1 -->0.2<!-- /q -->\n")
+    with pytest.raises(StudyError, match="README.md:1: a quote's marker without its partner"):
+        write_results(manifest, check=True)
     (tmp_path / "results.toml").write_text('[[quote]]\nid = "q"\nrecords = ["a-s0"]\n')
     with pytest.raises(StudyError, match="quote a figure inline on its page"):
         write_results(manifest)

@@ -418,8 +418,12 @@ def _markers(tid: str) -> tuple[str, str]:
     return f"<!-- results:{tid} -->", f"<!-- /results:{tid} -->"
 
 
-QUOTE = re.compile(r"<!-- q (?P<spec>.*?) -->(?P<text>.*?)<!-- /q -->")
-"""An inline quote: `<!-- q KIND ARGS... RECORDS... -->text<!-- /q -->`, on one line."""
+QUOTE = re.compile(r"<!-- q (?P<spec>(?:(?!-->).)*?) -->(?P<text>(?:(?!<!-- /?q ).)*?)<!-- /q -->")
+"""An inline quote: `<!-- q KIND ARGS... RECORDS... -->text<!-- /q -->`, on one line (its
+text holds no other quote's marker)."""
+
+MARKER = re.compile(r"<!-- /?q ")
+"""Either marker of an inline quote: one left over once the quotes are taken is an error."""
 
 QUOTE_KINDS: dict[str, str] = {
     "mean": "mean RECORDS: the mean eval success (0.420)",
@@ -431,7 +435,8 @@ QUOTE_KINDS: dict[str, str] = {
     "last": "last METRIC N RECORDS: a training METRIC averaged over the last N iterations (0.31)",
     "reach": "reach METRIC X RECORDS: env steps (M) where a training METRIC first reaches X",
     "minutes": "minutes RECORDS: wall-clock minutes of the runs (63–113)",
-    "json": "json FILE KEY [FORMAT]: a value of a JSON file (KEY: a/b/0, a/field=value&...)",
+    "json": "json FILE KEY... [%FORMAT]: a value of a JSON file (KEY: a/b/0, a/field=value&...; "
+    "several keys: their lowest and highest; FORMAT: Python's, default %.3f)",
 }
 """What an inline quote can say, and how it is written."""
 
@@ -443,16 +448,22 @@ def _spread(values: list[float], fmt: str) -> str:
 
 
 def _quoted_runs(patterns: list[str], records_dir: str) -> list[_Run]:
+    """The run records the patterns match, each once (not `.partial` or `.variants` files:
+    they are not finished run records)."""
     if not patterns:
         raise StudyError("names no records")
-    names = sorted(n[: -len(".json")] for n in os.listdir(records_dir) if n.endswith(".json"))
-    runs: list[_Run] = []
+    names = sorted(
+        n[: -len(".json")]
+        for n in os.listdir(records_dir)
+        if n.endswith(".json") and not n.endswith((".partial.json", ".variants.json"))
+    )
+    hits: dict[str, None] = {}
     for pattern in patterns:
-        hits = fnmatch.filter(names, pattern)
-        if not hits:
-            raise StudyError(f"no record in {records_dir} matches {pattern!r}")
-        for name in hits:
-            runs.append(_cached_run(os.path.join(records_dir, name + ".json"), name))
+        found = fnmatch.filter(names, pattern)
+        if not found:
+            raise StudyError(f"no run record in {records_dir} matches {pattern!r}")
+        hits |= dict.fromkeys(found)
+    runs = [_cached_run(os.path.join(records_dir, name + ".json"), name) for name in hits]
     return sorted(runs, key=lambda r: r.seed)
 
 
@@ -483,17 +494,9 @@ def _one(runs: list[_Run]) -> _Run:
     return runs[0]
 
 
-def _json_value(manifest: Manifest, args: list[str]) -> str:
-    if len(args) not in (2, 3):
-        raise StudyError("json takes FILE KEY [FORMAT]")
-    path = os.path.join(manifest.root, args[0])
-    fmt = args[2] if len(args) == 3 else ".3f"
-    try:
-        with open(path) as f:
-            value: Any = json.load(f)
-    except (OSError, ValueError) as err:
-        raise StudyError(f"cannot read {path}: {err}") from err
-    for part in args[1].split("/"):
+def _at(value: Any, key: str, path: str) -> Any:
+    """`value`'s part at KEY (a/b/0, a/field=value&field=value)."""
+    for part in key.split("/"):
         eq = "=" in part
         try:
             if eq:  # the list element whose fields equal the values
@@ -504,17 +507,33 @@ def _json_value(manifest: Manifest, args: list[str]) -> str:
             else:
                 value = value[part]
         except (KeyError, IndexError, ValueError, TypeError, AttributeError):
-            raise StudyError(f"{path} has no {args[1]!r} (at {part!r})") from None
+            raise StudyError(f"{path} has no {key!r} (at {part!r})") from None
         if eq:
             if len(hits) != 1:
                 raise StudyError(f"{path}: {len(hits)} elements with {part} (want one)")
             value = hits[0]
+    return value
+
+
+def _json_value(manifest: Manifest, args: list[str]) -> str:
+    fmt = args.pop()[1:] if len(args) > 2 and args[-1].startswith("%") else ".3f"
+    if len(args) < 2:
+        raise StudyError(f"usage: {QUOTE_KINDS['json']}")
+    path = os.path.join(manifest.root, args[0])
     try:
-        if isinstance(value, list):
-            return "–".join(format(v, fmt) for v in value)
-        return format(value, fmt)
+        with open(path) as f:
+            data: Any = json.load(f)
+    except (OSError, ValueError) as err:
+        raise StudyError(f"cannot read {path}: {err}") from err
+    values = [_at(data, key, path) for key in args[1:]]
+    try:
+        if len(values) > 1:
+            return _spread([float(v) for v in values], fmt)
+        if isinstance(values[0], list):
+            return "–".join(format(v, fmt) for v in values[0])
+        return format(values[0], fmt)
     except (TypeError, ValueError) as err:
-        raise StudyError(f"{path}: {args[1]} is {value!r}, not a number for {fmt!r}") from err
+        raise StudyError(f"{path}: {values!r} are not numbers for {fmt!r}") from err
 
 
 def quote_text(spec: str, manifest: Manifest) -> str:
@@ -527,8 +546,19 @@ def quote_text(spec: str, manifest: Manifest) -> str:
         kinds = "; ".join(QUOTE_KINDS.values())
         raise StudyError(f"unknown kind {words[0] if words else ''!r}; the kinds: {kinds}")
     kind, args = words[0], words[1:]
-    if kind == "json":
-        return _json_value(manifest, args)
+    try:
+        if kind == "json":
+            return _json_value(manifest, args)
+        return _record_quote(kind, args, manifest)
+    except (KeyError, ValueError, TypeError) as err:
+        if isinstance(err, StudyError):
+            raise
+        raise StudyError(
+            f"cannot be read ({type(err).__name__}: {err}); usage: {QUOTE_KINDS[kind]}"
+        ) from None
+
+
+def _record_quote(kind: str, args: list[str], manifest: Manifest) -> str:
     takes = {"criterion": 1, "last": 2, "reach": 2}.get(kind, 0)
     own, patterns = args[:takes], args[takes:]
     if len(own) < takes:
@@ -558,6 +588,8 @@ def quote_text(spec: str, manifest: Manifest) -> str:
         return _spread(rates, ".3f")
     if kind == "last":
         metric, n = own[0], int(own[1])
+        if n < 1:
+            raise StudyError(f"last {metric} {n}: average over at least 1 iteration")
         means = []
         for r in runs:
             last = [x[metric] for x in r.rows if metric in x][-n:]
@@ -569,7 +601,9 @@ def quote_text(spec: str, manifest: Manifest) -> str:
         metric, level = own[0], float(own[1])
         steps = []
         for r in runs:
-            hit = [x["env_steps"] for x in r.rows if x.get(metric, -1) >= level]
+            hit = [
+                x["env_steps"] for x in r.rows if "env_steps" in x and x.get(metric, -1) >= level
+            ]
             if not hit:
                 raise StudyError(f"{r.name}: {metric} never reaches {level:g}")
             steps.append(hit[0] / 1e6)
@@ -586,13 +620,14 @@ def quote_text(spec: str, manifest: Manifest) -> str:
 
 def _quote_page(manifest: Manifest, page: str, text: str) -> tuple[str, list[str]]:
     """`text` (of `page`) with every inline quote written from the records; and where the
-    quotes that changed stand (page:line)."""
+    quotes that changed stand (page:line). A marker without its partner on its line (a quote
+    split over two lines, a closing marker lost) is refused."""
     changed: list[str] = []
     out = []
     for number, line in enumerate(text.split("\n"), start=1):
+        where = f"{os.path.relpath(page, manifest.root)}:{number}"
 
-        def write(m: re.Match, number: int = number) -> str:
-            where = f"{os.path.relpath(page, manifest.root)}:{number}"
+        def write(m: re.Match, where: str = where) -> str:
             try:
                 now = quote_text(m["spec"], manifest)
             except StudyError as err:
@@ -601,6 +636,11 @@ def _quote_page(manifest: Manifest, page: str, text: str) -> tuple[str, list[str
                 changed.append(where)
             return f"<!-- q {m['spec']} -->{now}<!-- /q -->"
 
+        if MARKER.search(QUOTE.sub("", line)):
+            raise StudyError(
+                f"{where}: a quote's marker without its partner on the line; a quote is "
+                "<!-- q KIND ... -->text<!-- /q --> on one line"
+            )
         out.append(QUOTE.sub(write, line))
     return "\n".join(out), changed
 
