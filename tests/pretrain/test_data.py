@@ -196,6 +196,9 @@ def test_tar_sources_are_read_side_by_side(images: pathlib.Path, tmp_path) -> No
     assert [s for k, s in enumerate(shards) if k == 0 or s != shards[k - 1]] == [
         *dict.fromkeys(shards)
     ]  # each shard read whole before the next
+    # shards named one by one (an unquoted glob) are their folder's one source
+    named = build_dataset([*a, str(tmp_path / "b")], "auto", eval_transform(32))
+    assert [len(g) for g in named.sources] == [4, 2]
     with pytest.raises(FileNotFoundError, match="no .tar files at .*nothing"):
         build_dataset([str(tmp_path / "a"), str(tmp_path / "nothing*.tar")], "tar", None)
 

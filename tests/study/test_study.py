@@ -16,6 +16,7 @@ from typing import Any
 
 import pytest
 
+from mvp.runs.errors import RunFolderError
 from mvp.study.execute import (
     SlurmJob,
     attempts,
@@ -170,6 +171,25 @@ def test_a_definition_that_learned_nothing_gives_its_folder_to_the_fixed_one(
     (tmp_path / "runs" / runs[0].name).mkdir(parents=True)
     (tmp_path / "runs" / runs[0].name / "train.log").write_text("failed")
     fixed = parse_study(tiny(args=["--num-envs", "4"]))
+    # not while a run of the old definition is being written, nor with SLURM jobs of it
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from mvp.runs.lock import FolderLock; "
+         "held = FolderLock(sys.argv[1], 'mvp train'); print('held', flush=True); time.sleep(60)",
+         str(tmp_path / "runs" / runs[0].name)],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(RunFolderError, match="is being written by .*mvp train"):
+            prepare(fixed, str(tmp_path))
+    finally:
+        holder.kill()
+        holder.wait()
+    (tmp_path / "slurm").mkdir()
+    with pytest.raises(StudyError, match="and SLURM jobs of it \\(slurm/\\): cancel them"):
+        prepare(fixed, str(tmp_path))
+    (tmp_path / "slurm").rmdir()
+    assert (tmp_path / "manifest.json").exists() and (tmp_path / "logs").exists()
     assert [r.name for r in prepare(fixed, str(tmp_path))] == [r.name for r in runs]
     assert "changed: args" in capsys.readouterr().err
     manifest = json.loads((tmp_path / "manifest.json").read_text())
@@ -674,6 +694,15 @@ def test_a_studys_records_table_names_records_made_before_it(tmp_path) -> None:
     (records / f"{runs[1].name}.json").replace(records / "by-hand-s0.json")
     with pytest.raises(StudyError, match="by-hand-s0.json is the record of another run"):
         report(study_file, str(tmp_path / "r2"), reps=50, records=str(records))
+    # the record names are not part of what the runs are: the study folder stays the study's
+    prepare(parse_study(definition), str(tmp_path / "folder"))
+    prepare(parse_study(mapped), str(tmp_path / "folder"))
+    manifest = json.loads((tmp_path / "folder" / "manifest.json").read_text())
+    assert manifest["runs"][0]["record"] == "by-hand-s0"
+    with pytest.raises(StudyError, match="is already the record of"):
+        parse_study(definition | {"records": {runs[0].name: runs[1].name}})
+    with pytest.raises(StudyError, match="is already the record of"):
+        parse_study(definition | {"records": {runs[0].name: "x", runs[1].name: "x"}})
     with pytest.raises(StudyError, match="records: nosuch-run is no run of the study; its runs"):
         parse_study(definition | {"records": {"nosuch-run": "x"}})
     with pytest.raises(StudyError, match="records.* must be"):

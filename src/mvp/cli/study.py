@@ -45,9 +45,10 @@ class StudyRunConfig:
     `'KukaCabinet-*-s1' 'FrankaPick-*'`; the others are left as they are (their names:
     `mvp study status`, or the error a pattern that matches none gives)."""
     records: str = ""
-    """A folder of run records (PPO studies): a run whose record <run name>.json is there is
-    done, even where its run folder is gone, and each run finished here writes its record
-    there: a study carried across machines, e.g. `--records docs/runs`."""
+    """A folder of run records (PPO studies): a run whose record <run name>.json (or the name
+    the study file's `[records]` gives it) is there is done, even where its run folder is gone,
+    and each run finished here writes its record there: a study carried across machines, e.g.
+    `--records docs/runs`."""
 
     def __post_init__(self) -> None:
         check_numbers(self, non_negative=("parallel", "time_min"))

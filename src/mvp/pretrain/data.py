@@ -506,13 +506,23 @@ def build_dataset(
     if "tar" in kinds:
         if set(kinds) != {"tar"}:
             raise ValueError("tar shards cannot be mixed with image folders or lists")
-        sources = [find_shards(p) for p in paths]
-        for p, found in zip(paths, sources, strict=True):
+        # Each folder or glob is one source, read side by side with the others (TarShards);
+        # shards named one by one (a glob the shell expanded) join their folder's source.
+        groups: dict[tuple[str, str], list[str]] = {}
+        for p in paths:
+            found = find_shards(p)
             if not found:
                 raise FileNotFoundError(f"no .tar files at {p}")
+            one_file = os.path.isfile(p) and p.endswith(".tar")
+            key = ("folder", os.path.dirname(os.path.abspath(p))) if one_file else ("spec", p)
+            group = groups.setdefault(key, [])
+            group += [s for s in found if s not in group]
+        sources = list(groups.values())
         shards = [s for found in sources for s in found]
-        # each path one source, read side by side (TarShards); one path reads as it always has
-        return TarShards(shards, transform, seed, rank, world_size, shuffle_buffer, labels, sources)
+        ds = TarShards(shards, transform, seed, rank, world_size, shuffle_buffer, labels, sources)
+        if len(sources) > 1:
+            ds.shard_counts()  # once, here: the loader's workers get the counts with the dataset
+        return ds
     files: list[str] = []
     for p, k in zip(paths, kinds, strict=True):
         if k == "list" and is_image_name(p):

@@ -48,7 +48,7 @@ from mvp.files import write_text_atomic
 from mvp.imitation.demos import DemoError, held_episodes
 from mvp.rl.config import TrainConfig, config_from_dict
 from mvp.rl.records import load_record, write_record
-from mvp.runs.lock import writes_folder
+from mvp.runs.lock import FolderLock, writes_folder
 from mvp.study.spec import Run, Study, StudyError
 
 MANIFEST = "manifest.json"
@@ -96,6 +96,11 @@ def prepare(study: Study, study_dir: str) -> list[Run]:
         with open(path) as f:
             old = json.load(f)
         if old.get("definition_hash") == manifest["definition_hash"]:
+            # the same runs; where their records are found may have changed ([records])
+            if [r.get("record", r["name"]) for r in old.get("runs", [])] != [
+                r["record"] for r in manifest["runs"]
+            ]:
+                write_text_atomic(path, json.dumps(manifest, indent=2) + "\n")
             return runs
         changed = sorted(
             k
@@ -113,10 +118,28 @@ def prepare(study: Study, study_dir: str) -> list[Run]:
             )
         # Nothing learned is held (every run of the old definition failed or never started, as
         # when a study's args were wrong): this definition takes the folder over; the old
-        # manifest, logs and failed attempts are kept aside, not lost.
-        aside = os.path.join(study_dir, SUPERSEDED, time.strftime("%Y%m%d-%H%M%S"))
+        # manifest, logs and failed attempts are kept aside, not lost. Not while one of its
+        # runs is still being written (a SLURM job of the old definition, say).
+        if os.path.isdir(os.path.join(study_dir, "slurm")):
+            raise StudyError(
+                f"{study_dir} holds only unfinished runs of another definition of study "
+                f"{old.get('study')!r} (changed: {what}), and SLURM jobs of it (slurm/): cancel "
+                "them and remove slurm/ to run this definition in it, or run it into another "
+                "folder (--out)"
+            )
+        runs_dir = os.path.join(study_dir, "runs")
+        for name in sorted(os.listdir(runs_dir)) if os.path.isdir(runs_dir) else ():
+            # refused, naming the writer, where a run of the old definition is being written
+            FolderLock(os.path.join(runs_dir, name), "mvp study run").release()
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        aside = os.path.join(study_dir, SUPERSEDED, stamp)
+        k = 1
+        while os.path.exists(aside):
+            k += 1
+            aside = os.path.join(study_dir, SUPERSEDED, f"{stamp}-{k}")
         os.makedirs(aside)
-        for name in (MANIFEST, "logs", "attempts", "runs"):
+        # the manifest last: until it goes, the folder is still the old definition's
+        for name in ("logs", "attempts", "runs", MANIFEST):
             if os.path.exists(os.path.join(study_dir, name)):
                 os.replace(os.path.join(study_dir, name), os.path.join(aside, name))
         print(

@@ -164,10 +164,7 @@ class Study:
         """What the study's runs are (everything but the executor), as plain data."""
         d = dataclasses.asdict(self)
         del d["executor"]
-        if not d["records"]:  # (studies from before this key keep their definition)
-            del d["records"]
-        else:
-            d["records"] = dict(d["records"])
+        del d["records"]  # where runs' records are found, not what the runs are
         defaults = {f.name: f.default for f in dataclasses.fields(Encoder) if f.name != "label"}
         for enc in d["encoders"]:  # (studies from before these keys keep their definition)
             for key in ("dtype", "image_size", "iterations", "learning_rate", "args"):
@@ -552,6 +549,14 @@ def _check_runs(study: Study) -> None:
         )
     if study.records and study.method != "ppo":
         raise StudyError("records: run records are a PPO study's (a BC study's runs have none)")
+    taken: dict[str, str] = {}
+    for key, value in study.records:
+        other = taken.setdefault(value, key)
+        if other != key or (value in names and value != key):
+            raise StudyError(
+                f"records: {key} = {value!r}, but {value!r} is already the record of "
+                f"{other if other != key else value}: give each run a record of its own"
+            )
     for i, o in enumerate(study.overrides):
         if not any(all(r.key.get(k) == v for k, v in o.match.items()) for r in runs):
             values = {k: sorted({str(r.key[k]) for r in runs}) for k in o.match}
