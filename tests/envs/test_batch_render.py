@@ -3,6 +3,8 @@ against MuJoCo's own renderer on every task, its env path, and the scenes it ref
 
 from __future__ import annotations
 
+import json
+
 import mujoco
 import numpy as np
 import pytest
@@ -188,6 +190,13 @@ def test_a_training_run_with_the_batched_renderer_says_so_and_resumes_under_the_
     back = TrainConfig(resume=str(tmp_path), iterations=3, renderer="mujoco", progress=False)
     summary = train(back)  # and back to MuJoCo's: the way out where the batched one fails
     assert summary["iterations"] == 3 and summary["renderer"] == "mujoco"
+    # an evaluation draws as the run does, or as it is told; its file says which drew
+    from mvp.rl.evaluate import evaluate
+
+    assert evaluate(str(tmp_path), 4, 4, video_episodes=0)["renderer"] == "mujoco"
+    told = evaluate(str(tmp_path), 4, 4, video_episodes=0, renderer="batch")
+    assert told["renderer"] == "batch"
+    assert json.loads((tmp_path / "eval.json").read_text())["renderer"] == "batch"
 
 
 def test_the_env_bench_takes_renderers_by_name() -> None:

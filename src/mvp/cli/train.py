@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
+from typing import Literal
 
 import mvp.imitation.bc  # noqa: F401  (registers the `bc` checkpoint kind: `mvp eval` of BC runs)
 from mvp.rl.config import TrainConfig
@@ -45,6 +46,9 @@ class EvalConfig:
     """Named variants to evaluate one after the other (`paper`: all of the task's, e.g. Pick's
     none, colour, shape, size, sphere, cylinder): eval-<variant>.json each, variants.json for
     the table and variants.png with a reset frame of each."""
+    renderer: Literal["mujoco", "batch", "auto"] | None = None
+    """How the wrist frames are drawn (as `mvp train --renderer`; the same frames); unset: the
+    run's own setting. The evaluation file says which drew them (`renderer`)."""
 
     def __post_init__(self) -> None:
         check_numbers(self, positive=("episodes", "num_envs"), non_negative=("video_episodes",))
@@ -64,6 +68,7 @@ def main_eval(cfg: EvalConfig) -> None:
         cfg.video_episodes,
         sample=cfg.sample,
         options=cfg.task_options,
+        renderer=cfg.renderer,
     )
     print_eval(result)
 
@@ -98,7 +103,14 @@ def _main_variants(cfg: EvalConfig) -> None:
 
     frames = os.path.join(cfg.run, "variants.png")
     results = evaluate_variants(
-        cfg.run, cfg.variants, cfg.episodes, cfg.num_envs, cfg.seed, cfg.video_episodes, frames
+        cfg.run,
+        cfg.variants,
+        cfg.episodes,
+        cfg.num_envs,
+        cfg.seed,
+        cfg.video_episodes,
+        frames,
+        renderer=cfg.renderer,
     )
     first = results[0]
     print(f"{first['task']}-v{first['task_version']}, {cfg.run} (mean actions)")

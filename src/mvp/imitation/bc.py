@@ -398,10 +398,19 @@ def bc_setup(ckpt: dict[str, Any]) -> TaskSetup:
     return TaskSetup(**{**setup, "task_options": tuple(setup["task_options"])})
 
 
-def bc_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Actor:
-    """A BC run's policy as an evaluation Actor (mvp.rl.evaluate): the action mean, clipped."""
+def bc_actor(
+    ckpt: dict[str, Any],
+    num_envs: int,
+    seed: int,
+    options: Sequence[str],
+    renderer: str | None = None,
+) -> Actor:
+    """A BC run's policy as an evaluation Actor (mvp.rl.evaluate): the action mean, clipped;
+    its frames drawn by `renderer` (None: the run's own)."""
     cfg = bc_config(ckpt)
     setup = bc_setup(ckpt)
+    if renderer:
+        setup = dataclasses.replace(setup, renderer=renderer)
     extra = test_options(setup, options)
     obs = ("state",) if cfg.obs == "state" else ("pixels", "proprio")
     env = setup.make_env(num_envs, seed, obs, extra)

@@ -114,8 +114,9 @@ class ActorKind(NamedTuple):
 
     setup: Callable[[dict[str, Any]], TaskSetup]
     """checkpoint -> the env it trained on."""
-    actor: Callable[[dict[str, Any], int, int, Sequence[str]], Actor]
-    """(checkpoint, num_envs, seed, test-time options) -> its policy as an Actor."""
+    actor: Callable[[dict[str, Any], int, int, Sequence[str], str | None], Actor]
+    """(checkpoint, num_envs, seed, test-time options, renderer or None for the run's) -> its
+    policy as an Actor."""
 
 
 ACTOR_KINDS: dict[str, ActorKind] = {}
@@ -138,10 +139,17 @@ def run_setup(ckpt: dict[str, Any]) -> TaskSetup:
     return ACTOR_KINDS[ckpt["kind"]].setup(ckpt)
 
 
-def load_actor(run_dir: str, num_envs: int, seed: int, options: Sequence[str] = ()) -> Actor:
-    """The run's policy as an Actor on a new env of `num_envs` (the caller closes `env`)."""
+def load_actor(
+    run_dir: str,
+    num_envs: int,
+    seed: int,
+    options: Sequence[str] = (),
+    renderer: str | None = None,
+) -> Actor:
+    """The run's policy as an Actor on a new env of `num_envs` (the caller closes `env`), its
+    wrist frames drawn by `renderer` (None: the run's own setting)."""
     ckpt = read_run(run_dir)
-    return ACTOR_KINDS[ckpt["kind"]].actor(ckpt, num_envs, seed, options)
+    return ACTOR_KINDS[ckpt["kind"]].actor(ckpt, num_envs, seed, options, renderer)
 
 
 class Policy(NamedTuple):
@@ -186,10 +194,20 @@ def load_policy(run_dir: str, num_envs: int, seed: int, options: Sequence[str] =
     return _ppo_policy(read_checkpoint(run_dir, "ppo"), num_envs, seed, options)
 
 
-def _ppo_policy(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Policy:
+def _ppo_policy(
+    ckpt: dict[str, Any],
+    num_envs: int,
+    seed: int,
+    options: Sequence[str],
+    renderer: str | None = None,
+) -> Policy:
     cfg = config_from_dict(ckpt["config"])
     extra = test_options(TaskSetup.of_config(cfg), options)
-    env_cfg = dataclasses.replace(cfg, task_options=with_options(cfg.task_options, extra))
+    env_cfg = dataclasses.replace(
+        cfg,
+        task_options=with_options(cfg.task_options, extra),
+        renderer=renderer or cfg.renderer,  # how frames are drawn, not what the run learned
+    )
     env = make_run_env(env_cfg, num_envs, seed)
     try:
         model, encoder = build_model(cfg, env)
@@ -205,9 +223,15 @@ def _ppo_policy(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequenc
     return Policy(ckpt, cfg, env, model, encoder)
 
 
-def ppo_actor(ckpt: dict[str, Any], num_envs: int, seed: int, options: Sequence[str]) -> Actor:
+def ppo_actor(
+    ckpt: dict[str, Any],
+    num_envs: int,
+    seed: int,
+    options: Sequence[str],
+    renderer: str | None = None,
+) -> Actor:
     """A PPO run's policy as an Actor: its Gaussian's mean (deterministic) or a sample."""
-    _, cfg, env, model, encoder = _ppo_policy(ckpt, num_envs, seed, options)
+    _, cfg, env, model, encoder = _ppo_policy(ckpt, num_envs, seed, options, renderer)
 
     def act(obs: dict[str, torch.Tensor], deterministic: bool) -> torch.Tensor:
         return model.act(model_obs(obs, encoder), deterministic=deterministic)[0]
@@ -233,6 +257,7 @@ def evaluate(
     sample: bool = False,
     options: Sequence[str] = (),
     name: str = "",
+    renderer: str | None = None,
 ) -> dict[str, Any]:
     """Deterministic (mean) actions over at least `episodes` episodes; writes eval.json, eval.mp4.
 
@@ -251,7 +276,16 @@ def evaluate(
     with torch.random.fork_rng():
         torch.manual_seed(seed)
         return _evaluate(
-            run_dir, episodes, num_envs, seed, video_episodes, video_size, sample, options, name
+            run_dir,
+            episodes,
+            num_envs,
+            seed,
+            video_episodes,
+            video_size,
+            sample,
+            options,
+            name,
+            renderer,
         )
 
 
@@ -291,6 +325,7 @@ def _evaluate(
     sample: bool,
     options: Sequence[str],
     name: str,
+    renderer: str | None = None,
 ) -> dict[str, Any]:
     start = time.perf_counter()
     quota = EpisodeQuota(num_envs, episodes)
@@ -300,7 +335,10 @@ def _evaluate(
         # One evaluation writes a run's evaluation files at a time (training may go on).
         lock = FolderLock(run_dir, "mvp eval", name=EVAL_LOCK)
         check_writable(run_dir, os.path.basename(stem) + ".json")
-    setup, env, act, progress, precision = load_actor(run_dir, quota.num_envs, seed, options)
+    setup, env, act, progress, precision = load_actor(
+        run_dir, quota.num_envs, seed, options, renderer
+    )
+    drew = None
     try:
         obs = env.reset(seed=seed)
         at_reset = env.points_in_view()  # each env's current episode's, from its reset
@@ -339,6 +377,7 @@ def _evaluate(
                 for k, v in at_reset.items():
                     v[ended] = now[k][ended]
     finally:
+        drew = env.renderer_used  # what drew the wrist frames (None: a state policy's)
         env.close()
     n, k = len(successes), int(sum(successes))
     lo, hi = wilson_interval(k, n)
@@ -349,6 +388,7 @@ def _evaluate(
         "test_options": list(options),
         "variant": name or None,
         "actions": "sampled" if sample else "mean",
+        "renderer": drew,
         "episodes": n,
         "episodes_per_env": quota.per_env,
         "success_rate": k / n,
@@ -381,6 +421,7 @@ def evaluate_variants(
     seed: int = 12345,
     video_episodes: int = 0,
     frames_out: str | None = None,
+    renderer: str | None = None,
 ) -> list[dict[str, Any]]:
     """One evaluation per named variant of the run's task (`paper`: all of the task's
     `Task.variants`), each written as eval-<variant>.json; the table as variants.json in the run
@@ -396,7 +437,16 @@ def evaluate_variants(
             f"{', '.join(known) or 'none'} (or `paper` for all)"
         )
     results = [
-        evaluate(run_dir, episodes, num_envs, seed, video_episodes, options=known[v], name=v)
+        evaluate(
+            run_dir,
+            episodes,
+            num_envs,
+            seed,
+            video_episodes,
+            options=known[v],
+            name=v,
+            renderer=renderer,
+        )
         for v in names
     ]
     table = [
