@@ -60,7 +60,9 @@ class PretrainConfig:
 
     data: tuple[str, ...] = ()
     """Image sources: folders (searched recursively), text files listing image paths, or tar
-    shards (a .tar file, a folder of them, or a glob). Folders and lists may be mixed."""
+    shards (a .tar file, a folder of them, or a glob). Folders and lists may be mixed; several
+    folders or globs of shards (photographs and in-domain frames, say) are read side by side,
+    mixed through each epoch in proportion to their sizes (docs/pretrain.md)."""
     data_kind: DataKind = "auto"
     """How to read `data`; auto: .tar/glob/folder with .tar files = tar, other file = list."""
     crop: Literal["imagenet", "hoi"] = "imagenet"
