@@ -55,3 +55,36 @@ def test_quickstart_checks_its_stages_settings_before_the_first(tmp_path, capsys
     err = " ".join(capsys.readouterr().err.replace("│", " ").split())  # (tyro boxes it)
     assert "--frames 64 is too few for pre-training's batches" in err and "at least 128" in err
     assert not (tmp_path / "qs").exists()
+
+
+def test_quickstart_with_a_released_encoder_skips_the_pretraining_stages(tmp_path, capsys) -> None:
+    out = tmp_path / "qs"
+    main(
+        [
+            "quickstart",
+            "--out",
+            str(out),
+            "--encoder",
+            "vit_patch8.mae_pixmc_cpu_tiny",
+            "--num-envs",
+            "4",
+            "--iterations",
+            "1",
+            "--eval-episodes",
+            "4",
+            "--no-progress",
+        ]
+    )
+    report = (out / "report.md").read_text()
+    assert "the released encoder `vit_patch8.mae_pixmc_cpu_tiny`" in report
+    assert "from 64 x 64 wrist-camera pixels" in report and "reconstructions" not in report
+    assert (out / "ppo" / "eval.json").stat().st_size > 0
+    assert not (out / "frames").exists() and not (out / "mae").exists()
+    config = (out / "ppo" / "config.json").read_text()
+    assert '"encoder": "vit_patch8.mae_pixmc_cpu_tiny"' in config
+    with pytest.raises(SystemExit) as exit_:
+        main(["quickstart", "--out", str(tmp_path / "q2"), "--encoder", "vit_nope"])
+    assert exit_.value.code == 2
+    err = " ".join(capsys.readouterr().err.replace("│", " ").split())
+    assert "--encoder 'vit_nope' is no registered encoder; the released ones" in err
+    assert "vit_patch16.mae_pixmc_cpu_tiny_128" in err
