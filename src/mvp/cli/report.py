@@ -35,11 +35,14 @@ def main_oracle(cfg: OracleReportConfig) -> None:
 
 @dataclass
 class ResultsReportConfig:
-    """Write the results page's tables from the run records (docs/results.toml says which
-    records form which table); `--check` only compares."""
+    """Write the results page's tables and the numbers quoted in its prose (and in the other
+    pages the manifest lists: the README) from the run records; docs/results.toml says which
+    records form which table, each inline quote `<!-- q KIND ... -->` which records it reads
+    (mvp.study.results); `--check` only compares."""
 
     manifest: str = "docs/results.toml"
-    """The results manifest (TOML): the page, the records folder, the tables."""
+    """The results manifest (TOML): the page, the other pages with quotes, the records folder,
+    the tables."""
     check: bool = False
     """Write nothing; exit 1 where the page's tables (or the quoted figures) differ from what
     the records say."""
