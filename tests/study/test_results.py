@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import statistics
 
 import pytest
 
@@ -231,3 +232,32 @@ def test_a_variants_or_bc_table_refuses_what_it_cannot_read(tmp_path) -> None:
     manifest.write_text('[[table]]\nid = "b"\nkind = "bc"\ntasks = ["T"]\ncolumns = ["task"]\n')
     with pytest.raises(StudyError, match="a bc table has its own columns; remove `columns`"):
         write_results(str(manifest))
+
+
+def test_the_train_success_cell_and_the_last_quote_give_one_figure(tmp_path) -> None:
+    """Iterations in which no episode ended log no success: the table's "last 10 iterations"
+    cell and a `last success_rate 10` quote both average the last 10 values logged."""
+    (tmp_path / "runs").mkdir()
+    _record(tmp_path / "runs" / "a-s0.json", 0, 0.5)
+    record = json.loads((tmp_path / "runs" / "a-s0.json").read_text())
+    n = 14
+    record["metrics"] = {
+        "iteration": list(range(1, n + 1)),
+        "env_steps": [4096 * i for i in range(1, n + 1)],
+        "success_rate": [0.1 * (i % 10) for i in range(n - 2)] + [None, None],
+        "iteration_time": [2.0] * n,
+    }
+    (tmp_path / "runs" / "a-s0.json").write_text(json.dumps(record))
+    last10 = statistics.fmean(record["metrics"]["success_rate"][n - 12 : n - 2])
+    (tmp_path / "results.toml").write_text(
+        'page = "page.md"\nrecords = "runs"\n[[table]]\nid = "t"\n'
+        'columns = ["seeds", "train_success"]\n[[table.rows]]\nrecords = ["a-s0"]\n'
+    )
+    (tmp_path / "page.md").write_text(
+        "<!-- results:t -->\n<!-- /results:t -->\n"
+        "<!-- q last success_rate 10 a-s0 -->?<!-- /q -->\n"
+    )
+    write_results(str(tmp_path / "results.toml"))
+    text = (tmp_path / "page.md").read_text()
+    assert f"| 1 (seed 0) | {last10:.3f} |" in text
+    assert f"<!-- q last success_rate 10 a-s0 -->{last10:.2f}<!-- /q -->" in text

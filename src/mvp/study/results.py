@@ -270,11 +270,7 @@ def _cells(table: Table, row: Row, runs: list[_Run]) -> dict[str, str]:
         crit.append(f"{name} {statistics.fmean(values):.3f}")
     cells["criteria"] = ", ".join(crit) or "–"
     cells["in_view"] = "; ".join(_in_view(r) for r in runs)
-    train = []
-    for r in runs:
-        last = [x["success_rate"] for x in r.rows[-10:] if "success_rate" in x]
-        if last:
-            train.append(statistics.fmean(last))
+    train = [m for m in (_last_mean(r, "success_rate", 10) for r in runs) if m is not None]
     cells["train_success"] = ", ".join(f"{t:.3f}" for t in train) or "–"
     steps = sorted(
         {
@@ -447,6 +443,14 @@ def _spread(values: list[float], fmt: str) -> str:
     return a if a == b else f"{a}–{b}"
 
 
+def _last_mean(run: _Run, metric: str, n: int) -> float | None:
+    """The mean of the last `n` values of a training `metric` the run logged (an iteration in
+    which no episode ended logs no success): the tables' and the quotes' one figure; None if
+    it logged none."""
+    last = [x[metric] for x in run.rows if metric in x][-n:]
+    return statistics.fmean(last) if last else None
+
+
 def _quoted_runs(patterns: list[str], records_dir: str) -> list[_Run]:
     """The run records the patterns match, each once (not `.partial` or `.variants` files:
     they are not finished run records)."""
@@ -592,10 +596,10 @@ def _record_quote(kind: str, args: list[str], manifest: Manifest) -> str:
             raise StudyError(f"last {metric} {n}: average over at least 1 iteration")
         means = []
         for r in runs:
-            last = [x[metric] for x in r.rows if metric in x][-n:]
-            if not last:
+            mean = _last_mean(r, metric, n)
+            if mean is None:
                 raise StudyError(f"{r.name} logged no {metric}")
-            means.append(statistics.fmean(last))
+            means.append(mean)
         return _spread(means, ".2f")
     if kind == "reach":
         metric, level = own[0], float(own[1])
