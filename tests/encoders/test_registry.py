@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import timm
 import torch
@@ -114,8 +116,22 @@ def test_shipped_weights_load_and_are_checked(name, tmp_path, monkeypatch):
         f.seek(-4, 2)
         f.write(b"\0\0\0\0")
     monkeypatch.setattr(loading, "RELEASED_DIR", str(damaged))
-    with pytest.raises(EncoderWeightsError, match="SHA-256 .* not the released .*release_mae"):
+    rebuild = re.escape(f"rebuild it with `{spec.rebuild}`")  # its own script, e.g. release_sup
+    with pytest.raises(EncoderWeightsError, match=f"SHA-256 .* not the released .*{rebuild}"):
         load_encoder(name)
     (damaged / spec.file_name).unlink()
-    with pytest.raises(EncoderWeightsError, match="is missing"):
+    with pytest.raises(EncoderWeightsError, match=f"is missing; {rebuild}"):
         load_encoder(name)
+
+
+def test_a_package_entry_names_its_hash_and_rebuild_command():
+    from mvp.encoders.weights import WeightSpec
+
+    with pytest.raises(ValueError, match="needs its sha256 and rebuild command"):
+        WeightSpec(
+            "vit_patch8.mine",
+            "package",
+            {"embed_dim": 128, "depth": 4, "num_heads": 4},
+            file_name="mine.safetensors",
+            sha256="0" * 64,
+        )

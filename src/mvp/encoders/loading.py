@@ -463,7 +463,7 @@ def _package_file(spec: WeightSpec) -> str:
     """The shipped file of a `package` spec, after checking its SHA-256."""
 
     file = os.path.join(RELEASED_DIR, spec.file_name)
-    rebuild = "rebuild it with `bash benchmarks/release_mae_pixmc.sh` (docs/encoders.md)"
+    rebuild = f"rebuild it with `{spec.rebuild}` (docs/encoders.md)"
     if not os.path.isfile(file):
         raise EncoderWeightsError(f"{spec.name}: the shipped file {file} is missing; {rebuild}")
     with open(file, "rb") as f:

@@ -64,9 +64,14 @@ class WeightSpec:
     """Where the weights come from, in a few words."""
     sha256: str = ""
     """SHA-256 of a `package` file, checked when it is loaded."""
+    rebuild: str = ""
+    """The command that rebuilds a `package` file (benchmarks/release_*.sh), named when the
+    shipped file is missing or damaged."""
 
     def __post_init__(self) -> None:
         parse_arch(self.arch)  # fail at registration, not at first use
+        if self.source == "package" and not (self.sha256 and self.rebuild):
+            raise ValueError(f"{self.name}: a package entry needs its sha256 and rebuild command")
 
     @property
     def arch(self) -> str:
@@ -224,6 +229,7 @@ register_weights(
         _CPU_TINY,
         input_size=64,
         file_name="mae_pixmc_cpu_tiny.safetensors",
+        rebuild="bash benchmarks/release_mae_pixmc.sh OUT_DIR",
         sha256="c85963ab39e1d0e80e76fb9b641005118667ee101d1487bd5ec266e8f3f08f50",
         description="our MAE (cpu_tiny, 64 px) on 7,680 PixMC wrist frames",
     ),
@@ -233,6 +239,7 @@ register_weights(
         _CPU_TINY,
         input_size=128,
         file_name="mae_pixmc_cpu_tiny_128.safetensors",
+        rebuild="bash benchmarks/release_mae_pixmc128.sh OUT_DIR",
         sha256="a9ff22245070a811100042587c00f48c4f83edc55bccf150299c12f2b4057c65",
         description="our MAE (cpu_tiny_p16, 128 px, patch 16) on 7,680 PixMC wrist frames",
     ),
@@ -242,6 +249,7 @@ register_weights(
         _CPU_TINY,
         input_size=64,
         file_name="mae_tinyimagenet_cpu_tiny.safetensors",
+        rebuild="bash benchmarks/release_mae_tinyimagenet.sh TINY_IMAGENET_DIR OUT_DIR 12",
         sha256="0ff75e2d531b33c93e137fe651022a9e30fd6ad00555a0048d93e75f5008bf26",
         description="our MAE (cpu_tiny, 64 px) on 50,500 real photographs (Tiny ImageNet)",
     ),
@@ -251,6 +259,7 @@ register_weights(
         _CPU_TINY,
         input_size=64,
         file_name="mae_synthetic_cpu_tiny.safetensors",
+        rebuild="bash benchmarks/release_mae_synthetic.sh OUT_DIR",
         sha256="5eaf6e3cd6b1c7c6e570ca9c342410e7d7d93633be85a3560dbe0d2f2e5bba0b",
         description="our MAE (cpu_tiny, 64 px) on 7,680 synthetic images of shapes",
     ),
