@@ -254,6 +254,18 @@ register_weights(
         description="our MAE (cpu_tiny, 64 px) on 50,500 real photographs (Tiny ImageNet)",
     ),
     WeightSpec(
+        "vit_patch16.sup_tinyimagenet_cpu_tiny_128",
+        "package",
+        _CPU_TINY,
+        input_size=128,
+        file_name="sup_tinyimagenet_cpu_tiny_128.safetensors",
+        rebuild=(
+            "bash benchmarks/release_sup_tinyimagenet.sh TINY_IMAGENET_DIR OUT_DIR 12 cpu_tiny_p16"
+        ),
+        sha256="f30e86b5dd1ab1a3985eafa574d817f816d2391326b0543e957edc94b9d7a37f",
+        description="our supervised ViT (cpu_tiny_p16, 128 px) on Tiny ImageNet's 202 classes",
+    ),
+    WeightSpec(
         "vit_patch8.mae_synthetic_cpu_tiny",
         "package",
         _CPU_TINY,
