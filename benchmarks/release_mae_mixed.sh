@@ -34,12 +34,4 @@ elif [ ! -f "$run/summary.json" ]; then
     --val-images 1000 --model "$model" --image-size "$size" --batch-size 64 --epochs "$epochs" \
     --warmup-epochs 1 --blr 4e-3 --run-dir "$run" --seed 0 --no-progress
 fi
-mvp pretrain visualize --run "$run" --images "$data/val-0000.tar" \
-  --out "$run/reconstructions.png" --num-images 16 --columns 4
-mvp data collect --out "$out/heldout$size" --frames 16 --seed 7919 --image-size "$size" \
-  --tasks FrankaReach KukaReach FrankaPick KukaCabinet
-mvp pretrain visualize --run "$run" --images "$out/heldout$size" \
-  --out "$run/reconstructions_pixmc.png" --num-images 16 --columns 4
-sha256sum "$run/encoder.safetensors"
-echo "copy it to src/mvp/encoders/released/$file.safetensors and set its"
-echo "sha256 in src/mvp/encoders/weights.py"
+bash "$(dirname "$0")/mae_release_figures.sh" "$run" "$data/val-0000.tar" "$out" "$size" "$file"
